@@ -1,0 +1,3 @@
+fn main() {
+    println!("altifuse-bench: subcommands come with the accuracy benchmark");
+}

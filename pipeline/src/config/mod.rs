@@ -1,0 +1,182 @@
+//! Typed configuration (`config.toml`), with defaults and validation.
+//!
+//! Search order when no file is named: `$ALTIFUSE_CONFIG`, then
+//! `./config.toml`, then the built-in defaults (identical to the
+//! repository's `config.toml`). Unknown keys are errors; so is a rate of 0,
+//! and every such error names the key.
+
+mod estimator;
+mod runtime;
+mod source;
+
+pub use estimator::*;
+pub use runtime::*;
+pub use source::*;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub source: SourceConfig,
+    pub calibration: CalibrationConfig,
+    pub orientation: OrientationConfig,
+    pub barometer: BarometerConfig,
+    pub filter: FilterConfig,
+    pub ipc: IpcConfig,
+    pub daemon: DaemonConfig,
+    pub stages: StagesConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config file {}: {message}", path.display())]
+    Parse { path: PathBuf, message: String },
+    #[error("config{}: `{key}` {problem}", at(path))]
+    Invalid {
+        path: Option<PathBuf>,
+        key: String,
+        problem: String,
+    },
+}
+
+fn at(path: &Option<PathBuf>) -> String {
+    match path {
+        Some(p) => format!(" file {}", p.display()),
+        None => String::new(),
+    }
+}
+
+/// A validation failure before the file name is known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid {
+    pub key: String,
+    pub problem: String,
+}
+
+impl Invalid {
+    pub fn new(key: impl Into<String>, problem: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            problem: problem.into(),
+        }
+    }
+}
+
+/// Checks that `v` is finite and > 0, naming `key` otherwise.
+pub fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(
+            key,
+            format!("must be a positive number, got {v}"),
+        ))
+    }
+}
+
+/// Checks that `v` is finite and >= 0.
+pub fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(key, format!("must be a number >= 0, got {v}")))
+    }
+}
+
+impl Config {
+    /// Parses TOML text; `path` is only for messages.
+    pub fn from_toml(text: &str, path: Option<&Path>) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path
+                .map(Path::to_path_buf)
+                .unwrap_or_else(|| "<inline>".into()),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        cfg.validate().map_err(|i| ConfigError::Invalid {
+            path: path.map(Path::to_path_buf),
+            key: i.key,
+            problem: i.problem,
+        })?;
+        Ok(cfg)
+    }
+
+    /// Loads `path`, or searches when it is `None` (see the module docs).
+    pub fn load(path: Option<&Path>) -> Result<(Self, Option<PathBuf>), ConfigError> {
+        let chosen = match path {
+            Some(p) => Some(p.to_path_buf()),
+            None => match std::env::var_os("ALTIFUSE_CONFIG") {
+                Some(p) if !p.is_empty() => Some(PathBuf::from(p)),
+                _ => {
+                    let local = PathBuf::from("config.toml");
+                    local.is_file().then_some(local)
+                }
+            },
+        };
+        match chosen {
+            None => Ok((Config::default(), None)),
+            Some(p) => {
+                let text = std::fs::read_to_string(&p).map_err(|source| ConfigError::Read {
+                    path: p.clone(),
+                    source,
+                })?;
+                Ok((Self::from_toml(&text, Some(&p))?, Some(p)))
+            }
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Invalid> {
+        self.source.validate()?;
+        self.calibration.validate()?;
+        self.orientation.validate()?;
+        self.barometer.validate()?;
+        self.filter.validate()?;
+        self.ipc.validate()?;
+        self.daemon.validate()?;
+        self.stages.validate()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repository_config_toml_is_the_default() {
+        let text = include_str!("../../../config.toml");
+        let cfg = Config::from_toml(text, Some(Path::new("config.toml"))).unwrap();
+        assert_eq!(cfg, Config::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = Config::from_toml("[filter]\nmode = \"paper\"\nbogus_key = 1\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bogus_key"), "{e}");
+    }
+
+    #[test]
+    fn zero_rate_is_named() {
+        let e = Config::from_toml("[source]\nimu_rate_hz = 0\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("source.imu_rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn missing_file_is_named() {
+        let e = Config::load(Some(Path::new("/no/such/altifuse.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/no/such/altifuse.toml"), "{e}");
+    }
+}

@@ -1,0 +1,199 @@
+//! Estimate output format v1 (`FORMAT.md`): writer and reader.
+
+use std::io::{self, BufRead, Write};
+use std::path::{Path, PathBuf};
+
+use crate::wire::HeightEstimate;
+
+/// The six columns every estimate file starts with, in this order.
+pub const ESTIMATE_HEADER: &str = "t,height_m,velocity_mps,height_std_m,accel_bias_mps2,stationary";
+
+/// Writes estimate v1 rows. Floats in shortest exact form (bit-exact round trip).
+pub struct EstimateWriter<W: Write> {
+    out: W,
+    fmt: ryu::Buffer,
+    rows: u64,
+}
+
+impl<W: Write> EstimateWriter<W> {
+    pub fn new(mut out: W) -> io::Result<Self> {
+        out.write_all(ESTIMATE_HEADER.as_bytes())?;
+        out.write_all(b"\n")?;
+        Ok(Self {
+            out,
+            fmt: ryu::Buffer::new(),
+            rows: 0,
+        })
+    }
+
+    fn num(&mut self, v: f64) -> io::Result<()> {
+        if v.is_finite() {
+            self.out.write_all(self.fmt.format_finite(v).as_bytes())
+        } else {
+            self.out.write_all(b"NaN")
+        }
+    }
+
+    pub fn write(&mut self, e: &HeightEstimate) -> io::Result<()> {
+        self.num(e.header.sensor_time_s)?;
+        for v in [
+            e.height_m,
+            e.velocity_mps,
+            e.height_std_m,
+            e.accel_bias_mps2,
+        ] {
+            self.out.write_all(b",")?;
+            self.num(v)?;
+        }
+        self.out
+            .write_all(if e.stationary() { b",1\n" } else { b",0\n" })?;
+        self.rows += 1;
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+/// One row of an estimate file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateRow {
+    pub t_s: f64,
+    pub height_m: f64,
+    pub velocity_mps: f64,
+    pub height_std_m: f64,
+    pub accel_bias_mps2: f64,
+    pub stationary: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EstimateReadError {
+    #[error("cannot read estimates {}: {source}", path.display())]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{}:1: not an estimate file: header must start with {ESTIMATE_HEADER:?}", path.display())]
+    Header { path: PathBuf },
+    #[error("{}:{line}: {what}", path.display())]
+    Line {
+        path: PathBuf,
+        line: u64,
+        what: String,
+    },
+}
+
+/// Reads a whole estimate file (for `eval` and tests).
+pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    let f = std::fs::File::open(path).map_err(|source| EstimateReadError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_estimates_from(io::BufReader::new(f), path)
+}
+
+pub fn read_estimates_from<R: BufRead>(
+    input: R,
+    path: &Path,
+) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    let mut rows = Vec::new();
+    let mut lines = input.lines();
+    let bad = |line: u64, what: String| EstimateReadError::Line {
+        path: path.to_path_buf(),
+        line,
+        what,
+    };
+    match lines.next() {
+        Some(Ok(h)) if h.trim_end().starts_with(ESTIMATE_HEADER) => {}
+        Some(Err(source)) => {
+            return Err(EstimateReadError::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
+        _ => {
+            return Err(EstimateReadError::Header {
+                path: path.to_path_buf(),
+            })
+        }
+    }
+    for (i, line) in lines.enumerate() {
+        let n = i as u64 + 2;
+        let line = line.map_err(|source| EstimateReadError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let mut f = line.split(',');
+        let mut v = [0f64; 5];
+        for (k, slot) in v.iter_mut().enumerate() {
+            let s = f
+                .next()
+                .ok_or_else(|| bad(n, format!("expected at least 6 fields, got {k}")))?;
+            *slot = s
+                .trim()
+                .parse()
+                .map_err(|_| bad(n, format!("field {}: {s:?} is not a number", k + 1)))?;
+        }
+        let st = match f.next().map(str::trim) {
+            Some("0") => false,
+            Some("1") => true,
+            other => return Err(bad(n, format!("stationary must be 0 or 1, got {other:?}"))),
+        };
+        rows.push(EstimateRow {
+            t_s: v[0],
+            height_m: v[1],
+            velocity_mps: v[2],
+            height_std_m: v[3],
+            accel_bias_mps2: v[4],
+            stationary: st,
+        });
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{Header, EST_STATIONARY};
+
+    #[test]
+    fn round_trip() {
+        let e = HeightEstimate {
+            header: Header {
+                sensor_time_s: 12.345,
+                ..Header::default()
+            },
+            height_m: 1.0 / 3.0,
+            velocity_mps: -0.25,
+            height_std_m: 0.05,
+            accel_bias_mps2: 0.012,
+            flags: EST_STATIONARY,
+            ..HeightEstimate::default()
+        };
+        let mut w = EstimateWriter::new(Vec::new()).unwrap();
+        w.write(&e).unwrap();
+        let bytes = w.into_inner();
+        let rows = read_estimates_from(&bytes[..], Path::new("e.csv")).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].height_m.to_bits(), (1.0f64 / 3.0).to_bits());
+        assert!(rows[0].stationary);
+    }
+
+    #[test]
+    fn bad_rows_name_the_line() {
+        let text = format!("{ESTIMATE_HEADER}\n0,1,2,3,4,0\n0.1,x,2,3,4,0\n");
+        let e = read_estimates_from(text.as_bytes(), Path::new("e.csv")).unwrap_err();
+        assert!(e.to_string().starts_with("e.csv:3:"), "{e}");
+        let e = read_estimates_from(&b"a,b\n"[..], Path::new("e.csv")).unwrap_err();
+        assert!(matches!(e, EstimateReadError::Header { .. }));
+    }
+}

@@ -1,0 +1,9 @@
+//! altifuse pipeline: the fixed-size wire types, the configuration schema,
+//! the recording and estimate formats, and (later) the transport.
+
+pub mod config;
+pub mod estimate;
+pub mod recording;
+pub mod wire;
+
+pub use config::Config;

@@ -1,0 +1,677 @@
+//! Recording format v1 (`FORMAT.md`): reader and writer.
+//!
+//! The reader streams line by line, reuses one buffer, never panics, and
+//! reports every problem with its line number. It returns problems as
+//! items so the caller decides whether to stop or skip (and count).
+
+use std::fmt;
+use std::io::{self, BufRead, Write};
+use std::path::{Path, PathBuf};
+
+use crate::wire::{BaroSample, Header, ImuSample, BARO_MOBILE, BARO_REFERENCE};
+
+/// Ground-truth height of the IMU (never read by the estimator).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthSample {
+    pub t_s: f64,
+    pub height_m: f64,
+}
+
+/// A surveyed landmark reached at `t_s` on integer floor `floor` (IPIN POSI lines).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Landmark {
+    pub t_s: f64,
+    pub floor: i32,
+}
+
+/// One ground-truth step (simulator): a foot placed at `t_s`, the IMU rising by `rise_m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthStep {
+    pub t_s: f64,
+    pub rise_m: f64,
+}
+
+/// One line of a recording.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Record {
+    Imu(ImuSample),
+    /// `baro` (source = mobile) or `refbaro` (source = reference).
+    Baro(BaroSample),
+    Truth(TruthSample),
+    Landmark(Landmark),
+    Step(TruthStep),
+}
+
+impl Record {
+    pub fn t_s(&self) -> f64 {
+        match self {
+            Record::Imu(s) => s.header.sensor_time_s,
+            Record::Baro(s) => s.header.sensor_time_s,
+            Record::Truth(s) => s.t_s,
+            Record::Landmark(s) => s.t_s,
+            Record::Step(s) => s.t_s,
+        }
+    }
+}
+
+/// What is wrong with a line.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LineProblem {
+    NotUtf8,
+    UnknownType(String),
+    FieldCount {
+        kind: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    BadNumber {
+        field: &'static str,
+        text: String,
+    },
+    NonFinite {
+        field: &'static str,
+    },
+    TimeBackwards {
+        t_s: f64,
+        previous_s: f64,
+    },
+    PartialQuaternion,
+    Io(String),
+}
+
+impl fmt::Display for LineProblem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LineProblem::NotUtf8 => write!(f, "not valid UTF-8"),
+            LineProblem::UnknownType(t) => write!(
+                f,
+                "unknown row type {t:?} (expected imu, baro, refbaro, truth, landmark or step)"
+            ),
+            LineProblem::FieldCount {
+                kind,
+                expected,
+                got,
+            } => write!(f, "{kind} row has {got} fields, expected {expected}"),
+            LineProblem::BadNumber { field, text } => {
+                write!(f, "field {field}: {text:?} is not a number")
+            }
+            LineProblem::NonFinite { field } => write!(f, "field {field} is not finite"),
+            LineProblem::TimeBackwards { t_s, previous_s } => {
+                write!(f, "time goes backwards: t = {t_s} after t = {previous_s}")
+            }
+            LineProblem::PartialQuaternion => {
+                write!(f, "quaternion fields must be all given or all empty")
+            }
+            LineProblem::Io(e) => write!(f, "read error: {e}"),
+        }
+    }
+}
+
+/// A bad line, with where it is.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}:{line}: {problem}", path.display())]
+pub struct LineError {
+    pub path: PathBuf,
+    pub line: u64,
+    pub problem: LineProblem,
+}
+
+/// A gap in one stream longer than [`RecordingReader::gap_threshold_s`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gap {
+    pub line: u64,
+    pub stream: &'static str,
+    pub from_s: f64,
+    pub to_s: f64,
+}
+
+/// Errors opening a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("cannot open recording {}: {source}", path.display())]
+    Io { path: PathBuf, source: io::Error },
+}
+
+const MAX_GAPS_KEPT: usize = 64;
+
+/// Streaming reader of recording v1.
+pub struct RecordingReader<R> {
+    input: R,
+    path: PathBuf,
+    line_no: u64,
+    buf: Vec<u8>,
+    last_t: f64,
+    last_stream_t: [f64; 5],
+    /// A stream whose consecutive samples are further apart than this is reported as a gap.
+    pub gap_threshold_s: f64,
+    gaps: Vec<Gap>,
+    gap_count: u64,
+    done: bool,
+}
+
+impl RecordingReader<io::BufReader<std::fs::File>> {
+    pub fn open(path: &Path) -> Result<Self, OpenError> {
+        let f = std::fs::File::open(path).map_err(|source| OpenError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self::new(io::BufReader::with_capacity(1 << 16, f), path))
+    }
+}
+
+impl<R: BufRead> RecordingReader<R> {
+    /// `path` names the input in error messages.
+    pub fn new(input: R, path: &Path) -> Self {
+        Self {
+            input,
+            path: path.to_path_buf(),
+            line_no: 0,
+            buf: Vec::with_capacity(256),
+            last_t: f64::NEG_INFINITY,
+            last_stream_t: [f64::NAN; 5],
+            gap_threshold_s: 1.0,
+            gaps: Vec::new(),
+            gap_count: 0,
+            done: false,
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Line number of the record returned last.
+    pub fn line(&self) -> u64 {
+        self.line_no
+    }
+
+    /// The first gaps found (at most 64) and how many there were in all.
+    pub fn gaps(&self) -> (&[Gap], u64) {
+        (&self.gaps, self.gap_count)
+    }
+
+    /// The next record; `None` at the end. A bad line is `Some(Err)`, and
+    /// reading may go on after it (nothing already good is lost).
+    pub fn next_record(&mut self) -> Option<Result<Record, LineError>> {
+        loop {
+            if self.done {
+                return None;
+            }
+            self.buf.clear();
+            match self.input.read_until(b'\n', &mut self.buf) {
+                Ok(0) => {
+                    self.done = true;
+                    return None;
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(self.err(LineProblem::Io(e.to_string()))));
+                }
+            }
+            self.line_no += 1;
+            let mut line: &[u8] = &self.buf;
+            while let [rest @ .., b'\n' | b'\r'] = line {
+                line = rest;
+            }
+            let line = trim(line);
+            if line.is_empty() || line[0] == b'#' {
+                continue;
+            }
+            return Some(self.parse_line(line));
+        }
+    }
+
+    fn err(&self, problem: LineProblem) -> LineError {
+        LineError {
+            path: self.path.clone(),
+            line: self.line_no,
+            problem,
+        }
+    }
+
+    fn parse_line(&self, line: &[u8]) -> Result<Record, LineError> {
+        let mut fields = [&[][..]; 16];
+        let mut n = 0usize;
+        for f in line.split(|&b| b == b',') {
+            if n < fields.len() {
+                fields[n] = trim(f);
+            }
+            n += 1;
+        }
+        let kind = fields[0];
+        let (name, expected): (&'static str, usize) = match kind {
+            b"imu" => ("imu", 12),
+            b"baro" => ("baro", 4),
+            b"refbaro" => ("refbaro", 4),
+            b"truth" => ("truth", 3),
+            b"landmark" => ("landmark", 3),
+            b"step" => ("step", 3),
+            other => {
+                return Err(self.err(match std::str::from_utf8(other) {
+                    Ok(s) => LineProblem::UnknownType(s.chars().take(32).collect()),
+                    Err(_) => LineProblem::NotUtf8,
+                }))
+            }
+        };
+        if n != expected {
+            return Err(self.err(LineProblem::FieldCount {
+                kind: name,
+                expected,
+                got: n,
+            }));
+        }
+        let num = |i: usize, field: &'static str| -> Result<f64, LineError> {
+            parse_f64(fields[i], field).map_err(|p| self.err(p))
+        };
+        let t = num(1, "t")?;
+        let rec = match name {
+            "imu" => {
+                let mut s = ImuSample {
+                    header: Header {
+                        sensor_time_s: t,
+                        ..Header::default()
+                    },
+                    ..ImuSample::default()
+                };
+                const A: [&str; 3] = ["ax", "ay", "az"];
+                const G: [&str; 3] = ["gx", "gy", "gz"];
+                const Q: [&str; 4] = ["qw", "qx", "qy", "qz"];
+                for i in 0..3 {
+                    s.accel_mps2[i] = num(2 + i, A[i])?;
+                    s.gyro_rps[i] = num(5 + i, G[i])?;
+                }
+                let empty = fields[8..12].iter().filter(|f| f.is_empty()).count();
+                match empty {
+                    4 => s.orientation_wxyz = [1.0, 0.0, 0.0, 0.0],
+                    0 => {
+                        for (i, name) in Q.iter().enumerate() {
+                            s.orientation_wxyz[i] = num(8 + i, name)?;
+                        }
+                        s.has_orientation = 1;
+                    }
+                    _ => return Err(self.err(LineProblem::PartialQuaternion)),
+                }
+                Record::Imu(s)
+            }
+            "baro" | "refbaro" => {
+                let temperature_c = if fields[3].is_empty() {
+                    f64::NAN
+                } else {
+                    num(3, "temperature_c")?
+                };
+                Record::Baro(BaroSample {
+                    header: Header {
+                        sensor_time_s: t,
+                        ..Header::default()
+                    },
+                    pressure_pa: num(2, "pressure_pa")?,
+                    temperature_c,
+                    source: if name == "baro" {
+                        BARO_MOBILE
+                    } else {
+                        BARO_REFERENCE
+                    },
+                    _reserved: 0,
+                })
+            }
+            "truth" => Record::Truth(TruthSample {
+                t_s: t,
+                height_m: num(2, "height_m")?,
+            }),
+            "landmark" => {
+                let f = num(2, "floor")?;
+                if f.fract() != 0.0 || f.abs() > 1000.0 {
+                    return Err(self.err(LineProblem::BadNumber {
+                        field: "floor",
+                        text: String::from_utf8_lossy(fields[2]).into_owned(),
+                    }));
+                }
+                Record::Landmark(Landmark {
+                    t_s: t,
+                    floor: f as i32,
+                })
+            }
+            _ => Record::Step(TruthStep {
+                t_s: t,
+                rise_m: num(2, "rise_m")?,
+            }),
+        };
+        Ok(rec)
+    }
+}
+
+impl<R: BufRead> RecordingReader<R> {
+    /// Like [`next_record`](Self::next_record), and also checks time order
+    /// and notes gaps. Use this one; `next_record` is the raw parse.
+    pub fn next_checked(&mut self) -> Option<Result<Record, LineError>> {
+        let rec = match self.next_record()? {
+            Ok(r) => r,
+            Err(e) => return Some(Err(e)),
+        };
+        let t = rec.t_s();
+        if t < self.last_t {
+            return Some(Err(self.err(LineProblem::TimeBackwards {
+                t_s: t,
+                previous_s: self.last_t,
+            })));
+        }
+        self.last_t = t;
+        let (idx, stream) = match &rec {
+            Record::Imu(_) => (0, "imu"),
+            Record::Baro(b) if b.source == BARO_MOBILE => (1, "baro"),
+            Record::Baro(_) => (2, "refbaro"),
+            Record::Truth(_) => (3, "truth"),
+            Record::Landmark(_) | Record::Step(_) => return Some(Ok(rec)),
+        };
+        let prev = self.last_stream_t[idx];
+        // The reference barometer may legitimately be slow (0.1 Hz).
+        let threshold = if idx == 2 {
+            self.gap_threshold_s.max(30.0)
+        } else {
+            self.gap_threshold_s
+        };
+        if prev.is_finite() && t - prev > threshold {
+            self.gap_count += 1;
+            if self.gaps.len() < MAX_GAPS_KEPT {
+                self.gaps.push(Gap {
+                    line: self.line_no,
+                    stream,
+                    from_s: prev,
+                    to_s: t,
+                });
+            }
+        }
+        self.last_stream_t[idx] = t;
+        Some(Ok(rec))
+    }
+}
+
+impl<R: BufRead> Iterator for RecordingReader<R> {
+    type Item = Result<Record, LineError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        self.next_checked()
+    }
+}
+
+fn trim(mut s: &[u8]) -> &[u8] {
+    while let [b' ' | b'\t', rest @ ..] = s {
+        s = rest;
+    }
+    while let [rest @ .., b' ' | b'\t'] = s {
+        s = rest;
+    }
+    s
+}
+
+fn parse_f64(text: &[u8], field: &'static str) -> Result<f64, LineProblem> {
+    match fast_float2::parse::<f64, _>(text) {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(LineProblem::NonFinite { field }),
+        Err(_) => Err(LineProblem::BadNumber {
+            field,
+            text: String::from_utf8_lossy(&text[..text.len().min(40)]).into_owned(),
+        }),
+    }
+}
+
+/// Writes recording v1. Floats are written in their shortest exact form,
+/// so a written recording reads back bit for bit.
+pub struct RecordingWriter<W: Write> {
+    out: W,
+    fmt: ryu::Buffer,
+}
+
+impl<W: Write> RecordingWriter<W> {
+    /// Writes the header comment.
+    pub fn new(mut out: W) -> io::Result<Self> {
+        out.write_all(b"# altifuse recording v1\n")?;
+        Ok(Self {
+            out,
+            fmt: ryu::Buffer::new(),
+        })
+    }
+
+    /// A comment line (`# …`), e.g. provenance.
+    pub fn comment(&mut self, text: &str) -> io::Result<()> {
+        for l in text.lines() {
+            writeln!(self.out, "# {l}")?;
+        }
+        Ok(())
+    }
+
+    fn num(&mut self, v: f64) -> io::Result<()> {
+        self.out.write_all(b",")?;
+        if v.is_finite() {
+            self.out.write_all(self.fmt.format_finite(v).as_bytes())
+        } else {
+            Ok(())
+        }
+    }
+
+    pub fn write(&mut self, rec: &Record) -> io::Result<()> {
+        match rec {
+            Record::Imu(s) => {
+                self.out.write_all(b"imu")?;
+                self.num(s.header.sensor_time_s)?;
+                for v in s.accel_mps2.iter().chain(&s.gyro_rps) {
+                    self.num(*v)?;
+                }
+                if s.has_orientation != 0 {
+                    for v in s.orientation_wxyz {
+                        self.num(v)?;
+                    }
+                } else {
+                    self.out.write_all(b",,,,")?;
+                }
+            }
+            Record::Baro(s) => {
+                self.out.write_all(if s.source == BARO_REFERENCE {
+                    b"refbaro"
+                } else {
+                    b"baro"
+                })?;
+                self.num(s.header.sensor_time_s)?;
+                self.num(s.pressure_pa)?;
+                self.num(s.temperature_c)?;
+            }
+            Record::Truth(s) => {
+                self.out.write_all(b"truth")?;
+                self.num(s.t_s)?;
+                self.num(s.height_m)?;
+            }
+            Record::Landmark(s) => {
+                self.out.write_all(b"landmark")?;
+                self.num(s.t_s)?;
+                write!(self.out, ",{}", s.floor)?;
+            }
+            Record::Step(s) => {
+                self.out.write_all(b"step")?;
+                self.num(s.t_s)?;
+                self.num(s.rise_m)?;
+            }
+        }
+        self.out.write_all(b"\n")
+    }
+
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read_all(text: &str) -> Vec<Result<Record, LineError>> {
+        RecordingReader::new(text.as_bytes(), Path::new("test.csv")).collect()
+    }
+
+    #[test]
+    fn parses_every_row_type() {
+        let text = "# altifuse recording v1\n\
+            imu,0.005,0.1,0.2,9.81,0.01,0.02,0.03,1,0,0,0\n\
+            imu,0.010,0.1,0.2,9.81,0.01,0.02,0.03,,,,\n\
+            baro,0.010,101325.5,21.5\n\
+            refbaro,0.010,101300,\n\
+            truth,0.010,1.25\n\
+            landmark,0.02,-2\n\
+            step,0.03,0.17\n";
+        let recs: Vec<Record> = read_all(text).into_iter().map(|r| r.unwrap()).collect();
+        assert_eq!(recs.len(), 7);
+        let Record::Imu(a) = recs[0] else { panic!() };
+        assert_eq!(a.accel_mps2, [0.1, 0.2, 9.81]);
+        assert_eq!(a.has_orientation, 1);
+        let Record::Imu(b) = recs[1] else { panic!() };
+        assert_eq!(b.has_orientation, 0);
+        let Record::Baro(p) = recs[2] else { panic!() };
+        assert_eq!(
+            (p.pressure_pa, p.temperature_c, p.source),
+            (101325.5, 21.5, BARO_MOBILE)
+        );
+        let Record::Baro(r) = recs[3] else { panic!() };
+        assert!(r.temperature_c.is_nan());
+        assert_eq!(r.source, BARO_REFERENCE);
+        assert_eq!(
+            recs[5],
+            Record::Landmark(Landmark {
+                t_s: 0.02,
+                floor: -2
+            })
+        );
+        assert_eq!(
+            recs[6],
+            Record::Step(TruthStep {
+                t_s: 0.03,
+                rise_m: 0.17
+            })
+        );
+    }
+
+    #[test]
+    fn reports_bad_lines_with_line_numbers_and_keeps_going() {
+        let text = "imu,0,0,0,9.8,0,0,0,,,,\n\
+            imu,0.1,0,0,NaN,0,0,0,,,,\n\
+            imu,0.2,0,zero,9.8,0,0,0,,,,\n\
+            baro,0.3,101325\n\
+            wind,0.4,3\n\
+            imu,0.5,0,0,9.8,0,0,0,1,0,,\n\
+            baro,-1,101325,\n\
+            imu,0.6,0,0,inf,0,0,0,,,,\n\
+            baro,0.7,101325,\n";
+        let out = read_all(text);
+        assert_eq!(out.len(), 9);
+        let problems: Vec<(u64, LineProblem)> = out
+            .iter()
+            .filter_map(|r| r.as_ref().err())
+            .map(|e| (e.line, e.problem.clone()))
+            .collect();
+        assert_eq!(problems[0], (2, LineProblem::NonFinite { field: "az" }));
+        assert!(matches!(
+            problems[1],
+            (3, LineProblem::BadNumber { field: "ay", .. })
+        ));
+        assert!(matches!(
+            problems[2],
+            (
+                4,
+                LineProblem::FieldCount {
+                    expected: 4,
+                    got: 3,
+                    ..
+                }
+            )
+        ));
+        assert!(matches!(problems[3], (5, LineProblem::UnknownType(_))));
+        assert_eq!(problems[4], (6, LineProblem::PartialQuaternion));
+        assert!(matches!(
+            problems[5],
+            (7, LineProblem::TimeBackwards { .. })
+        ));
+        assert_eq!(problems[6], (8, LineProblem::NonFinite { field: "az" }));
+        assert_eq!(problems.len(), 7);
+        // the good lines around the damage survive
+        assert!(out[0].is_ok() && out[8].is_ok());
+        let msg = out[1].as_ref().unwrap_err().to_string();
+        assert_eq!(msg, "test.csv:2: field az is not finite");
+    }
+
+    #[test]
+    fn empty_and_comment_only_inputs_yield_nothing() {
+        assert!(read_all("").is_empty());
+        assert!(read_all("# only\n\n   \n").is_empty());
+    }
+
+    #[test]
+    fn missing_file_names_the_path() {
+        let e = RecordingReader::open(Path::new("/nonexistent/rec.csv"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("/nonexistent/rec.csv"), "{e}");
+    }
+
+    #[test]
+    fn gaps_are_reported_with_their_line() {
+        let text =
+            "imu,0,0,0,9.8,0,0,0,,,,\nimu,0.005,0,0,9.8,0,0,0,,,,\nimu,3.0,0,0,9.8,0,0,0,,,,\n";
+        let mut r = RecordingReader::new(text.as_bytes(), Path::new("g.csv"));
+        while let Some(x) = r.next() {
+            x.unwrap();
+        }
+        let (gaps, n) = r.gaps();
+        assert_eq!(n, 1);
+        assert_eq!(gaps[0].line, 3);
+        assert_eq!(gaps[0].stream, "imu");
+    }
+
+    #[test]
+    fn writer_round_trips_bit_for_bit() {
+        let recs = [
+            Record::Imu(ImuSample {
+                header: Header {
+                    sensor_time_s: 0.1 + 0.2,
+                    ..Header::default()
+                },
+                accel_mps2: [1.0 / 3.0, -2e-9, 9.806_65],
+                gyro_rps: [0.1, 0.2, 0.3],
+                orientation_wxyz: [0.9, 0.1, 0.2, 0.3742],
+                has_orientation: 1,
+                _reserved: 0,
+            }),
+            Record::Baro(BaroSample {
+                header: Header {
+                    sensor_time_s: 0.5,
+                    ..Header::default()
+                },
+                pressure_pa: 101_325.123_456_789,
+                temperature_c: f64::NAN,
+                source: BARO_REFERENCE,
+                _reserved: 0,
+            }),
+            Record::Truth(TruthSample {
+                t_s: 0.5,
+                height_m: 3.42,
+            }),
+        ];
+        let mut w = RecordingWriter::new(Vec::new()).unwrap();
+        for r in &recs {
+            w.write(r).unwrap();
+        }
+        let bytes = w.into_inner();
+        let back: Vec<Record> = RecordingReader::new(&bytes[..], Path::new("m"))
+            .map(|r| r.unwrap())
+            .collect();
+        assert_eq!(back[0], recs[0]);
+        assert_eq!(back[2], recs[2]);
+        let (Record::Baro(a), Record::Baro(b)) = (back[1], recs[1]) else {
+            panic!()
+        };
+        assert_eq!(a.pressure_pa.to_bits(), b.pressure_pa.to_bits());
+        assert!(a.temperature_c.is_nan());
+    }
+}

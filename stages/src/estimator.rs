@@ -1,0 +1,53 @@
+//! The whole chain in one value, for offline replay: the same stages, driven
+//! in acquisition order, exactly as the daemon's processes drive them.
+
+use altifuse_pipeline::recording::Record;
+use altifuse_pipeline::wire::{BaroHeight, HeightEstimate, VerticalAccel};
+use altifuse_pipeline::Config;
+
+use crate::{BaroCorrect, Fuse, FuseInput, Project, Sequencer, Stage};
+
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    pub sequencer: Sequencer,
+    pub project: Project,
+    pub barocorr: BaroCorrect,
+    pub fuse: Fuse,
+    vertical: VerticalAccel,
+    height: BaroHeight,
+}
+
+impl Estimator {
+    pub fn new(cfg: &Config) -> Self {
+        Self {
+            sequencer: Sequencer::new(),
+            project: Project::new(&cfg.calibration, &cfg.orientation),
+            barocorr: BaroCorrect::new(&cfg.barometer),
+            fuse: Fuse::new(&cfg.filter),
+            vertical: VerticalAccel::default(),
+            height: BaroHeight::default(),
+        }
+    }
+
+    /// Feeds one record; returns `true` when `out` holds a new estimate
+    /// (once per IMU sample). Truth and landmark rows are ignored.
+    pub fn push(&mut self, rec: &Record, out: &mut HeightEstimate) -> bool {
+        match rec {
+            Record::Imu(s) => {
+                let mut s = *s;
+                self.sequencer.stamp_imu(&mut s);
+                self.project.process(&s, &mut self.vertical)
+                    && self.fuse.process(&FuseInput::Vertical(self.vertical), out)
+            }
+            Record::Baro(s) => {
+                let mut s = *s;
+                self.sequencer.stamp_baro(&mut s);
+                if self.barocorr.process(&s, &mut self.height) {
+                    self.fuse.process(&FuseInput::Baro(self.height), out);
+                }
+                false
+            }
+            _ => false,
+        }
+    }
+}
