@@ -1,4 +1,6 @@
-use clap::Parser;
+use clap::{Parser, Subcommand};
+
+use crate::cmd;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -6,9 +8,53 @@ use clap::Parser;
     version,
     about = "Drift-free real-time height from an accelerometer and a barometer"
 )]
-pub struct Cli {}
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate a scenario and write a recording (v1) with ground truth.
+    Simulate(cmd::simulate::Args),
+    /// Run the estimator offline over a recording, as fast as it goes.
+    Replay(cmd::replay::Args),
+    /// Score an estimate file against the recording's truth; optional plot.
+    Eval(cmd::eval::Args),
+    /// Six-position accelerometer calibration from a recording.
+    Calibrate(cmd::calibrate::Args),
+    /// Convert another recording format to recording v1.
+    Import(cmd::import::Args),
+    /// Run the four stage processes over iceoryx2 and supervise them.
+    Daemon(cmd::daemon::Args),
+    /// Run one stage process (started by the daemon).
+    Stage(cmd::stage::Args),
+    /// Show the running daemon's stages: pid, rate, drops, latency.
+    Status(cmd::status::Args),
+    /// Run the same stages as threads in one process (no iceoryx2).
+    Run(cmd::run::Args),
+    /// Attach to the running daemon and print live samples.
+    Tap(cmd::tap::Args),
+    /// Attach to the running daemon and record raw streams and estimates.
+    Record(cmd::record::Args),
+    /// Attach to the running daemon and print step and transit events.
+    Steps(cmd::steps::Args),
+}
 
 pub fn main() -> anyhow::Result<()> {
-    let _cli = Cli::parse();
-    Ok(())
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Replay(a) => cmd::replay::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
+        Command::Import(a) => cmd::import::run(a),
+        Command::Daemon(a) => cmd::daemon::run(a),
+        Command::Stage(a) => cmd::stage::run(a),
+        Command::Status(a) => cmd::status::run(a),
+        Command::Run(a) => cmd::run::run(a),
+        Command::Tap(a) => cmd::tap::run(a),
+        Command::Record(a) => cmd::record::run(a),
+        Command::Steps(a) => cmd::steps::run(a),
+    }
 }

@@ -1,3 +1,28 @@
-fn main() {
-    println!("altifuse-bench: subcommands come with the accuracy benchmark");
+//! `altifuse-bench`: accuracy, throughput, latency and real-recording benchmarks.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "altifuse-bench", version, about = "altifuse benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Accuracy table: scenarios × sensors × estimators, and replay throughput.
+    Accuracy,
+    /// End-to-end latency of the real pipeline, against baselines.
+    Latency,
+    /// Estimator on the real recordings in ../shared/data.
+    Real,
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Accuracy | Command::Latency | Command::Real => {
+            anyhow::bail!("this benchmark is not built yet")
+        }
+    }
 }

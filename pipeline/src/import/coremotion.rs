@@ -1,0 +1,13 @@
+//! Importer for the `coremotion` format.
+
+use std::path::Path;
+
+use super::{ImportError, Imported};
+
+pub fn import(input: &Path) -> Result<Imported, ImportError> {
+    Err(ImportError::Bad {
+        path: input.to_path_buf(),
+        at: "format".into(),
+        what: "the coremotion importer is not built yet".into(),
+    })
+}

@@ -1,0 +1,8 @@
+//! `altifuse stage`.
+
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`altifuse stage` is not built yet")
+}
