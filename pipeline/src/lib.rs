@@ -5,6 +5,7 @@ pub mod config;
 pub mod estimate;
 pub mod import;
 pub mod recording;
+pub mod source;
 pub mod wire;
 
 pub use config::Config;

@@ -6,12 +6,18 @@
 //! and every such error names the key.
 
 mod estimator;
+mod filter;
+mod iio;
 mod runtime;
 mod source;
+mod xsens;
 
 pub use estimator::*;
+pub use filter::*;
+pub use iio::*;
 pub use runtime::*;
 pub use source::*;
+pub use xsens::*;
 
 use std::path::{Path, PathBuf};
 

@@ -11,6 +11,10 @@ pub enum SourceKind {
     Sim,
     /// A recording, paced at `speed` × real time.
     Replay,
+    /// An Xsens MTi on a serial port (`[source.xsens]`).
+    Xsens,
+    /// Linux IIO sensors (`[source.iio]`).
+    Iio,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -26,8 +30,13 @@ pub struct SourceConfig {
     pub imu_rate_hz: f64,
     /// Recording to replay (kind = "replay").
     pub file: String,
+    /// Format of `file`: "v1" (recording v1) or an import format
+    /// (`ipin`, `phyphox`, `coremotion`, `xbus`, `mtmanager`).
+    pub format: String,
     /// Replay speed factor (1 = real time).
     pub speed: f64,
+    pub xsens: super::XsensConfig,
+    pub iio: super::IioConfig,
 }
 
 impl Default for SourceConfig {
@@ -39,7 +48,10 @@ impl Default for SourceConfig {
             seed: 1,
             imu_rate_hz: 200.0,
             file: String::new(),
+            format: "v1".into(),
             speed: 1.0,
+            xsens: Default::default(),
+            iio: Default::default(),
         }
     }
 }
@@ -60,6 +72,7 @@ impl SourceConfig {
                 "must name a recording when source.kind = \"replay\"",
             ));
         }
-        Ok(())
+        self.xsens.validate()?;
+        self.iio.validate()
     }
 }
