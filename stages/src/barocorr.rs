@@ -1,4 +1,21 @@
 //! Barometer correction (paper eq. 5), reference-barometer drift removed.
+//!
+//! The stationary reference barometer sees the weather's pressure change
+//! only; its height change since its first sample is subtracted from every
+//! mobile sample (paper II-D). The reference runs at any rate (0.1–50 Hz),
+//! with gaps, or not at all, and its samples arrive interleaved with the
+//! mobile ones in acquisition order. The stage is causal: a mobile sample is
+//! corrected with the reference samples received before it, so the daemon
+//! and an offline replay compute the same bits.
+//!
+//! The reference is smoothed by an exponentially weighted straight-line fit
+//! (level and weather trend; weights exp(−age / `reference_smoothing_s`),
+//! updated recursively, no buffer): the reference's own noise would otherwise
+//! be added to every mobile sample, and a line, unlike a plain average, does
+//! not lag behind a steady weather drift. The line carries the reference to
+//! the mobile sample's time — between slow reference samples and past the
+//! last one. Past `reference_extrapolate_s` without a reference sample the
+//! drift is held, not extrapolated further, and `referenced` is 0.
 
 use altifuse_pipeline::config::BarometerConfig;
 use altifuse_pipeline::wire::{BaroHeight, BaroSample, BARO_REFERENCE};
@@ -10,19 +27,129 @@ pub fn pressure_to_height_m(pressure_pa: f64, p0_pa: f64) -> f64 {
     44330.0 * (1.0 - (pressure_pa / p0_pa).powf(1.0 / 5.255))
 }
 
+/// Exponentially weighted sums for the line fit of the reference height
+/// (relative to its first sample) against u = t − t_last.
+#[derive(Debug, Clone, Copy)]
+struct Reference {
+    first_m: f64,
+    t_s: f64,
+    s0: f64,
+    s1: f64,
+    s2: f64,
+    sy: f64,
+    suy: f64,
+    /// The fitted line at `t_s`: height change (m) and its rate (m/s).
+    level_m: f64,
+    trend_mps: f64,
+}
+
+/// Ridge on the slope, as a fraction of the memory: until the samples span
+/// about this fraction of `reference_smoothing_s`, the trend is pulled to 0,
+/// so two noisy first samples do not make a steep line.
+const TREND_RIDGE_FRACTION: f64 = 0.1;
+
 #[derive(Debug, Clone)]
 pub struct BaroCorrect {
     cfg: BarometerConfig,
-    ref_first_m: Option<f64>,
-    ref_last_m: f64,
+    reference: Option<Reference>,
+    last_height_m: f64,
+    last_raw_m: f64,
+    invalid_mobile: u64,
+    invalid_reference: u64,
+    late_reference: u64,
 }
 
 impl BaroCorrect {
     pub fn new(cfg: &BarometerConfig) -> Self {
         Self {
             cfg: cfg.clone(),
-            ref_first_m: None,
-            ref_last_m: 0.0,
+            reference: None,
+            last_height_m: 0.0,
+            last_raw_m: 0.0,
+            invalid_mobile: 0,
+            invalid_reference: 0,
+            late_reference: 0,
+        }
+    }
+
+    /// Mobile samples with an unusable pressure (output with `valid = 0`).
+    pub fn invalid_mobile(&self) -> u64 {
+        self.invalid_mobile
+    }
+
+    /// Reference samples with an unusable pressure (ignored).
+    pub fn invalid_reference(&self) -> u64 {
+        self.invalid_reference
+    }
+
+    /// Reference samples not newer than the previous one (ignored).
+    pub fn late_reference(&self) -> u64 {
+        self.late_reference
+    }
+
+    fn usable(&self, p: f64) -> bool {
+        p.is_finite() && p >= self.cfg.min_pa && p <= self.cfg.max_pa
+    }
+
+    fn update_reference(&mut self, t: f64, h: f64) {
+        let tau = self.cfg.reference_smoothing_s;
+        let Some(r) = self.reference.as_mut() else {
+            self.reference = Some(Reference {
+                first_m: h,
+                t_s: t,
+                s0: 1.0,
+                s1: 0.0,
+                s2: 0.0,
+                sy: 0.0,
+                suy: 0.0,
+                level_m: 0.0,
+                trend_mps: 0.0,
+            });
+            return;
+        };
+        let dt = t - r.t_s;
+        if dt.is_nan() || dt <= 0.0 {
+            self.late_reference += 1;
+            return;
+        }
+        let y = h - r.first_m;
+        r.t_s = t;
+        if tau <= 0.0 {
+            r.level_m = y;
+            r.trend_mps = 0.0;
+            return;
+        }
+        // Age every sum by dt and move the origin u = 0 to the new sample.
+        let d = (-dt / tau).exp();
+        r.s2 = d * (r.s2 - 2.0 * dt * r.s1 + dt * dt * r.s0);
+        r.suy = d * (r.suy - dt * r.sy);
+        r.s1 = d * (r.s1 - dt * r.s0);
+        r.s0 = d * r.s0 + 1.0;
+        r.sy = d * r.sy + y;
+        // Weighted least squares for y = level + trend·u, solved at u = 0.
+        let ridge = (TREND_RIDGE_FRACTION * tau).powi(2);
+        let s2 = r.s2 + ridge;
+        let det = r.s0 * s2 - r.s1 * r.s1;
+        if det > 0.0 && det.is_finite() {
+            r.level_m = (s2 * r.sy - r.s1 * r.suy) / det;
+            r.trend_mps = (r.s0 * r.suy - r.s1 * r.sy) / det;
+        } else {
+            r.level_m = r.sy / r.s0;
+            r.trend_mps = 0.0;
+        }
+    }
+
+    /// The reference's height change since its first sample at time `t`,
+    /// and whether it is still current there.
+    fn drift_at(&self, t: f64) -> (f64, bool) {
+        match &self.reference {
+            None => (0.0, false),
+            Some(r) => {
+                let age = t - r.t_s;
+                let horizon = self.cfg.reference_extrapolate_s;
+                let reach = age.clamp(-horizon, horizon);
+                (r.level_m + r.trend_mps * reach, age <= horizon)
+            }
         }
     }
 }
@@ -32,26 +159,280 @@ impl Stage for BaroCorrect {
     type Output = BaroHeight;
 
     fn process(&mut self, s: &BaroSample, out: &mut BaroHeight) -> bool {
-        let valid = s.pressure_pa.is_finite()
-            && s.pressure_pa >= self.cfg.min_pa
-            && s.pressure_pa <= self.cfg.max_pa;
-        let h = pressure_to_height_m(s.pressure_pa, self.cfg.sea_level_pa);
+        let t = s.header.sensor_time_s;
+        let valid = self.usable(s.pressure_pa) && t.is_finite();
         if s.source == BARO_REFERENCE {
-            if valid && self.cfg.use_reference {
-                self.ref_first_m.get_or_insert(h);
-                self.ref_last_m = h;
+            if !self.cfg.use_reference {
+                return false;
+            }
+            if valid {
+                let h = pressure_to_height_m(s.pressure_pa, self.cfg.sea_level_pa);
+                self.update_reference(t, h);
+            } else {
+                self.invalid_reference += 1;
             }
             return false;
         }
-        let drift = self.ref_first_m.map_or(0.0, |f| self.ref_last_m - f);
+        let (drift, current) = if t.is_finite() {
+            self.drift_at(t)
+        } else {
+            (0.0, false)
+        };
+        if valid {
+            let h = pressure_to_height_m(s.pressure_pa, self.cfg.sea_level_pa);
+            self.last_raw_m = h;
+            self.last_height_m = h - drift;
+        } else {
+            // Finite placeholders (the last usable heights) keep NaN off the wire.
+            self.invalid_mobile += 1;
+        }
         *out = BaroHeight {
             header: s.header,
-            height_m: h - drift,
-            raw_height_m: h,
+            height_m: self.last_height_m,
+            raw_height_m: self.last_raw_m,
             reference_drift_m: drift,
-            referenced: self.ref_first_m.is_some() as u32,
+            referenced: current as u32,
             valid: valid as u32,
         };
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use altifuse_pipeline::wire::BARO_MOBILE;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    const P0: f64 = 101_325.0;
+
+    #[test]
+    fn eq5_hand_computed_values() {
+        assert_eq!(pressure_to_height_m(P0, P0), 0.0);
+        // (100000/101325)^(1/5.255) = exp(ln(0.9869233)/5.255) = exp(−0.00250491)
+        // = 0.99749822; 44330 · 0.00250178 = 110.901 m.
+        assert!((pressure_to_height_m(100_000.0, P0) - 110.901).abs() < 1e-3);
+        // 90 kPa: 44330 · (1 − 0.977698) = 988.65 m.
+        assert!((pressure_to_height_m(90_000.0, P0) - 988.647).abs() < 1e-3);
+        // Near sea level 1 Pa ≈ 0.0843 m (dh/dP = −44330/(5.255·P0)).
+        let slope = pressure_to_height_m(P0 - 1.0, P0);
+        assert!((slope - 44330.0 / (5.255 * P0)).abs() < 1e-5);
+    }
+
+    fn baro(t: f64, p: f64, source: u32) -> BaroSample {
+        let mut s = BaroSample {
+            pressure_pa: p,
+            temperature_c: f64::NAN,
+            source,
+            ..Default::default()
+        };
+        s.header.sensor_time_s = t;
+        s
+    }
+
+    /// Result of one hour of a stationary mobile barometer under a weather
+    /// drift of +190 Pa/h, interleaved in time order with a reference.
+    struct HourRun {
+        /// Corrected height, mean of the first and last minute.
+        start_m: f64,
+        end_m: f64,
+        raw_start_m: f64,
+        raw_end_m: f64,
+        /// Largest |corrected − its first-minute mean| after the first minute.
+        worst_m: f64,
+        /// RMS of the same 1 s deviations.
+        rms_m: f64,
+        all_valid: bool,
+        referenced_at_end: bool,
+    }
+
+    /// `ref_period_s` = None: no reference barometer. `ref_gap` = a span
+    /// (s) without reference samples.
+    fn hour(ref_period_s: Option<f64>, ref_gap: Option<(f64, f64)>, seed: u64) -> HourRun {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        // Phone-class: ~0.1 m (1.2 Pa) noise on both barometers.
+        let noise = Normal::new(0.0, 1.2).unwrap();
+        let drift_pa_per_s = 190.0 / 3600.0;
+        let mobile_p0 = 100_500.0;
+        let ref_p0 = 100_540.0; // the reference sits ~3.4 m lower
+        let mobile_period = 1.0 / 25.0;
+        let mut stage = BaroCorrect::new(&BarometerConfig::default());
+        let mut out = BaroHeight::default();
+        let (mut tm, mut tr) = (0.0, 0.3);
+        let mut heights = Vec::new();
+        let mut raws = Vec::new();
+        let mut all_valid = true;
+        while tm < 3600.0 {
+            let ref_due = ref_period_s.is_some() && tr <= tm;
+            if ref_due {
+                let in_gap = ref_gap.is_some_and(|(a, b)| tr >= a && tr < b);
+                if !in_gap {
+                    let p = ref_p0 + drift_pa_per_s * tr + noise.sample(&mut rng);
+                    assert!(!stage.process(&baro(tr, p, BARO_REFERENCE), &mut out));
+                }
+                tr += ref_period_s.unwrap_or(1.0);
+            } else {
+                let p = mobile_p0 + drift_pa_per_s * tm + noise.sample(&mut rng);
+                assert!(stage.process(&baro(tm, p, BARO_MOBILE), &mut out));
+                all_valid &= out.valid == 1;
+                heights.push((tm, out.height_m));
+                raws.push(out.raw_height_m);
+                tm += mobile_period;
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let minute = (60.0 / mobile_period) as usize;
+        let h: Vec<f64> = heights.iter().map(|x| x.1).collect();
+        let start_m = mean(&h[..minute]);
+        // 1 s means (25 samples), so the mobile's own noise does not count as drift.
+        let devs: Vec<f64> = h[minute..].chunks(25).map(|c| mean(c) - start_m).collect();
+        let worst_m = devs.iter().map(|d| d.abs()).fold(0.0, f64::max);
+        let rms = (devs.iter().map(|d| d * d).sum::<f64>() / devs.len() as f64).sqrt();
+
+        HourRun {
+            start_m,
+            end_m: mean(&h[h.len() - minute..]),
+            raw_start_m: mean(&raws[..minute]),
+            raw_end_m: mean(&raws[raws.len() - minute..]),
+            worst_m,
+            rms_m: rms,
+            all_valid,
+            referenced_at_end: out.referenced == 1,
+        }
+    }
+
+    #[test]
+    fn reference_at_1_hz_cancels_weather_drift() {
+        let r = hour(Some(1.0), None, 1);
+        assert!(r.all_valid && r.referenced_at_end);
+        // Uncorrected: +190 Pa/h ≈ −16 m/h.
+        assert!((r.raw_end_m - r.raw_start_m + 16.0).abs() < 1.0);
+        let residual = r.end_m - r.start_m;
+        assert!(residual.abs() < 0.05, "residual drift {residual} m/h");
+        // The mobile's own 1 s noise alone is 0.02 m.
+        assert!(r.rms_m < 0.04, "rms 1 s deviation {} m", r.rms_m);
+        assert!(r.worst_m < 0.2, "worst 1 s deviation {} m", r.worst_m);
+    }
+
+    #[test]
+    fn reference_at_0_1_hz_cancels_weather_drift() {
+        let r = hour(Some(10.0), None, 2);
+        assert!(r.all_valid && r.referenced_at_end);
+        let residual = r.end_m - r.start_m;
+        assert!(residual.abs() < 0.1, "residual drift {residual} m/h");
+        assert!(r.rms_m < 0.1, "rms 1 s deviation {} m", r.rms_m);
+        assert!(r.worst_m < 0.3, "worst 1 s deviation {} m", r.worst_m);
+    }
+
+    #[test]
+    fn reference_with_a_ten_minute_gap() {
+        let r = hour(Some(1.0), Some((1500.0, 2100.0)), 3);
+        assert!(r.referenced_at_end);
+        let residual = r.end_m - r.start_m;
+        assert!(residual.abs() < 0.1, "residual drift {residual} m/h");
+        assert!(r.rms_m < 0.05, "rms 1 s deviation {} m", r.rms_m);
+        assert!(r.worst_m < 0.3, "worst 1 s deviation {} m", r.worst_m);
+    }
+
+    #[test]
+    fn without_reference_nothing_is_subtracted() {
+        let r = hour(None, None, 4);
+        assert!(!r.referenced_at_end && r.all_valid);
+        assert_eq!(r.start_m, r.raw_start_m);
+        assert!((r.end_m - r.start_m + 16.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn reference_gone_for_good_is_held_and_flagged() {
+        let mut stage = BaroCorrect::new(&BarometerConfig::default());
+        let mut out = BaroHeight::default();
+        for k in 0..3000 {
+            let t = k as f64;
+            let p = 100_000.0 + 0.05 * t;
+            stage.process(&baro(t, p, BARO_REFERENCE), &mut out);
+        }
+        stage.process(&baro(3100.0, 100_000.0, BARO_MOBILE), &mut out);
+        assert_eq!(out.referenced, 1);
+        let early = out.reference_drift_m;
+        stage.process(&baro(8000.0, 100_000.0, BARO_MOBILE), &mut out);
+        assert_eq!(out.referenced, 0);
+        assert!(out.reference_drift_m.is_finite());
+        // Held at the extrapolation horizon: 600 s past the last sample.
+        let per_pa =
+            44330.0 / (5.255 * 101_325.0) * (101_325.0f64 / 100_000.0).powf(1.0 - 1.0 / 5.255);
+        let expected = -0.05 * (2999.0 + 600.0) * per_pa;
+        assert!(
+            (out.reference_drift_m - expected).abs() < 0.05,
+            "{} vs {expected}",
+            out.reference_drift_m
+        );
+        assert!(out.reference_drift_m < early);
+    }
+
+    #[test]
+    fn invalid_pressures_give_valid_zero_and_finite_values() {
+        let mut stage = BaroCorrect::new(&BarometerConfig::default());
+        let mut out = BaroHeight::default();
+        assert!(stage.process(&baro(0.0, 100_000.0, BARO_MOBILE), &mut out));
+        assert_eq!(out.valid, 1);
+        for (k, p) in [f64::NAN, f64::INFINITY, -5.0, 0.0, 29_999.0, 120_001.0]
+            .into_iter()
+            .enumerate()
+        {
+            assert!(stage.process(&baro(0.1 * k as f64 + 0.1, p, BARO_MOBILE), &mut out));
+            assert_eq!(out.valid, 0, "pressure {p}");
+            assert!(out.height_m.is_finite() && out.raw_height_m.is_finite());
+        }
+        assert_eq!(stage.invalid_mobile(), 6);
+        // Bad reference samples are ignored; they do not start the reference.
+        assert!(!stage.process(&baro(1.0, f64::NAN, BARO_REFERENCE), &mut out));
+        assert!(!stage.process(&baro(1.1, 1.0e6, BARO_REFERENCE), &mut out));
+        stage.process(&baro(1.2, 100_000.0, BARO_MOBILE), &mut out);
+        assert_eq!((out.valid, out.referenced), (1, 0));
+        assert_eq!(stage.invalid_reference(), 2);
+        // Non-finite time on a mobile sample.
+        stage.process(&baro(f64::NAN, 100_000.0, BARO_MOBILE), &mut out);
+        assert_eq!(out.valid, 0);
+    }
+
+    #[test]
+    fn reference_samples_write_nothing_and_late_ones_are_ignored() {
+        let mut stage = BaroCorrect::new(&BarometerConfig::default());
+        let mut out = BaroHeight {
+            height_m: 123.0,
+            ..Default::default()
+        };
+        assert!(!stage.process(&baro(5.0, 100_000.0, BARO_REFERENCE), &mut out));
+        assert_eq!(out.height_m, 123.0);
+        assert!(!stage.process(&baro(4.0, 99_000.0, BARO_REFERENCE), &mut out));
+        assert_eq!(stage.late_reference(), 1);
+        stage.process(&baro(5.5, 100_000.0, BARO_MOBILE), &mut out);
+        assert_eq!(out.referenced, 1);
+        assert_eq!(out.reference_drift_m, 0.0);
+    }
+
+    #[test]
+    fn same_input_same_bits() {
+        let run = || {
+            let mut stage = BaroCorrect::new(&BarometerConfig::default());
+            let mut out = BaroHeight::default();
+            let mut acc = Vec::new();
+            for k in 0..2000 {
+                let t = k as f64 * 0.04;
+                let src = if k % 7 == 0 {
+                    BARO_REFERENCE
+                } else {
+                    BARO_MOBILE
+                };
+                let p = 100_000.0 + (k as f64 * 0.37).sin() * 3.0 + 0.01 * k as f64;
+                if stage.process(&baro(t, p, src), &mut out) {
+                    acc.push(out.height_m.to_bits());
+                }
+            }
+            acc
+        };
+        assert_eq!(run(), run());
     }
 }

@@ -4,7 +4,9 @@
 //! the daemon's stage processes, the in-process runner (`altifuse run`) and
 //! offline replay all drive these same values through [`Stage::process`].
 
+pub mod attitude;
 pub mod barocorr;
+pub mod calibrate;
 pub mod estimator;
 pub mod fuse;
 pub mod merge;

@@ -52,6 +52,12 @@ pub struct OrientationConfig {
     pub kp: f64,
     /// Mahony integral gain (gyro bias), 1/s².
     pub ki: f64,
+    /// An IMU time step longer than this resets the attitude from the
+    /// accelerometer (the gyro cannot be integrated across a gap), s.
+    pub max_gap_s: f64,
+    /// The accelerometer correction fades to zero as | |y| − g | grows to
+    /// this (the person is accelerating, y is not gravity), m/s².
+    pub accel_tolerance_mps2: f64,
 }
 
 impl Default for OrientationConfig {
@@ -59,7 +65,9 @@ impl Default for OrientationConfig {
         Self {
             always_estimate: false,
             kp: 1.0,
-            ki: 0.01,
+            ki: 0.05,
+            max_gap_s: 0.5,
+            accel_tolerance_mps2: 2.0,
         }
     }
 }
@@ -67,7 +75,12 @@ impl Default for OrientationConfig {
 impl OrientationConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
         non_negative("orientation.kp", self.kp)?;
-        non_negative("orientation.ki", self.ki)
+        non_negative("orientation.ki", self.ki)?;
+        positive("orientation.max_gap_s", self.max_gap_s)?;
+        positive(
+            "orientation.accel_tolerance_mps2",
+            self.accel_tolerance_mps2,
+        )
     }
 }
 
@@ -79,8 +92,13 @@ pub struct BarometerConfig {
     pub sea_level_pa: f64,
     /// Subtract the stationary reference barometer's height change when present.
     pub use_reference: bool,
-    /// Smoothing time constant of the reference barometer, s (0 = none).
+    /// Memory of the reference barometer's smoothing, s: a straight line
+    /// (level and weather trend) is fitted to its samples with weights
+    /// exp(−age / this). 0 = no smoothing (its last sample, held).
     pub reference_smoothing_s: f64,
+    /// How far past its last sample the reference is extrapolated with its
+    /// trend, s; beyond, its drift is held and `referenced` drops to 0.
+    pub reference_extrapolate_s: f64,
     /// Pressures outside this range are invalid, Pa.
     pub min_pa: f64,
     pub max_pa: f64,
@@ -91,7 +109,8 @@ impl Default for BarometerConfig {
         Self {
             sea_level_pa: 101_325.0,
             use_reference: true,
-            reference_smoothing_s: 10.0,
+            reference_smoothing_s: 120.0,
+            reference_extrapolate_s: 600.0,
             min_pa: 30_000.0,
             max_pa: 120_000.0,
         }
@@ -104,6 +123,10 @@ impl BarometerConfig {
         non_negative(
             "barometer.reference_smoothing_s",
             self.reference_smoothing_s,
+        )?;
+        non_negative(
+            "barometer.reference_extrapolate_s",
+            self.reference_extrapolate_s,
         )?;
         positive("barometer.min_pa", self.min_pa)?;
         if self.max_pa <= self.min_pa {
