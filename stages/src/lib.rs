@@ -6,6 +6,7 @@
 
 pub mod barocorr;
 pub mod estimator;
+pub mod eval;
 pub mod fuse;
 pub mod merge;
 pub mod project;

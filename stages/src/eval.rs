@@ -1,0 +1,208 @@
+//! Scoring an estimate against ground truth (issue 2, `altifuse eval`).
+//!
+//! Height is relative, so the mean offset between estimate and truth is
+//! removed before scoring; the first seconds are warm-up and not scored.
+//! The barometer-only baseline is the corrected barometric height (the
+//! same `BaroCorrect` stage, reference subtracted) smoothed by a centred
+//! 1 s moving average — the most generous version of that baseline.
+
+use altifuse_pipeline::config::BarometerConfig;
+use altifuse_pipeline::recording::{Record, TruthSample};
+use altifuse_pipeline::wire::BaroHeight;
+
+use crate::{BaroCorrect, Stage};
+
+/// Warm-up excluded from every score, s.
+pub const WARMUP_S: f64 = 5.0;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Score {
+    /// RMS of the error after removing its mean, m.
+    pub rms_m: f64,
+    /// Largest absolute error after removing the mean, m.
+    pub max_m: f64,
+    /// Slope of the error, m per hour.
+    pub drift_m_per_h: f64,
+    /// The removed mean offset, m.
+    pub mean_offset_m: f64,
+    /// Samples scored.
+    pub n: usize,
+}
+
+/// Linear interpolation of `(t, v)` (sorted by `t`) at `x`; clamps at the ends.
+pub fn interp(t: &[f64], v: &[f64], x: f64) -> Option<f64> {
+    if t.is_empty() {
+        return None;
+    }
+    let i = t.partition_point(|&ti| ti <= x);
+    if i == 0 {
+        return Some(v[0]);
+    }
+    if i == t.len() {
+        return Some(v[t.len() - 1]);
+    }
+    let (t0, t1) = (t[i - 1], t[i]);
+    let w = if t1 > t0 { (x - t0) / (t1 - t0) } else { 0.0 };
+    Some(v[i - 1] + w * (v[i] - v[i - 1]))
+}
+
+/// Scores the series `(t, h)` against `truth`, skipping `warmup_s` from the first sample.
+/// `None` when nothing is left to score.
+pub fn score(truth: &[TruthSample], t: &[f64], h: &[f64], warmup_s: f64) -> Option<Score> {
+    let tt: Vec<f64> = truth.iter().map(|s| s.t_s).collect();
+    let th: Vec<f64> = truth.iter().map(|s| s.height_m).collect();
+    let t_first = *t.first()?;
+    let (t_lo, t_hi) = (*tt.first()?, *tt.last()?);
+    let mut errs = Vec::with_capacity(t.len());
+    for (&ti, &hi) in t.iter().zip(h) {
+        if ti < t_first + warmup_s || ti < t_lo || ti > t_hi {
+            continue;
+        }
+        errs.push((ti, hi - interp(&tt, &th, ti)?));
+    }
+    if errs.len() < 2 {
+        return None;
+    }
+    let n = errs.len() as f64;
+    let mean = errs.iter().map(|e| e.1).sum::<f64>() / n;
+    let mut ss = 0.0;
+    let mut max: f64 = 0.0;
+    for &(_, e) in &errs {
+        let d = e - mean;
+        ss += d * d;
+        max = max.max(d.abs());
+    }
+    // least-squares slope of the error over time
+    let tm = errs.iter().map(|e| e.0).sum::<f64>() / n;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for &(ti, e) in &errs {
+        sxy += (ti - tm) * (e - mean);
+        sxx += (ti - tm) * (ti - tm);
+    }
+    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    Some(Score {
+        rms_m: (ss / n).sqrt(),
+        max_m: max,
+        drift_m_per_h: slope * 3600.0,
+        mean_offset_m: mean,
+        n: errs.len(),
+    })
+}
+
+/// Barometer-only height: corrected barometric height (reference removed),
+/// centred moving average over `window_s`. Returns `(t, h)`.
+pub fn baro_only(records: &[Record], cfg: &BarometerConfig, window_s: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut stage = BaroCorrect::new(cfg);
+    let mut out = BaroHeight::default();
+    let mut t = Vec::new();
+    let mut h = Vec::new();
+    for r in records {
+        if let Record::Baro(b) = r {
+            if stage.process(b, &mut out) && out.valid != 0 && out.height_m.is_finite() {
+                t.push(b.header.sensor_time_s);
+                h.push(out.height_m);
+            }
+        }
+    }
+    (t.clone(), moving_average(&t, &h, window_s))
+}
+
+/// Centred moving average of an irregular series over `window_s` (O(n)).
+pub fn moving_average(t: &[f64], v: &[f64], window_s: f64) -> Vec<f64> {
+    let half = window_s / 2.0;
+    let mut out = Vec::with_capacity(v.len());
+    let (mut lo, mut hi, mut sum) = (0usize, 0usize, 0.0);
+    for i in 0..t.len() {
+        while hi < t.len() && t[hi] <= t[i] + half {
+            sum += v[hi];
+            hi += 1;
+        }
+        while t[lo] < t[i] - half {
+            sum -= v[lo];
+            lo += 1;
+        }
+        out.push(sum / (hi - lo) as f64);
+    }
+    out
+}
+
+/// The truth rows of a recording.
+pub fn truth_of(records: &[Record]) -> Vec<TruthSample> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Truth(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth(f: impl Fn(f64) -> f64) -> Vec<TruthSample> {
+        (0..=2000)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                TruthSample {
+                    t_s: t,
+                    height_m: f(t),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn offset_is_removed_and_warmup_skipped() {
+        let tr = truth(|t| t.sin());
+        let t: Vec<f64> = tr.iter().map(|s| s.t_s).collect();
+        // estimate = truth + 3 m offset, with garbage during warm-up
+        let h: Vec<f64> = t
+            .iter()
+            .map(|&x| if x < 5.0 { 100.0 } else { x.sin() + 3.0 })
+            .collect();
+        let s = score(&tr, &t, &h, WARMUP_S).unwrap();
+        assert!(s.rms_m < 1e-9 && s.max_m < 1e-9, "{s:?}");
+        assert!((s.mean_offset_m - 3.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rms_max_and_drift_of_a_known_error() {
+        let tr = truth(|_| 0.0);
+        let t: Vec<f64> = tr.iter().map(|s| s.t_s).collect();
+        // square wave ±0.1 → RMS 0.1, max 0.1
+        let h: Vec<f64> = (0..t.len())
+            .map(|i| if i % 2 == 0 { 0.1 } else { -0.1 })
+            .collect();
+        let s = score(&tr, &t, &h, 0.0).unwrap();
+        assert!(
+            (s.rms_m - 0.1).abs() < 1e-3 && (s.max_m - 0.1).abs() < 1e-3,
+            "{s:?}"
+        );
+        // ramp of 1 m per 10 s = 360 m/h
+        let h: Vec<f64> = t.iter().map(|&x| x / 10.0).collect();
+        let s = score(&tr, &t, &h, 0.0).unwrap();
+        assert!((s.drift_m_per_h - 360.0).abs() < 1e-6, "{s:?}");
+    }
+
+    #[test]
+    fn moving_average_of_constant_and_ramp() {
+        let t: Vec<f64> = (0..100).map(|i| i as f64 * 0.1).collect();
+        let c = moving_average(&t, &vec![2.0; 100], 1.0);
+        assert!(c.iter().all(|&x| (x - 2.0).abs() < 1e-12));
+        let r = moving_average(&t, &t, 1.0);
+        // centred: interior points equal the ramp itself
+        assert!((r[50] - t[50]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn interp_clamps_and_interpolates() {
+        let t = [0.0, 1.0, 2.0];
+        let v = [0.0, 10.0, 0.0];
+        assert_eq!(interp(&t, &v, -1.0), Some(0.0));
+        assert_eq!(interp(&t, &v, 0.5), Some(5.0));
+        assert_eq!(interp(&t, &v, 3.0), Some(0.0));
+        assert_eq!(interp(&[], &[], 0.0), None);
+    }
+}
