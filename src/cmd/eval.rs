@@ -1,8 +1,212 @@
-//! `altifuse eval`.
+//! `altifuse eval RECORDING EST.csv [--plot FILE.png]`: score estimates against truth.
+
+use std::path::{Path, PathBuf};
+
+use altifuse_pipeline::estimate::{read_estimates, EstimateRow};
+use altifuse_pipeline::recording::{Record, RecordingReader};
+use altifuse_pipeline::Config;
+use altifuse_stages::eval::{self, Score, WARMUP_S};
+use anyhow::{bail, Context};
+
+use crate::plot::{self, Line, Panel};
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The recording (v1) with truth rows.
+    pub recording: PathBuf,
+    /// The estimates (estimate v1) written by `replay` or the recorder.
+    pub estimates: PathBuf,
+    /// Write a plot: height vs truth, the error, the velocity.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
+    /// Configuration (for the barometer-only baseline's barometer settings).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the scores as one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse eval` is not built yet")
+/// Scores of one evaluation.
+#[derive(Debug, Clone, Copy)]
+pub struct Evaluation {
+    pub fused: Score,
+    pub baro_only: Score,
+}
+
+/// Reads a whole recording, stopping at the first bad line with its location.
+pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Record>> {
+    let reader = RecordingReader::open(path)?;
+    let mut out = Vec::new();
+    for r in reader {
+        out.push(r?);
+    }
+    Ok(out)
+}
+
+/// Scores `est` and the barometer-only baseline against the truth in `records`.
+pub fn evaluate(
+    records: &[Record],
+    est: &[EstimateRow],
+    cfg: &Config,
+) -> anyhow::Result<Evaluation> {
+    let truth = eval::truth_of(records);
+    if truth.is_empty() {
+        bail!("the recording has no truth rows: nothing to score against");
+    }
+    let t: Vec<f64> = est.iter().map(|r| r.t_s).collect();
+    let h: Vec<f64> = est.iter().map(|r| r.height_m).collect();
+    let fused = eval::score(&truth, &t, &h, WARMUP_S)
+        .context("no estimates overlap the truth after the 5 s warm-up")?;
+    let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0);
+    let baro_only = eval::score(&truth, &bt, &bh, WARMUP_S)
+        .context("no barometer samples overlap the truth after the 5 s warm-up")?;
+    Ok(Evaluation { fused, baro_only })
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (cfg, _) = Config::load(args.config.as_deref())?;
+    let records = read_recording(&args.recording)?;
+    let est = read_estimates(&args.estimates)?;
+    let ev = evaluate(&records, &est, &cfg)
+        .with_context(|| format!("cannot evaluate {}", args.recording.display()))?;
+    if args.json {
+        let j = |s: &Score| serde_json::json!({"rms_m": s.rms_m, "max_m": s.max_m, "drift_m_per_h": s.drift_m_per_h, "n": s.n});
+        println!(
+            "{}",
+            serde_json::json!({"fused": j(&ev.fused), "baro_only": j(&ev.baro_only),
+                "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m})
+        );
+    } else {
+        println!(
+            "{:<16} {:>9} {:>9} {:>12}",
+            "estimator", "RMS (m)", "max (m)", "drift (m/h)"
+        );
+        for (name, s) in [("fused", &ev.fused), ("barometer only", &ev.baro_only)] {
+            println!(
+                "{:<16} {:>9.3} {:>9.3} {:>12.3}",
+                name, s.rms_m, s.max_m, s.drift_m_per_h
+            );
+        }
+        println!(
+            "fused RMS is {:.1}x lower than barometer only ({} samples scored, first {WARMUP_S} s skipped)",
+            ev.baro_only.rms_m / ev.fused.rms_m,
+            ev.fused.n
+        );
+    }
+    if let Some(p) = &args.plot {
+        plot_eval(p, &args.recording, &records, &est, &cfg, &ev)?;
+        eprintln!("plot written to {}", p.display());
+    }
+    Ok(())
+}
+
+fn plot_eval(
+    path: &Path,
+    rec_path: &Path,
+    records: &[Record],
+    est: &[EstimateRow],
+    cfg: &Config,
+    ev: &Evaluation,
+) -> anyhow::Result<()> {
+    let truth = eval::truth_of(records);
+    let tt: Vec<f64> = truth.iter().map(|s| s.t_s).collect();
+    let th: Vec<f64> = truth.iter().map(|s| s.height_m).collect();
+    let t: Vec<f64> = est.iter().map(|r| r.t_s).collect();
+    // offsets removed, as scored
+    let h: Vec<f64> = est
+        .iter()
+        .map(|r| r.height_m - ev.fused.mean_offset_m)
+        .collect();
+    let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0);
+    let bh: Vec<f64> = bh.iter().map(|v| v - ev.baro_only.mean_offset_m).collect();
+    let err = |ts: &[f64], hs: &[f64]| -> Vec<f64> {
+        ts.iter()
+            .zip(hs)
+            .map(|(&x, &y)| y - eval::interp(&tt, &th, x).unwrap_or(f64::NAN))
+            .collect()
+    };
+    let fe = err(&t, &h);
+    let be = err(&bt, &bh);
+    let v: Vec<f64> = est.iter().map(|r| r.velocity_mps).collect();
+    let tv: Vec<f64> = (0..tt.len())
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(tt.len() - 1));
+            if tt[b] > tt[a] {
+                (th[b] - th[a]) / (tt[b] - tt[a])
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let title = format!(
+        "{}: fused RMS {:.3} m, max {:.3} m; barometer only RMS {:.3} m",
+        rec_path.file_name().unwrap_or_default().to_string_lossy(),
+        ev.fused.rms_m,
+        ev.fused.max_m,
+        ev.baro_only.rms_m
+    );
+    plot::plot_panels(
+        path,
+        &title,
+        &[
+            Panel {
+                y_label: "height (m)",
+                lines: vec![
+                    Line {
+                        label: "barometer only (1 s MA)",
+                        t: &bt,
+                        v: &bh,
+                        color: plot::BARO,
+                    },
+                    Line {
+                        label: "truth",
+                        t: &tt,
+                        v: &th,
+                        color: plot::TRUTH,
+                    },
+                    Line {
+                        label: "fused",
+                        t: &t,
+                        v: &h,
+                        color: plot::FUSED,
+                    },
+                ],
+            },
+            Panel {
+                y_label: "error (m)",
+                lines: vec![
+                    Line {
+                        label: "barometer only",
+                        t: &bt,
+                        v: &be,
+                        color: plot::BARO,
+                    },
+                    Line {
+                        label: "fused",
+                        t: &t,
+                        v: &fe,
+                        color: plot::FUSED,
+                    },
+                ],
+            },
+            Panel {
+                y_label: "vertical velocity (m/s)",
+                lines: vec![
+                    Line {
+                        label: "truth",
+                        t: &tt,
+                        v: &tv,
+                        color: plot::TRUTH,
+                    },
+                    Line {
+                        label: "fused",
+                        t: &t,
+                        v: &v,
+                        color: plot::FUSED,
+                    },
+                ],
+            },
+        ],
+    )
 }

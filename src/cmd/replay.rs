@@ -1,8 +1,298 @@
-//! `altifuse replay`.
+//! `altifuse replay RECORDING --out EST.csv`: the estimator offline, as fast as it goes.
+//!
+//! The same stage values as the daemon's processes (`altifuse_stages::Estimator`),
+//! driven in recording order.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use altifuse_pipeline::config::FilterMode;
+use altifuse_pipeline::estimate::EstimateWriter;
+use altifuse_pipeline::import::{self, Format};
+use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
+use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::Config;
+use altifuse_stages::Estimator;
+use anyhow::{bail, Context};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FilterArg {
+    /// The seed's 2-state filter.
+    Paper,
+    /// 3 states with bias, gating, rest detection (the default).
+    Default,
+}
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Recording v1 (or another format, with --from).
+    pub recording: PathBuf,
+    /// Estimate file to write (estimate v1).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Configuration file (default: $ALTIFUSE_CONFIG, ./config.toml, built-in).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override `filter.mode`.
+    #[arg(long, value_enum)]
+    pub filter: Option<FilterArg>,
+    /// Skip malformed lines (counted and reported) instead of stopping at the first.
+    #[arg(long)]
+    pub skip_bad_lines: bool,
+    /// Read another format through its importer (ipin, phyphox, coremotion, xbus, mtmanager).
+    #[arg(long, value_name = "FORMAT")]
+    pub from: Option<String>,
+    /// No progress bar and no summary.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse replay` is not built yet")
+/// What a replay did.
+#[derive(Debug, Clone, Default)]
+pub struct Summary {
+    pub imu: u64,
+    pub baro: u64,
+    pub estimates: u64,
+    pub skipped: u64,
+    pub first_skipped: Vec<String>,
+    pub gaps: Vec<Gap>,
+    pub gap_count: u64,
+    pub elapsed: Duration,
+}
+
+/// Options of [`replay`].
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    pub skip_bad_lines: bool,
+    pub progress: bool,
+}
+
+/// Counts bytes read, for the progress bar.
+struct Counting<R> {
+    inner: R,
+    count: Arc<AtomicU64>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.count.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+/// Delays showing a progress bar until the run has taken a second.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    enabled: bool,
+    start: Instant,
+    total: u64,
+    done: Arc<AtomicU64>,
+}
+
+impl Progress {
+    fn new(enabled: bool, total: u64, done: Arc<AtomicU64>) -> Self {
+        Self {
+            bar: None,
+            enabled,
+            start: Instant::now(),
+            total,
+            done,
+        }
+    }
+
+    fn tick(&mut self) {
+        if !self.enabled {
+            return;
+        }
+        if self.bar.is_none() && self.start.elapsed() > Duration::from_secs(1) {
+            let bar = indicatif::ProgressBar::new(self.total);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} replay [{bar:40}] {bytes}/{total_bytes} {bytes_per_sec} eta {eta}",
+                )
+                .expect("static template")
+                .progress_chars("=> "),
+            );
+            self.bar = Some(bar);
+        }
+        if let Some(b) = &self.bar {
+            b.set_position(self.done.load(Ordering::Relaxed));
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// Replays a recording-v1 file through a fresh [`Estimator`], writing each
+/// estimate to `out`. On a bad line without `skip_bad_lines` it stops with
+/// an error naming the line, after flushing every estimate made so far.
+pub fn replay<W: Write>(
+    path: &Path,
+    cfg: &Config,
+    opts: &Options,
+    out: &mut EstimateWriter<W>,
+) -> anyhow::Result<Summary> {
+    let start = Instant::now();
+    let file =
+        File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    let total = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let done = Arc::new(AtomicU64::new(0));
+    let input = BufReader::with_capacity(
+        1 << 16,
+        Counting {
+            inner: file,
+            count: done.clone(),
+        },
+    );
+    let mut reader = RecordingReader::new(input, path);
+    let mut progress = Progress::new(opts.progress, total, done);
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    let mut s = Summary::default();
+    let mut n = 0u64;
+    while let Some(item) = reader.next() {
+        n += 1;
+        if n % 65536 == 0 {
+            progress.tick();
+        }
+        let rec = match item {
+            Ok(r) => r,
+            Err(err) if opts.skip_bad_lines => {
+                s.skipped += 1;
+                if s.first_skipped.len() < 5 {
+                    s.first_skipped.push(err.to_string());
+                }
+                continue;
+            }
+            Err(err) => {
+                progress.finish();
+                out.flush().context("cannot write estimates")?;
+                bail!("{err} (use --skip-bad-lines to skip bad lines)");
+            }
+        };
+        count(&mut s, &rec);
+        if est.push(&rec, &mut e) {
+            out.write(&e).context("cannot write estimates")?;
+            s.estimates += 1;
+        }
+    }
+    progress.finish();
+    out.flush().context("cannot write estimates")?;
+    let (gaps, gap_count) = reader.gaps();
+    s.gaps = gaps.to_vec();
+    s.gap_count = gap_count;
+    s.elapsed = start.elapsed();
+    Ok(s)
+}
+
+/// Replays records already in memory (an imported format).
+pub fn replay_records<W: Write>(
+    records: &[Record],
+    cfg: &Config,
+    out: &mut EstimateWriter<W>,
+) -> anyhow::Result<Summary> {
+    let start = Instant::now();
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    let mut s = Summary::default();
+    for rec in records {
+        count(&mut s, rec);
+        if est.push(rec, &mut e) {
+            out.write(&e).context("cannot write estimates")?;
+            s.estimates += 1;
+        }
+    }
+    out.flush().context("cannot write estimates")?;
+    s.elapsed = start.elapsed();
+    Ok(s)
+}
+
+fn count(s: &mut Summary, rec: &Record) {
+    match rec {
+        Record::Imu(_) => s.imu += 1,
+        Record::Baro(_) => s.baro += 1,
+        _ => {}
+    }
+}
+
+/// Loads the configuration with the command line's overrides applied.
+pub fn load_config(path: Option<&Path>, filter: Option<FilterArg>) -> anyhow::Result<Config> {
+    let (mut cfg, _) = Config::load(path)?;
+    match filter {
+        Some(FilterArg::Paper) => cfg.filter.mode = FilterMode::Paper,
+        Some(FilterArg::Default) => cfg.filter.mode = FilterMode::Default,
+        None => {}
+    }
+    Ok(cfg)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    use std::io::IsTerminal;
+    let cfg = load_config(args.config.as_deref(), args.filter)?;
+    let out_file = File::create(&args.out)
+        .with_context(|| format!("cannot create estimate file {}", args.out.display()))?;
+    let mut out = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out_file))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let s = match args.from.as_deref().filter(|f| *f != "v1") {
+        None => replay(
+            &args.recording,
+            &cfg,
+            &Options {
+                skip_bad_lines: args.skip_bad_lines,
+                progress: !args.quiet && std::io::stderr().is_terminal(),
+            },
+            &mut out,
+        )?,
+        Some(name) => {
+            let format = Format::from_name(name).with_context(|| {
+                format!(
+                    "unknown format {name:?} for --from (expected v1, {})",
+                    Format::ALL.map(Format::name).join(", ")
+                )
+            })?;
+            let imported = import::import(format, &args.recording)?;
+            replay_records(&imported.records, &cfg, &mut out)?
+        }
+    };
+    if !args.quiet {
+        let secs = s.elapsed.as_secs_f64().max(1e-9);
+        eprintln!(
+            "replayed {} IMU and {} barometer samples in {:.2} s ({:.2} M IMU samples/s); {} estimates -> {}",
+            s.imu,
+            s.baro,
+            secs,
+            s.imu as f64 / secs / 1e6,
+            s.estimates,
+            args.out.display()
+        );
+        if s.skipped > 0 {
+            eprintln!("skipped {} bad lines; the first:", s.skipped);
+            for l in &s.first_skipped {
+                eprintln!("  {l}");
+            }
+        }
+        if s.gap_count > 0 {
+            eprintln!("warning: {} gaps in the input; the first:", s.gap_count);
+            for g in s.gaps.iter().take(5) {
+                eprintln!(
+                    "  {}:{}: {} stream silent from t = {} to t = {}",
+                    args.recording.display(),
+                    g.line,
+                    g.stream,
+                    g.from_s,
+                    g.to_s
+                );
+            }
+        }
+    }
+    Ok(())
 }
