@@ -159,9 +159,9 @@ pub fn replay<W: Write>(
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
     let mut n = 0u64;
-    while let Some(item) = reader.next() {
+    for item in reader.by_ref() {
         n += 1;
-        if n % 65536 == 0 {
+        if n.is_multiple_of(65536) {
             progress.tick();
         }
         let rec = match item {
