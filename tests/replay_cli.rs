@@ -1,0 +1,219 @@
+//! `altifuse replay` and `altifuse eval` as a user runs them: bad input,
+//! skipped lines, and what survives an error.
+
+use std::path::Path;
+use std::process::Command;
+
+fn altifuse() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_altifuse"))
+}
+
+fn imu(t: f64) -> String {
+    format!("imu,{t},0.01,-0.02,9.81,0.001,0.002,0.003,1,0,0,0\n")
+}
+
+/// 10 s at rest: 200 Hz IMU, 10 Hz barometer, truth at 0.
+fn at_rest() -> String {
+    let mut s = String::from("# altifuse recording v1\n");
+    for i in 0..2000 {
+        let t = i as f64 * 0.005;
+        s += &imu(t);
+        if i % 20 == 0 {
+            s += &format!("baro,{t},101000.0,20.5\n");
+        }
+        s += &format!("truth,{t},0\n");
+    }
+    s
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn rows(p: &Path) -> usize {
+    std::fs::read_to_string(p).unwrap().lines().count() - 1
+}
+
+#[test]
+fn replay_writes_one_estimate_per_imu_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = write(dir.path(), "rest.csv", &at_rest());
+    let est = dir.path().join("est.csv");
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&est).unwrap();
+    assert!(text.starts_with("t,height_m,velocity_mps,height_std_m,accel_bias_mps2,stationary\n"));
+    assert_eq!(rows(&est), 2000);
+    // at rest the height stays near the start
+    let last: Vec<f64> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|f| f.parse().unwrap())
+        .collect();
+    assert!(last[1].abs() < 0.5, "height drifted to {}", last[1]);
+}
+
+#[test]
+fn a_bad_line_stops_with_its_line_number_and_keeps_what_was_good() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::from("# header\n");
+    for i in 0..100 {
+        text += &imu(i as f64 * 0.005);
+    }
+    text += "imu,0.5,0.01,NaN,9.81,0,0,0,1,0,0,0\n"; // line 102
+    for i in 101..200 {
+        text += &imu(i as f64 * 0.005);
+    }
+    let rec = write(dir.path(), "bad.csv", &text);
+    let est = dir.path().join("est.csv");
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.csv:102"), "{err}");
+    assert!(err.contains("ay"), "{err}");
+    assert_eq!(
+        rows(&est),
+        100,
+        "the estimates before the bad line are kept"
+    );
+
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+            "--skip-bad-lines",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("skipped 1 bad lines"), "{err}");
+    assert_eq!(rows(&est), 199);
+}
+
+#[test]
+fn time_going_backwards_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!("{}{}{}", imu(1.0), imu(2.0), imu(1.5));
+    let rec = write(dir.path(), "back.csv", &text);
+    let est = dir.path().join("est.csv");
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("back.csv:3") && err.contains("backwards"),
+        "{err}"
+    );
+}
+
+#[test]
+fn missing_and_empty_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let est = dir.path().join("est.csv");
+    let missing = dir.path().join("nope.csv");
+    let out = altifuse()
+        .args([
+            "replay",
+            missing.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nope.csv"));
+
+    let empty = write(dir.path(), "empty.csv", "");
+    let out = altifuse()
+        .args([
+            "replay",
+            empty.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "an empty recording is not an error");
+    assert_eq!(rows(&est), 0);
+}
+
+#[test]
+fn eval_needs_truth_and_scores_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = write(dir.path(), "rest.csv", &at_rest());
+    let est = dir.path().join("est.csv");
+    let plot = dir.path().join("p.png");
+    assert!(altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap()
+        ])
+        .status()
+        .unwrap()
+        .success());
+    let out = altifuse()
+        .args([
+            "eval",
+            rec.to_str().unwrap(),
+            est.to_str().unwrap(),
+            "--json",
+            "--plot",
+        ])
+        .arg(&plot)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rms = j["fused"]["rms_m"].as_f64().unwrap();
+    assert!(rms.is_finite() && rms < 0.2, "{j}");
+    let png = std::fs::read(&plot).unwrap();
+    assert_eq!(&png[..4], b"\x89PNG");
+
+    let no_truth = write(dir.path(), "nt.csv", &imu(0.0));
+    let out = altifuse()
+        .args(["eval", no_truth.to_str().unwrap(), est.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no truth rows"));
+}
