@@ -8,6 +8,7 @@ pub mod attitude;
 pub mod barocorr;
 pub mod calibrate;
 pub mod estimator;
+pub mod eval;
 pub mod fuse;
 pub mod merge;
 pub mod project;
