@@ -7,5 +7,6 @@ pub mod import;
 pub mod recording;
 pub mod source;
 pub mod wire;
+pub mod xsens;
 
 pub use config::Config;

@@ -1,0 +1,271 @@
+//! Decoded messages → altifuse records: timestamps from SampleTimeFine
+//! (with wrap), drops from PacketCounter, barometer as its own stream.
+
+use crate::wire::{BaroSample, Header, ImuSample, BARO_MOBILE};
+
+use super::legacy::LegacyPressure;
+use super::mtdata2::{euler_deg_to_matrix, matrix_to_quat, Measurement};
+
+/// SampleTimeFine ticks per second (100 µs ticks).
+pub const TICKS_PER_S: f64 = 10_000.0;
+/// SampleTimeFine wraps after one day on the 10/100-series (incl. MTi-G-710).
+pub const DAY_TICKS: u64 = 864_000_000;
+
+/// Where SampleTimeFine wraps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TickWrap {
+    /// 10/100-series: 864,000,000 ticks (one day).
+    #[default]
+    Day,
+    /// 1-series and 600-series: 2^32 ticks.
+    U32,
+}
+
+impl TickWrap {
+    pub fn modulus(self) -> u64 {
+        match self {
+            TickWrap::Day => DAY_TICKS,
+            TickWrap::U32 => 1 << 32,
+        }
+    }
+}
+
+/// Unwraps SampleTimeFine into a monotonic tick count. Messages may go
+/// slightly backwards (GNSS messages carry the GNSS sample time, 1.7), so
+/// the reference is the latest tick seen, and a jump of more than half the
+/// modulus is read as a wrap (forwards) or as a late message from before
+/// the wrap (backwards).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SampleClock {
+    wrap: TickWrap,
+    modulus: u64,
+    latest: Option<u64>,
+    base: u64,
+}
+
+impl SampleClock {
+    pub fn new(wrap: TickWrap) -> Self {
+        Self {
+            wrap,
+            modulus: wrap.modulus(),
+            latest: None,
+            base: 0,
+        }
+    }
+
+    /// The unwrapped tick of `tick`.
+    pub fn unwrap(&mut self, tick: u32) -> u64 {
+        let t = tick as u64;
+        if t >= self.modulus {
+            // A tick beyond one day: this device wraps at 2^32 after all.
+            self.modulus = TickWrap::U32.modulus();
+        }
+        let half = self.modulus / 2;
+        match self.latest {
+            None => {
+                self.latest = Some(t);
+                t
+            }
+            Some(l) if t < l && l - t > half => {
+                self.base += self.modulus;
+                self.latest = Some(t);
+                self.base + t
+            }
+            Some(l) if t > l && t - l > half && self.base >= self.modulus => {
+                self.base - self.modulus + t
+            }
+            Some(l) => {
+                if t > l {
+                    self.latest = Some(t);
+                }
+                self.base + t
+            }
+        }
+    }
+
+    pub fn wrap(&self) -> TickWrap {
+        self.wrap
+    }
+}
+
+/// PacketCounter bookkeeping: +1 per message, wrapping at 65536.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CounterTracker {
+    last: Option<u16>,
+    /// Messages missing between consecutive counters.
+    pub dropped: u64,
+    /// Counters that repeated or went backwards.
+    pub out_of_order: u64,
+    /// Gaps seen (each may hide several messages).
+    pub gaps: u64,
+}
+
+impl CounterTracker {
+    /// Records `c`; returns how many messages were lost just before it.
+    pub fn observe(&mut self, c: u16) -> u64 {
+        let Some(last) = self.last else {
+            self.last = Some(c);
+            return 0;
+        };
+        let d = c.wrapping_sub(last);
+        if d == 0 || d >= 0x8000 {
+            self.out_of_order += 1;
+            return 0;
+        }
+        self.last = Some(c);
+        let lost = (d - 1) as u64;
+        if lost > 0 {
+            self.dropped += lost;
+            self.gaps += 1;
+        }
+        lost
+    }
+}
+
+/// Turns decoded messages into [`ImuSample`] / [`BaroSample`].
+#[derive(Debug, Clone, Default)]
+pub struct Converter {
+    pub clock: SampleClock,
+    pub counter: CounterTracker,
+    /// For legacy MTData without SampleTimeFine: time = unwrapped sample counter × period.
+    pub legacy_period_s: Option<f64>,
+    legacy_counter_base: u64,
+    legacy_last_counter: Option<u16>,
+    legacy_last_age: Option<u8>,
+    /// Messages without any usable timestamp (skipped).
+    pub untimed: u64,
+}
+
+/// What one message gave.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Converted {
+    pub imu: Option<ImuSample>,
+    pub baro: Option<BaroSample>,
+    /// Messages lost just before this one (PacketCounter gap).
+    pub lost_before: u64,
+}
+
+impl Converter {
+    pub fn new(wrap: TickWrap) -> Self {
+        Self {
+            clock: SampleClock::new(wrap),
+            ..Default::default()
+        }
+    }
+
+    fn legacy_time(&mut self, c: u16) -> Option<f64> {
+        let period = self.legacy_period_s?;
+        if let Some(l) = self.legacy_last_counter {
+            if c < l {
+                self.legacy_counter_base += 1 << 16;
+            }
+        }
+        self.legacy_last_counter = Some(c);
+        Some((self.legacy_counter_base + c as u64) as f64 * period)
+    }
+
+    /// Converts one message. `legacy_pressure` is the raw-GPS block of a
+    /// legacy MTData message, if any.
+    pub fn convert(
+        &mut self,
+        m: &Measurement,
+        legacy_pressure: Option<LegacyPressure>,
+        acquired_ns: u64,
+    ) -> Converted {
+        let mut out = Converted::default();
+        let t_s = match (m.sample_time_fine, m.packet_counter) {
+            (Some(tick), _) => Some(self.clock.unwrap(tick) as f64 / TICKS_PER_S),
+            (None, Some(c)) => self.legacy_time(c),
+            (None, None) => None,
+        };
+        if let Some(c) = m.packet_counter {
+            out.lost_before = self.counter.observe(c);
+        }
+        let Some(t_s) = t_s else {
+            self.untimed += 1;
+            return out;
+        };
+        let header = Header {
+            sensor_time_s: t_s,
+            acquired_ns,
+            ..Default::default()
+        };
+        if let (Some(acc), Some(gyr)) = (m.acceleration, m.rate_of_turn) {
+            let q = m
+                .quaternion
+                .or_else(|| m.rotation_matrix.map(matrix_to_quat))
+                .or_else(|| m.euler_deg.map(|e| matrix_to_quat(euler_deg_to_matrix(e))));
+            out.imu = Some(ImuSample {
+                header,
+                accel_mps2: acc,
+                gyro_rps: gyr,
+                orientation_wxyz: q.unwrap_or([1.0, 0.0, 0.0, 0.0]),
+                has_orientation: q.is_some() as u32,
+                _reserved: 0,
+            });
+        }
+        let pressure = match (m.baro_pressure_pa, legacy_pressure) {
+            (Some(p), _) => Some(p as f64),
+            (None, Some(lp)) if lp.age != 255 => {
+                // A new legacy sample shows as a drop in its age.
+                let fresh = self.legacy_last_age.is_none_or(|a| lp.age < a);
+                self.legacy_last_age = Some(lp.age);
+                fresh.then_some(lp.pressure_pa as f64)
+            }
+            _ => None,
+        };
+        if let Some(p) = pressure {
+            out.baro = Some(BaroSample {
+                header,
+                pressure_pa: p,
+                temperature_c: m.temperature_c.unwrap_or(f64::NAN),
+                source: BARO_MOBILE,
+                _reserved: 0,
+            });
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn day_wrap_and_backwards_gnss_ticks() {
+        let mut c = SampleClock::new(TickWrap::Day);
+        assert_eq!(c.unwrap(51_749_918), 51_749_918);
+        // GNSS message with an older sample time: not a wrap.
+        assert_eq!(c.unwrap(51_749_404), 51_749_404);
+        assert_eq!(c.unwrap(51_750_018), 51_750_018);
+        assert_eq!(c.unwrap(863_999_950), 863_999_950);
+        assert_eq!(c.unwrap(0), 864_000_000);
+        assert_eq!(c.unwrap(50), 864_000_050);
+        // A late message from just before the wrap.
+        assert_eq!(c.unwrap(863_999_990), 863_999_990);
+        assert_eq!(c.unwrap(100), 864_000_100);
+    }
+
+    #[test]
+    fn u32_wrap() {
+        let mut c = SampleClock::new(TickWrap::U32);
+        c.unwrap(u32::MAX - 10);
+        assert_eq!(c.unwrap(39), (1u64 << 32) + 39);
+        // A Day-wrap clock that sees a tick beyond one day switches to 2^32.
+        let mut c = SampleClock::new(TickWrap::Day);
+        c.unwrap(900_000_000);
+        c.unwrap(u32::MAX);
+        assert_eq!(c.unwrap(5), (1u64 << 32) + 5);
+    }
+
+    #[test]
+    fn drops_are_counted_across_the_u16_wrap() {
+        let mut t = CounterTracker::default();
+        assert_eq!(t.observe(65_534), 0);
+        assert_eq!(t.observe(65_535), 0);
+        assert_eq!(t.observe(1), 1);
+        assert_eq!(t.observe(5), 3);
+        assert_eq!(t.observe(5), 0);
+        assert_eq!((t.dropped, t.gaps, t.out_of_order), (4, 2, 1));
+    }
+}
