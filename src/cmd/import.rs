@@ -1,8 +1,160 @@
-//! `altifuse import`.
+//! `altifuse import`: another recording format → recording v1.
+
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+
+use altifuse_pipeline::import::{self, Format};
+use altifuse_pipeline::recording::{Record, RecordingWriter};
+use altifuse_pipeline::wire::BARO_REFERENCE;
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+#[command(after_long_help = "\
+INPUT per format:
+  ipin        one GetSensorData logfile (.txt): ACCE/GYRO/AHRS/PRES rows become imu and baro
+              rows on the accelerometer's timeline; POSI lines become `landmark,t,floor` rows.
+  phyphox     the unzipped export folder (Accelerometer.csv, Gyroscope.csv, Barometer.csv, meta/).
+  coremotion  one episode: its prefix (DIR/stairway_workout), any of its four files
+              (DIR/stairway_workout_accel.csv), or the folder DIR with --episode stairway_workout.
+              Without --episode a folder is refused and its episodes (episodes.csv) are listed.
+              Apple's relativeAltitude_m is written as comment lines
+              `# cmaltimeter,t,relative_altitude_m` (not truth, not read by the estimator).
+  xbus        a raw Xsens byte stream (MTData2 frames).
+  mtmanager   an Xsens MT Manager text export.
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse import` is not built yet")
+Provenance and the importer's notes (clock, conventions, rates, skipped lines) are written as
+`#` comment lines at the top of the output; a summary goes to stderr.")]
+pub struct Args {
+    /// Input format: ipin | phyphox | coremotion | xbus | mtmanager.
+    #[arg(long = "from", value_name = "FORMAT", value_parser = parse_format)]
+    pub from: Format,
+    /// The file, folder or episode prefix to import (see below).
+    #[arg(value_name = "INPUT")]
+    pub input: PathBuf,
+    /// Recording v1 to write.
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: PathBuf,
+    /// coremotion only: the episode of the folder INPUT (a row of its episodes.csv).
+    #[arg(long, value_name = "NAME")]
+    pub episode: Option<String>,
+    /// Do not print the summary.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_format(s: &str) -> Result<Format, String> {
+    Format::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = Format::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown format {s:?}; one of {}", names.join(", "))
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let input = match (&args.episode, args.from) {
+        (Some(ep), Format::Coremotion) => args.input.join(ep),
+        (Some(_), f) => bail!(
+            "--episode applies to --from coremotion only, not {}",
+            f.name()
+        ),
+        (None, _) => args.input.clone(),
+    };
+    let imported = import::import(args.from, &input)
+        .with_context(|| format!("importing {} as {}", input.display(), args.from.name()))?;
+
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let werr = |e: std::io::Error| anyhow::anyhow!("writing {}: {e}", args.out.display());
+    let mut w = RecordingWriter::new(BufWriter::new(file)).map_err(werr)?;
+    w.comment(&format!(
+        "imported by altifuse {} from {} ({})",
+        env!("CARGO_PKG_VERSION"),
+        input.display(),
+        args.from.name()
+    ))
+    .map_err(werr)?;
+    for n in &imported.notes {
+        w.comment(n).map_err(werr)?;
+    }
+    let mut last = f64::NEG_INFINITY;
+    for (i, r) in imported.records.iter().enumerate() {
+        // The importers promise time order; check it rather than write a file replay rejects.
+        if r.t_s() < last {
+            bail!(
+                "importer bug: record {i} at t = {} comes after t = {last}; nothing usable was written to {}",
+                r.t_s(),
+                args.out.display()
+            );
+        }
+        last = r.t_s();
+        w.write(r).map_err(werr)?;
+    }
+    w.flush().map_err(werr)?;
+    w.into_inner().flush().map_err(werr)?;
+
+    if !args.quiet {
+        let s = summary(&imported.records);
+        let mut e = std::io::stderr().lock();
+        let _ = writeln!(
+            e,
+            "wrote {} ({} rows) from {} ({})",
+            args.out.display(),
+            imported.records.len(),
+            input.display(),
+            args.from.name()
+        );
+        for line in s {
+            let _ = writeln!(e, "  {line}");
+        }
+        for n in imported
+            .notes
+            .iter()
+            .filter(|n| !n.starts_with(import::coremotion::ALTIMETER_NOTE))
+        {
+            let _ = writeln!(e, "  note: {n}");
+        }
+    }
+    Ok(())
+}
+
+/// Rows per stream with time span and rate.
+fn summary(records: &[Record]) -> Vec<String> {
+    let mut streams: Vec<(&'static str, usize, f64, f64)> = Vec::new();
+    for r in records {
+        let name = match r {
+            Record::Imu(s) if s.has_orientation != 0 => "imu (with quaternion)",
+            Record::Imu(_) => "imu (no quaternion)",
+            Record::Baro(b) if b.source == BARO_REFERENCE => "refbaro",
+            Record::Baro(_) => "baro",
+            Record::Truth(_) => "truth",
+            Record::Landmark(_) => "landmark",
+            Record::Step(_) => "step",
+        };
+        let t = r.t_s();
+        match streams.iter_mut().find(|s| s.0 == name) {
+            Some(s) => {
+                s.1 += 1;
+                s.3 = t;
+            }
+            None => streams.push((name, 1, t, t)),
+        }
+    }
+    let mut out: Vec<String> = streams
+        .iter()
+        .map(|&(name, n, t0, t1)| {
+            let rate = if n > 1 && t1 > t0 {
+                format!(", {:.2} Hz", (n - 1) as f64 / (t1 - t0))
+            } else {
+                String::new()
+            };
+            format!(
+                "{name}: {n} rows, t {t0:.3} … {t1:.3} s ({:.1} s{rate})",
+                t1 - t0
+            )
+        })
+        .collect();
+    if let (Some(a), Some(b)) = (records.first(), records.last()) {
+        out.push(format!("time span: {:.3} s", b.t_s() - a.t_s()));
+    }
+    out
 }

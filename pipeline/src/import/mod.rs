@@ -82,3 +82,237 @@ pub fn import(format: Format, input: &Path) -> Result<Imported, ImportError> {
         Format::Mtmanager => mtmanager::import(input),
     }
 }
+
+// ---------------------------------------------------------------------------
+// Helpers shared by the importers.
+
+use crate::wire::{BaroSample, Header, ImuSample, BARO_MOBILE};
+
+/// Standard gravity, m/s² (converts readings in g).
+pub const STANDARD_GRAVITY: f64 = 9.806_65;
+
+/// How many bad lines are listed one by one in the notes; the rest are counted.
+pub const MAX_LISTED_PROBLEMS: usize = 20;
+
+/// Reads a whole text file; bytes that are not UTF-8 become U+FFFD, so the
+/// line holding them fails to parse and is reported, not the whole file.
+pub fn read_text(path: &Path) -> Result<String, ImportError> {
+    let bytes = std::fs::read(path).map_err(|source| ImportError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(match String::from_utf8(bytes) {
+        Ok(s) => s,
+        Err(e) => String::from_utf8_lossy(e.as_bytes()).into_owned(),
+    })
+}
+
+/// Lines that were skipped, with where they are, for the notes.
+#[derive(Debug, Clone, Default)]
+pub struct Skipped {
+    pub count: usize,
+    pub listed: Vec<String>,
+}
+
+impl Skipped {
+    pub fn add(&mut self, path: &Path, line: usize, what: impl std::fmt::Display) {
+        self.add_at(path, &format!("{line}"), what);
+    }
+
+    /// Like [`add`](Self::add) with a free-form place (`t = …`).
+    pub fn add_at(&mut self, path: &Path, at: &str, what: impl std::fmt::Display) {
+        self.count += 1;
+        if self.listed.len() < MAX_LISTED_PROBLEMS {
+            self.listed.push(format!("{}:{at}: {what}", path.display()));
+        }
+    }
+
+    /// Appends the skip report to `notes` (nothing when nothing was skipped).
+    pub fn report(&self, notes: &mut Vec<String>) {
+        if self.count == 0 {
+            return;
+        }
+        notes.push(format!("skipped {} malformed line(s):", self.count));
+        for l in &self.listed {
+            notes.push(format!("  {l}"));
+        }
+        if self.count > self.listed.len() {
+            notes.push(format!("  … and {} more", self.count - self.listed.len()));
+        }
+    }
+}
+
+/// A finite number, or a message saying what is wrong with `text`.
+pub fn number(text: &str, field: &str) -> Result<f64, String> {
+    let t = text.trim().trim_matches('"');
+    match t.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(format!("field {field} is not finite ({t:?})")),
+        Err(_) => Err(format!(
+            "field {field}: {:?} is not a number",
+            t.chars().take(40).collect::<String>()
+        )),
+    }
+}
+
+/// One timed stream of N-vectors, strictly increasing in time, that can be
+/// read at any time by linear interpolation between its two neighbours.
+/// Queries must come in non-decreasing time (a cursor walks forward).
+#[derive(Debug, Clone, Default)]
+pub struct Track<const N: usize> {
+    pub t: Vec<f64>,
+    pub v: Vec<[f64; N]>,
+    cursor: usize,
+}
+
+impl<const N: usize> Track<N> {
+    pub fn new() -> Self {
+        Self {
+            t: Vec::new(),
+            v: Vec::new(),
+            cursor: 0,
+        }
+    }
+
+    /// Appends a sample; returns false (and keeps nothing) when `t` does not
+    /// move forward, so the caller can report the line.
+    pub fn push(&mut self, t: f64, v: [f64; N]) -> bool {
+        if let Some(&last) = self.t.last() {
+            if t <= last {
+                return false;
+            }
+        }
+        self.t.push(t);
+        self.v.push(v);
+        true
+    }
+
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// The two samples around `t` and the weight of the later one; `None`
+    /// outside the track's span or across a gap longer than `max_gap_s`.
+    fn bracket(&mut self, t: f64, max_gap_s: f64) -> Option<(usize, usize, f64)> {
+        let n = self.t.len();
+        if n == 0 || t < self.t[0] || t > self.t[n - 1] {
+            return None;
+        }
+        while self.cursor + 1 < n && self.t[self.cursor + 1] < t {
+            self.cursor += 1;
+        }
+        let i = self.cursor;
+        if self.t[i] == t || i + 1 == n {
+            return Some((i, i, 0.0));
+        }
+        let (t0, t1) = (self.t[i], self.t[i + 1]);
+        if t1 - t0 > max_gap_s {
+            return None;
+        }
+        Some((i, i + 1, (t - t0) / (t1 - t0)))
+    }
+
+    /// Linear interpolation at `t` (non-causal: uses the next sample).
+    pub fn at(&mut self, t: f64, max_gap_s: f64) -> Option<[f64; N]> {
+        let (i, j, w) = self.bracket(t, max_gap_s)?;
+        let mut out = [0.0; N];
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.v[i][k] + w * (self.v[j][k] - self.v[i][k]);
+        }
+        Some(out)
+    }
+}
+
+impl Track<4> {
+    /// Normalised linear interpolation of unit quaternions (w, x, y, z),
+    /// taking the shorter way round (q and −q are the same rotation).
+    pub fn quat_at(&mut self, t: f64, max_gap_s: f64) -> Option<[f64; 4]> {
+        let (i, j, w) = self.bracket(t, max_gap_s)?;
+        let (a, b) = (self.v[i], self.v[j]);
+        let dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        let s = if dot < 0.0 { -1.0 } else { 1.0 };
+        let mut q = [0.0; 4];
+        for k in 0..4 {
+            q[k] = (1.0 - w) * a[k] + w * s * b[k];
+        }
+        let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if n.is_nan() || n <= 0.5 {
+            return None;
+        }
+        Some(q.map(|x| x / n))
+    }
+}
+
+/// An IMU record at `t_s`; `orientation` = sensor → ENU quaternion (w, x, y, z).
+pub fn imu_record(
+    t_s: f64,
+    accel_mps2: [f64; 3],
+    gyro_rps: [f64; 3],
+    orientation: Option<[f64; 4]>,
+) -> Record {
+    Record::Imu(ImuSample {
+        header: Header {
+            sensor_time_s: t_s,
+            ..Header::default()
+        },
+        accel_mps2,
+        gyro_rps,
+        orientation_wxyz: orientation.unwrap_or([1.0, 0.0, 0.0, 0.0]),
+        has_orientation: u32::from(orientation.is_some()),
+        _reserved: 0,
+    })
+}
+
+/// A mobile barometer record; `temperature_c` NaN when unknown.
+pub fn baro_record(t_s: f64, pressure_pa: f64, temperature_c: f64) -> Record {
+    Record::Baro(BaroSample {
+        header: Header {
+            sensor_time_s: t_s,
+            ..Header::default()
+        },
+        pressure_pa,
+        temperature_c,
+        source: BARO_MOBILE,
+        _reserved: 0,
+    })
+}
+
+/// Stable sort into non-decreasing time (records of equal time keep their
+/// relative order, so an IMU sample stays before the baro sample it preceded).
+pub fn sort_by_time(records: &mut [Record]) {
+    records.sort_by(|a, b| a.t_s().total_cmp(&b.t_s()));
+}
+
+/// Rotates `v` by the unit quaternion `q` = (w, x, y, z): R(q)·v.
+pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    [
+        (1.0 - 2.0 * (y * y + z * z)) * v[0]
+            + 2.0 * (x * y - w * z) * v[1]
+            + 2.0 * (x * z + w * y) * v[2],
+        2.0 * (x * y + w * z) * v[0]
+            + (1.0 - 2.0 * (x * x + z * z)) * v[1]
+            + 2.0 * (y * z - w * x) * v[2],
+        2.0 * (x * z - w * y) * v[0]
+            + 2.0 * (y * z + w * x) * v[1]
+            + (1.0 - 2.0 * (x * x + y * y)) * v[2],
+    ]
+}
+
+/// "N stream samples over S s (R Hz)" for the notes.
+pub fn rate_note(name: &str, t: &[f64]) -> String {
+    match (t.first(), t.last()) {
+        (Some(a), Some(b)) if t.len() > 1 && b > a => format!(
+            "{name}: {} samples, {:.3} s to {:.3} s, {:.2} Hz",
+            t.len(),
+            a,
+            b,
+            (t.len() - 1) as f64 / (b - a)
+        ),
+        _ => format!("{name}: {} samples", t.len()),
+    }
+}
