@@ -13,7 +13,7 @@ pub mod sequencer;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;
-pub use fuse::{Fuse, FuseInput};
+pub use fuse::{Fuse, FuseCounters, FuseInput};
 pub use merge::InOrder;
 pub use project::Project;
 pub use sequencer::Sequencer;

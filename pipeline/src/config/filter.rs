@@ -31,7 +31,7 @@ pub enum SensorProfile {
 pub struct FilterConfig {
     pub mode: FilterMode,
     pub profile: SensorProfile,
-    /// Accelerometer (vertical) white noise std, m/s²; 0 = from profile / adapted.
+    /// Accelerometer (vertical) white noise std per sample, m/s²; 0 = from profile / adapted.
     pub accel_noise_mps2: f64,
     /// Barometer height noise std, m; 0 = from profile / adapted.
     pub baro_noise_m: f64,
@@ -43,8 +43,24 @@ pub struct FilterConfig {
     pub initial_bias_std_mps2: f64,
     /// Innovation gate in standard deviations; barometer samples beyond it are rejected.
     pub gate_sigma: f64,
+    /// After rejecting every barometer sample for this long, the gate re-opens
+    /// (the covariance is inflated so the filter follows the barometer again), s.
+    pub gate_reopen_s: f64,
+    /// A timestamp gap longer than this is not integrated; the covariance grows instead, s.
+    pub max_dt_s: f64,
     /// Zero-velocity updates when at rest.
     pub zupt: bool,
+    /// Std of the zero-velocity pseudo-measurement, m/s.
+    pub zupt_velocity_std_mps: f64,
+    /// Rest: the vertical acceleration's std over ~0.5 s must stay below this, m/s².
+    pub rest_accel_std_mps2: f64,
+    /// Rest: the gyro norm (smoothed) must stay below this, rad/s.
+    pub rest_gyro_rps: f64,
+    /// Rest: the barometer's height rate over `rest_baro_window_s` must be below this
+    /// (plus its own 3σ noise), m/s; this is what keeps a cruising elevator from a ZUPT.
+    pub rest_baro_rate_mps: f64,
+    /// Window of the barometer height rate, s.
+    pub rest_baro_window_s: f64,
 }
 
 impl Default for FilterConfig {
@@ -58,7 +74,14 @@ impl Default for FilterConfig {
             bias_random_walk: 0.0005,
             initial_bias_std_mps2: 0.1,
             gate_sigma: 5.0,
+            gate_reopen_s: 2.0,
+            max_dt_s: 0.5,
             zupt: true,
+            zupt_velocity_std_mps: 0.02,
+            rest_accel_std_mps2: 0.1,
+            rest_gyro_rps: 0.2,
+            rest_baro_rate_mps: 0.15,
+            rest_baro_window_s: 2.0,
         }
     }
 }
@@ -70,6 +93,13 @@ impl FilterConfig {
         non_negative("filter.baro_quantization_m", self.baro_quantization_m)?;
         non_negative("filter.bias_random_walk", self.bias_random_walk)?;
         non_negative("filter.initial_bias_std_mps2", self.initial_bias_std_mps2)?;
-        positive("filter.gate_sigma", self.gate_sigma)
+        positive("filter.gate_sigma", self.gate_sigma)?;
+        positive("filter.gate_reopen_s", self.gate_reopen_s)?;
+        positive("filter.max_dt_s", self.max_dt_s)?;
+        positive("filter.zupt_velocity_std_mps", self.zupt_velocity_std_mps)?;
+        positive("filter.rest_accel_std_mps2", self.rest_accel_std_mps2)?;
+        positive("filter.rest_gyro_rps", self.rest_gyro_rps)?;
+        positive("filter.rest_baro_rate_mps", self.rest_baro_rate_mps)?;
+        positive("filter.rest_baro_window_s", self.rest_baro_window_s)
     }
 }

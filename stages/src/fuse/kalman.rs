@@ -1,0 +1,177 @@
+//! Pure Kalman filter math on small fixed-size states: predict and a
+//! Joseph-form scalar update. No decisions here (when to fuse, gating, rest,
+//! resets live in the sibling modules); every failure is an `Err`, never a
+//! panic, and the covariance is symmetrised after every step.
+
+use nalgebra::{RowSVector, SMatrix, SVector};
+
+/// Why a step was refused; the filter state is left unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum KalmanError {
+    #[error("innovation variance {0} is not positive")]
+    InnovationVariance(f64),
+    #[error("measurement variance {0} is negative or not finite")]
+    MeasurementVariance(f64),
+    #[error("covariance is not positive definite")]
+    Covariance,
+    #[error("state or covariance is not finite")]
+    NonFinite,
+}
+
+/// The innovation of a scalar measurement: `y = z − H x`, `s = H P Hᵀ + R`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Innovation {
+    pub y: f64,
+    pub s: f64,
+}
+
+impl Innovation {
+    /// Squared Mahalanobis distance y²/s.
+    pub fn nis(&self) -> f64 {
+        self.y * self.y / self.s
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kalman<const N: usize> {
+    pub x: SVector<f64, N>,
+    pub p: SMatrix<f64, N, N>,
+}
+
+/// (A + Aᵀ)/2: symmetric by construction, whatever the rounding did.
+#[inline]
+fn symmetrise<const N: usize>(a: SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
+    (a + a.transpose()) * 0.5
+}
+
+#[inline]
+fn diagonal_positive<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
+    (0..N).all(|i| p[(i, i)] > 0.0 && p[(i, i)].is_finite())
+}
+
+impl<const N: usize> Kalman<N> {
+    pub fn new(x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Self {
+        Self {
+            x,
+            p: symmetrise(p),
+        }
+    }
+
+    /// Time update: `x ← F x + u`, `P ← F P Fᵀ + Q` (u: the known input, B·a).
+    /// Checks the diagonal only (cheap, every IMU sample); F P Fᵀ + Q with Q ⪰ 0
+    /// keeps P positive definite.
+    #[inline]
+    pub fn predict(
+        &mut self,
+        f: &SMatrix<f64, N, N>,
+        u: &SVector<f64, N>,
+        q: &SMatrix<f64, N, N>,
+    ) -> Result<(), KalmanError> {
+        let x = f * self.x + u;
+        let p = symmetrise(f * self.p * f.transpose() + q);
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        if !diagonal_positive(&p) {
+            return Err(KalmanError::Covariance);
+        }
+        self.x = x;
+        self.p = p;
+        Ok(())
+    }
+
+    /// The innovation of `z = H x + w`, `w ~ N(0, r)`, without updating (for gating).
+    #[inline]
+    pub fn innovation(
+        &self,
+        h: &RowSVector<f64, N>,
+        z: f64,
+        r: f64,
+    ) -> Result<Innovation, KalmanError> {
+        if !(r >= 0.0 && r.is_finite()) {
+            return Err(KalmanError::MeasurementVariance(r));
+        }
+        let y = z - (h * self.x)[(0, 0)];
+        let s = (h * self.p * h.transpose())[(0, 0)] + r;
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(KalmanError::InnovationVariance(s));
+        }
+        if !y.is_finite() {
+            return Err(KalmanError::NonFinite);
+        }
+        Ok(Innovation { y, s })
+    }
+
+    /// Measurement update, Joseph form:
+    /// `K = P Hᵀ / s`, `x ← x + K y`, `P ← (I − K H) P (I − K H)ᵀ + K r Kᵀ`.
+    pub fn update(
+        &mut self,
+        h: &RowSVector<f64, N>,
+        z: f64,
+        r: f64,
+    ) -> Result<Innovation, KalmanError> {
+        let inn = self.innovation(h, z, r)?;
+        let k = self.p * h.transpose() / inn.s;
+        let a = SMatrix::<f64, N, N>::identity() - k * h;
+        let p = symmetrise(a * self.p * a.transpose() + k * k.transpose() * r);
+        let x = self.x + k * inn.y;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        if !Self::positive_definite(&p) {
+            return Err(KalmanError::Covariance);
+        }
+        self.x = x;
+        self.p = p;
+        Ok(inn)
+    }
+
+    /// Symmetric positive definite (Cholesky succeeds).
+    pub fn positive_definite(p: &SMatrix<f64, N, N>) -> bool {
+        diagonal_positive(p) && p.cholesky().is_some()
+    }
+}
+
+/// The row `H` that measures state `i`.
+pub fn measure<const N: usize>(i: usize) -> RowSVector<f64, N> {
+    let mut h = RowSVector::<f64, N>::zeros();
+    h[i] = 1.0;
+    h
+}
+
+/// The paper's model (eq. 6): state [h, v], input the vertical net acceleration a,
+///   h⁺ = h + T·v + ½T²·a,   v⁺ = v + T·a,
+/// with white acceleration noise σ_a: Q = G Gᵀ σ_a², G = [½T², T]ᵀ.
+#[inline]
+pub fn paper_model(
+    t: f64,
+    a: f64,
+    var_a: f64,
+) -> (SMatrix<f64, 2, 2>, SVector<f64, 2>, SMatrix<f64, 2, 2>) {
+    let g = SVector::<f64, 2>::new(0.5 * t * t, t);
+    let f = SMatrix::<f64, 2, 2>::new(1.0, t, 0.0, 1.0);
+    (f, g * a, g * g.transpose() * var_a)
+}
+
+/// The default model: state [h, v, b], the measured acceleration a_m = a + b + n
+/// (the paper's discussion: the bias as a Kalman state),
+///   h⁺ = h + T·v + ½T²·(a_m − b),   v⁺ = v + T·(a_m − b),   b⁺ = b + random walk,
+/// Q = G Gᵀ σ_a² + diag(0, 0, q_b·T).
+#[inline]
+pub fn bias_model(
+    t: f64,
+    a_m: f64,
+    var_a: f64,
+    bias_rw_var_per_s: f64,
+) -> (SMatrix<f64, 3, 3>, SVector<f64, 3>, SMatrix<f64, 3, 3>) {
+    let g = SVector::<f64, 3>::new(0.5 * t * t, t, 0.0);
+    #[rustfmt::skip]
+    let f = SMatrix::<f64, 3, 3>::new(
+        1.0, t, -0.5 * t * t,
+        0.0, 1.0, -t,
+        0.0, 0.0, 1.0,
+    );
+    let mut q = g * g.transpose() * var_a;
+    q[(2, 2)] += bias_rw_var_per_s * t;
+    (f, g * a_m, q)
+}

@@ -1,0 +1,538 @@
+//! Fusion: Kalman filter of height, vertical velocity and (default mode)
+//! accelerometer bias (paper eq. 6–7 and its discussion).
+//!
+//! [`kalman`] is the pure math; the decisions beside it live here and in the
+//! sibling modules: the time step from timestamps (clamped, gaps inflate the
+//! covariance instead of integrating), which barometer samples to fuse
+//! ([`gate`]), when the wearer is at rest ([`rest`]) and how noisy the
+//! sensors are ([`noise`]). Nothing on the per-sample path allocates, locks,
+//! logs or formats; what happened is counted in [`FuseCounters`].
+
+pub mod gate;
+pub mod kalman;
+pub mod noise;
+pub mod rest;
+
+use altifuse_pipeline::config::{FilterConfig, FilterMode};
+use altifuse_pipeline::wire::{
+    BaroHeight, HeightEstimate, VerticalAccel, EST_BARO_FUSED, EST_BARO_REJECTED, EST_STATIONARY,
+    EST_ZUPT,
+};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+
+use crate::Stage;
+use gate::{GateDecision, InnovationGate};
+use kalman::{bias_model, measure, paper_model, Innovation, Kalman, KalmanError};
+use noise::{AccelNoiseEstimator, BaroNoiseEstimator, NoiseLevels};
+use rest::{BaroRate, ImuStillness};
+
+/// The two inputs of `fuse`, in acquisition order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FuseInput {
+    Vertical(VerticalAccel),
+    Baro(BaroHeight),
+}
+
+/// What the filter did, for a side thread to read and log (plain counts).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FuseCounters {
+    pub imu_samples: u64,
+    /// IMU samples whose acceleration was not finite / not plausible (not integrated).
+    pub accel_invalid: u64,
+    /// Timestamp gaps longer than `max_dt_s` (covariance inflated, not integrated).
+    pub time_gaps: u64,
+    /// IMU timestamps that went backwards, repeated or were not finite (dt = 0).
+    pub time_backwards: u64,
+    pub baro_fused: u64,
+    /// Barometer samples rejected by the innovation gate.
+    pub baro_rejected: u64,
+    /// Barometer samples flagged invalid or non-finite.
+    pub baro_invalid: u64,
+    /// Times the gate re-opened after rejecting everything for `gate_reopen_s`.
+    pub gate_reopens: u64,
+    /// Zero-velocity updates applied.
+    pub zupts: u64,
+    /// IMU samples classified as at rest.
+    pub stationary_samples: u64,
+    /// Numerical failures of the filter (covariance re-initialised).
+    pub filter_resets: u64,
+}
+
+/// The paper's noise levels (II-E): σ_a = 0.08 m/s², σ_baro = 1 m.
+pub const PAPER_SIGMA_ACCEL_MPS2: f64 = 0.08;
+pub const PAPER_SIGMA_BARO_M: f64 = 1.0;
+
+/// Vertical net acceleration beyond this is not a person's (or a sensor fault).
+const MAX_PLAUSIBLE_ACCEL_MPS2: f64 = 100.0;
+/// Acceleration std assumed for a sample whose acceleration is unusable.
+const UNKNOWN_ACCEL_STD_MPS2: f64 = 2.0;
+/// Vertical speed a person may reach during a timestamp gap (covariance growth), m/s.
+const GAP_SPEED_MPS: f64 = 1.5;
+/// Relative acceleration error during motion: gain (eq. 2, K = I + D) and
+/// tilt-coupled horizontal acceleration, added to the process noise.
+const MOTION_REL_ERROR: f64 = 0.03;
+/// Initial velocity std, m/s (the run may start while moving).
+const INITIAL_VELOCITY_STD_MPS: f64 = 0.5;
+/// Rest must hold this long before it counts, s.
+const REST_HOLD_S: f64 = 0.2;
+/// Zero-velocity updates are applied at most this often (20 Hz), s.
+const ZUPT_INTERVAL_S: f64 = 0.05;
+/// A barometer rest verdict older than this is stale, s.
+const BARO_STILL_MAX_AGE_S: f64 = 1.0;
+/// Baro samples fused without gating at start (noise estimate settling).
+const GATE_WARMUP_SAMPLES: u32 = 20;
+/// A barometer silence longer than this breaks the noise estimator's sequence, s.
+const BARO_GAP_S: f64 = 2.0;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Core {
+    Paper(Kalman<2>),
+    Bias(Kalman<3>),
+}
+
+const H: usize = 0;
+const V: usize = 1;
+
+impl Core {
+    fn height(&self) -> f64 {
+        match self {
+            Core::Paper(k) => k.x[H],
+            Core::Bias(k) => k.x[H],
+        }
+    }
+    fn velocity(&self) -> f64 {
+        match self {
+            Core::Paper(k) => k.x[V],
+            Core::Bias(k) => k.x[V],
+        }
+    }
+    fn bias(&self) -> f64 {
+        match self {
+            Core::Paper(_) => 0.0,
+            Core::Bias(k) => k.x[2],
+        }
+    }
+    fn var(&self, i: usize) -> f64 {
+        match self {
+            Core::Paper(k) if i < 2 => k.p[(i, i)],
+            Core::Paper(_) => 0.0,
+            Core::Bias(k) => k.p[(i, i)],
+        }
+    }
+    #[inline]
+    fn predict(&mut self, dt: f64, a_m: f64, var_a: f64, bias_rw: f64) -> Result<(), KalmanError> {
+        match self {
+            Core::Paper(k) => {
+                let (f, u, q) = paper_model(dt, a_m, var_a);
+                k.predict(&f, &u, &q)
+            }
+            Core::Bias(k) => {
+                let (f, u, q) = bias_model(dt, a_m, var_a, bias_rw);
+                k.predict(&f, &u, &q)
+            }
+        }
+    }
+    fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+        match self {
+            Core::Paper(k) => k.innovation(&measure(i), z, r),
+            Core::Bias(k) => k.innovation(&measure(i), z, r),
+        }
+    }
+    fn update(&mut self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+        match self {
+            Core::Paper(k) => k.update(&measure(i), z, r),
+            Core::Bias(k) => k.update(&measure(i), z, r),
+        }
+    }
+    /// Adds to the diagonal (uncertainty grows; stays positive definite).
+    fn inflate(&mut self, d: [f64; 3]) {
+        match self {
+            Core::Paper(k) => {
+                k.p[(0, 0)] += d[0];
+                k.p[(1, 1)] += d[1];
+            }
+            Core::Bias(k) => {
+                for (i, v) in d.iter().enumerate() {
+                    k.p[(i, i)] += v;
+                }
+            }
+        }
+    }
+    /// Re-initialises the covariance (and any non-finite state) after a numerical failure.
+    fn reset(&mut self, p0: [f64; 3]) {
+        match self {
+            Core::Paper(k) => {
+                if !k.x.iter().all(|v| v.is_finite()) {
+                    k.x = Vector2::zeros();
+                }
+                k.p = Matrix2::from_diagonal(&Vector2::new(p0[0], p0[1]));
+            }
+            Core::Bias(k) => {
+                if !k.x.iter().all(|v| v.is_finite()) {
+                    k.x = Vector3::zeros();
+                }
+                k.p = Matrix3::from_diagonal(&Vector3::from(p0));
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Fuse {
+    mode: FilterMode,
+    core: Core,
+    noise: NoiseLevels,
+    baro_noise: BaroNoiseEstimator,
+    accel_noise: AccelNoiseEstimator,
+    gate: InnovationGate,
+    gate_reopen_s: f64,
+    imu_still: ImuStillness,
+    baro_rate: BaroRate,
+    /// Time of the last barometer verdict "flat", or −∞.
+    baro_still_t: f64,
+    rest_since: Option<f64>,
+    last_zupt_t: f64,
+    last_t: Option<f64>,
+    last_baro_t: Option<f64>,
+    origin_m: Option<f64>,
+    pending_flags: u32,
+    counters: FuseCounters,
+    // Parameters.
+    bias_rw_var: f64,
+    initial_bias_var: f64,
+    max_dt_s: f64,
+    zupt: bool,
+    zupt_var: f64,
+    rest_accel_std: f64,
+    rest_gyro_rps: f64,
+    rest_baro_rate: f64,
+}
+
+impl Fuse {
+    pub fn new(cfg: &FilterConfig) -> Self {
+        let paper = cfg.mode == FilterMode::Paper;
+        let noise = if paper {
+            NoiseLevels {
+                accel_var: PAPER_SIGMA_ACCEL_MPS2 * PAPER_SIGMA_ACCEL_MPS2,
+                baro_var: PAPER_SIGMA_BARO_M * PAPER_SIGMA_BARO_M,
+                adapt_accel: false,
+                adapt_baro: false,
+            }
+        } else {
+            NoiseLevels::resolve(cfg)
+        };
+        let initial_bias_var = cfg.initial_bias_std_mps2 * cfg.initial_bias_std_mps2;
+        // Before the first barometer sample the height is 0 by definition.
+        let p0 = [
+            1e-6,
+            INITIAL_VELOCITY_STD_MPS.powi(2),
+            initial_bias_var.max(1e-12),
+        ];
+        let core = if paper {
+            Core::Paper(Kalman::new(
+                Vector2::zeros(),
+                Matrix2::from_diagonal(&Vector2::new(p0[0], p0[1])),
+            ))
+        } else {
+            Core::Bias(Kalman::new(
+                Vector3::zeros(),
+                Matrix3::from_diagonal(&Vector3::from(p0)),
+            ))
+        };
+        Self {
+            mode: cfg.mode,
+            core,
+            noise,
+            baro_noise: BaroNoiseEstimator::new(noise.baro_var),
+            accel_noise: AccelNoiseEstimator::new(noise.accel_var),
+            gate: InnovationGate::new(cfg.gate_sigma, cfg.gate_reopen_s),
+            gate_reopen_s: cfg.gate_reopen_s,
+            imu_still: ImuStillness::new(),
+            baro_rate: BaroRate::new(cfg.rest_baro_window_s),
+            baro_still_t: f64::NEG_INFINITY,
+            rest_since: None,
+            last_zupt_t: f64::NEG_INFINITY,
+            last_t: None,
+            last_baro_t: None,
+            origin_m: None,
+            pending_flags: 0,
+            counters: FuseCounters::default(),
+            bias_rw_var: cfg.bias_random_walk * cfg.bias_random_walk,
+            initial_bias_var,
+            max_dt_s: cfg.max_dt_s,
+            zupt: cfg.zupt,
+            zupt_var: cfg.zupt_velocity_std_mps * cfg.zupt_velocity_std_mps,
+            rest_accel_std: cfg.rest_accel_std_mps2,
+            rest_gyro_rps: cfg.rest_gyro_rps,
+            rest_baro_rate: cfg.rest_baro_rate_mps,
+        }
+    }
+
+    pub fn counters(&self) -> FuseCounters {
+        self.counters
+    }
+
+    pub fn mode(&self) -> FilterMode {
+        self.mode
+    }
+
+    /// Accelerometer white-noise variance in use, (m/s²)².
+    pub fn accel_noise_var(&self) -> f64 {
+        if self.noise.adapt_accel {
+            self.accel_noise.variance()
+        } else {
+            self.noise.accel_var
+        }
+    }
+
+    /// Barometer measurement variance in use (noise + quantisation), m².
+    pub fn baro_noise_var(&self) -> f64 {
+        if self.noise.adapt_baro {
+            self.baro_noise.variance().max(1e-6)
+        } else {
+            self.noise.baro_var
+        }
+    }
+
+    fn reset_covariance(&mut self) {
+        let r = self.baro_noise_var();
+        self.core.reset([
+            r,
+            INITIAL_VELOCITY_STD_MPS.powi(2),
+            self.initial_bias_var.max(1e-12),
+        ]);
+        self.counters.filter_resets += 1;
+    }
+
+    /// The time step of an IMU sample: 0 for a first, repeated, backwards or
+    /// non-finite timestamp, and 0 with the covariance inflated for a gap.
+    #[inline]
+    fn time_step(&mut self, t: f64) -> f64 {
+        if !t.is_finite() {
+            self.counters.time_backwards += 1;
+            return 0.0;
+        }
+        let Some(last) = self.last_t else {
+            self.last_t = Some(t);
+            return 0.0;
+        };
+        let dt = t - last;
+        if dt <= 0.0 {
+            self.counters.time_backwards += 1;
+            return 0.0;
+        }
+        self.last_t = Some(t);
+        if dt > self.max_dt_s {
+            // Integrating the last acceleration over a long gap is garbage;
+            // instead admit what a person can do in that time.
+            self.counters.time_gaps += 1;
+            let s = GAP_SPEED_MPS;
+            self.core
+                .inflate([(s * dt).powi(2), s * s, self.bias_rw_var * dt]);
+            self.rest_since = None;
+            return 0.0;
+        }
+        dt
+    }
+
+    fn on_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        self.counters.imu_samples += 1;
+        let t = v.header.sensor_time_s;
+        let dt = self.time_step(t);
+        let a = v.accel_up_mps2;
+        let valid = a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2;
+        let paper = self.mode == FilterMode::Paper;
+        let (a_m, var_a) = if valid {
+            let net = a - self.core.bias();
+            let rel = MOTION_REL_ERROR * net;
+            let var = if paper {
+                self.noise.accel_var
+            } else {
+                self.accel_noise_var() + rel * rel
+            };
+            (a, var)
+        } else {
+            self.counters.accel_invalid += 1;
+            // No acceleration known: assume none, with a wide uncertainty.
+            (
+                self.core.bias(),
+                UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
+            )
+        };
+        if dt > 0.0 {
+            if valid {
+                let gyro = if v.gyro_norm_rps.is_finite() {
+                    v.gyro_norm_rps
+                } else {
+                    f64::INFINITY
+                };
+                self.imu_still.push(dt, a, gyro);
+            }
+            if self.core.predict(dt, a_m, var_a, self.bias_rw_var).is_err() {
+                self.reset_covariance();
+            }
+        }
+
+        let mut flags = core::mem::take(&mut self.pending_flags);
+        if !paper && valid && t.is_finite() && self.at_rest(t, a) {
+            flags |= EST_STATIONARY;
+            self.counters.stationary_samples += 1;
+            if self.noise.adapt_accel && dt > 0.0 {
+                self.accel_noise.push_rest(dt, self.imu_still.variance());
+            }
+            if self.zupt && t - self.last_zupt_t >= ZUPT_INTERVAL_S {
+                self.last_zupt_t = t;
+                match self.core.update(V, 0.0, self.zupt_var) {
+                    Ok(_) => {
+                        flags |= EST_ZUPT;
+                        self.counters.zupts += 1;
+                    }
+                    Err(_) => self.reset_covariance(),
+                }
+            }
+        }
+
+        let b = self.core.bias();
+        *out = HeightEstimate {
+            header: v.header,
+            height_m: self.core.height(),
+            velocity_mps: self.core.velocity(),
+            height_std_m: self.core.var(H).max(0.0).sqrt(),
+            accel_bias_mps2: b,
+            accel_up_mps2: if valid { a - b } else { 0.0 },
+            flags,
+            _reserved: 0,
+        };
+    }
+
+    /// Rest: a quiet IMU, a flat barometer and a small filter velocity, held
+    /// for `REST_HOLD_S`. The barometer is what tells a cruising lift apart.
+    #[inline]
+    fn at_rest(&mut self, t: f64, a: f64) -> bool {
+        let v_limit = 0.1 + 3.0 * self.core.var(V).max(0.0).sqrt();
+        // At rest the net acceleration is 0, on average and right now (the
+        // window lags the onset of motion); the bias is only known so well.
+        let b = self.core.bias();
+        let net_limit = self.rest_accel_std + 3.0 * self.core.var(2).max(0.0).sqrt();
+        let still = self
+            .imu_still
+            .still(self.rest_accel_std, self.rest_gyro_rps)
+            && (self.imu_still.mean() - b).abs() < net_limit
+            && (a - b).abs() < 3.0 * self.rest_accel_std + net_limit
+            && t - self.baro_still_t <= BARO_STILL_MAX_AGE_S
+            && self.core.velocity().abs() < v_limit;
+        if !still {
+            self.rest_since = None;
+            return false;
+        }
+        t - *self.rest_since.get_or_insert(t) >= REST_HOLD_S
+    }
+
+    fn on_baro(&mut self, b: &BaroHeight) {
+        if b.valid == 0 || !b.height_m.is_finite() {
+            self.counters.baro_invalid += 1;
+            return;
+        }
+        let t = b.header.sensor_time_s;
+        if !t.is_finite() {
+            self.counters.baro_invalid += 1;
+            return;
+        }
+        // The first valid barometer height is the origin; subtract the height
+        // integrated so far so the estimate does not jump.
+        let origin = match self.origin_m {
+            Some(o) => o,
+            None => {
+                let o = b.height_m - self.core.height();
+                self.origin_m = Some(o);
+                // The origin is one noisy sample: the height is that uncertain.
+                let r = self.baro_noise_var();
+                let d = (r - self.core.var(H)).max(0.0);
+                self.core.inflate([d, 0.0, 0.0]);
+                o
+            }
+        };
+        let z = b.height_m - origin;
+        if self.mode == FilterMode::Paper {
+            match self.core.update(H, z, self.noise.baro_var) {
+                Ok(_) => {
+                    self.counters.baro_fused += 1;
+                    self.pending_flags |= EST_BARO_FUSED;
+                }
+                Err(_) => self.reset_covariance(),
+            }
+            return;
+        }
+
+        if let Some(last) = self.last_baro_t {
+            if t - last > BARO_GAP_S || t <= last {
+                self.baro_noise.break_sequence();
+                self.baro_rate.clear();
+            }
+        }
+        self.last_baro_t = Some(t);
+        if self.noise.adapt_baro {
+            self.baro_noise.push(t, z);
+        }
+        let r = self.baro_noise_var();
+        self.baro_rate.push(t, z);
+        if let Some(rate) = self.baro_rate.rate(r) {
+            if rate.mps.abs() < self.rest_baro_rate + 2.0 * rate.std_mps {
+                self.baro_still_t = t;
+            }
+        }
+
+        let inn = match self.core.innovation(H, z, r) {
+            Ok(i) => i,
+            Err(_) => {
+                self.reset_covariance();
+                return;
+            }
+        };
+        if self.counters.baro_fused >= GATE_WARMUP_SAMPLES as u64 {
+            match self.gate.check(t, inn.nis()) {
+                GateDecision::Accept => {}
+                GateDecision::Reject => {
+                    self.counters.baro_rejected += 1;
+                    self.pending_flags |= EST_BARO_REJECTED;
+                    return;
+                }
+                GateDecision::Reopen => {
+                    // The filter, not the barometer, is off: let it follow again.
+                    self.counters.gate_reopens += 1;
+                    let y2 = inn.y * inn.y;
+                    self.core
+                        .inflate([y2, y2 / (self.gate_reopen_s * self.gate_reopen_s), 0.0]);
+                }
+            }
+        }
+        match self.core.update(H, z, r) {
+            Ok(_) => {
+                self.counters.baro_fused += 1;
+                self.pending_flags |= EST_BARO_FUSED;
+            }
+            Err(_) => self.reset_covariance(),
+        }
+    }
+}
+
+impl Stage for Fuse {
+    type Input = FuseInput;
+    type Output = HeightEstimate;
+
+    fn process(&mut self, input: &FuseInput, out: &mut HeightEstimate) -> bool {
+        match input {
+            FuseInput::Baro(b) => {
+                self.on_baro(b);
+                false
+            }
+            FuseInput::Vertical(v) => {
+                self.on_vertical(v, out);
+                true
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,172 @@
+//! Noise levels: from the sensor profile, overridden by explicit config
+//! values, and — for the `auto` profile — adapted from the data. Fixed-size
+//! state only: a few numbers per estimator, no buffers that grow.
+
+use altifuse_pipeline::config::{FilterConfig, SensorProfile};
+
+/// Starting noise levels of one sensor class.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProfileNoise {
+    /// Vertical accelerometer white noise std per sample, m/s².
+    pub accel_mps2: f64,
+    /// Barometer height noise std (thermal + electronic), m.
+    pub baro_m: f64,
+    /// Barometer quantisation step, m.
+    pub baro_quantization_m: f64,
+}
+
+impl ProfileNoise {
+    pub fn of(profile: SensorProfile) -> Self {
+        match profile {
+            // The paper (II-C): ~1 m std in total, of which a good part is the
+            // coarse 0.2 m resolution.
+            SensorProfile::Mtig => Self {
+                accel_mps2: 0.02,
+                baro_m: 1.0,
+                baro_quantization_m: 0.2,
+            },
+            // Current phone-class barometers (~1 Pa rms ≈ 0.08 m, 25 Hz).
+            SensorProfile::Phone => Self {
+                accel_mps2: 0.03,
+                baro_m: 0.1,
+                baro_quantization_m: 0.01,
+            },
+            // Unknown: a middle guess that the adaptation corrects in seconds.
+            SensorProfile::Auto => Self {
+                accel_mps2: 0.03,
+                baro_m: 0.5,
+                baro_quantization_m: 0.0,
+            },
+        }
+    }
+}
+
+/// The noise levels the filter uses, and which of them adapt.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseLevels {
+    pub accel_var: f64,
+    /// Barometer measurement variance σ² + q²/12 (quantisation as uniform noise).
+    pub baro_var: f64,
+    pub adapt_accel: bool,
+    pub adapt_baro: bool,
+}
+
+impl NoiseLevels {
+    /// Profile values, explicit non-zero config values override them; with the
+    /// `auto` profile whatever was not given explicitly is adapted from the data.
+    pub fn resolve(cfg: &FilterConfig) -> Self {
+        let p = ProfileNoise::of(cfg.profile);
+        let pick = |explicit: f64, profile: f64| if explicit > 0.0 { explicit } else { profile };
+        let accel = pick(cfg.accel_noise_mps2, p.accel_mps2);
+        let baro = pick(cfg.baro_noise_m, p.baro_m);
+        let q = pick(cfg.baro_quantization_m, p.baro_quantization_m);
+        let auto = cfg.profile == SensorProfile::Auto;
+        Self {
+            accel_var: accel * accel,
+            baro_var: baro * baro + q * q / 12.0,
+            adapt_accel: auto && cfg.accel_noise_mps2 == 0.0,
+            adapt_baro: auto && cfg.baro_noise_m == 0.0,
+        }
+    }
+}
+
+/// Barometer noise variance from the data: the residual of each height
+/// against the straight line through its two neighbours (a local fit that
+/// follows any smooth motion: ½·a·Δt² is mm at 7–25 Hz). For white noise of
+/// variance σ², Var(r) = σ²·(1 + w² + (1 − w)²), w the neighbour weight; the
+/// estimate therefore includes the quantisation, as it should. Residuals
+/// beyond 4σ are clipped so that spikes do not inflate it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaroNoiseEstimator {
+    prev: [(f64, f64); 2],
+    have: u8,
+    n: u32,
+    var: f64,
+}
+
+/// Memory of the adaptive estimates, in samples.
+const BARO_MEMORY: f64 = 300.0;
+
+impl BaroNoiseEstimator {
+    pub fn new(initial_var: f64) -> Self {
+        Self {
+            prev: [(0.0, 0.0); 2],
+            have: 0,
+            n: 0,
+            var: initial_var,
+        }
+    }
+
+    pub fn variance(&self) -> f64 {
+        self.var
+    }
+
+    /// Number of residuals seen so far.
+    pub fn count(&self) -> u32 {
+        self.n
+    }
+
+    pub fn push(&mut self, t: f64, h: f64) {
+        if self.have == 2 {
+            let (t0, h0) = self.prev[0];
+            let (t1, h1) = self.prev[1];
+            let span = t - t0;
+            if span > 0.0 && t1 > t0 && t > t1 {
+                let w = (t1 - t0) / span;
+                let line = h0 + (h - h0) * w;
+                let r = h1 - line;
+                let gain = 1.0 + w * w + (1.0 - w) * (1.0 - w);
+                let sample = (r * r / gain).min(16.0 * self.var.max(1e-8));
+                self.n = self.n.saturating_add(1);
+                // Running mean first, then an exponential memory.
+                let alpha = (1.0 / self.n as f64).max(1.0 / BARO_MEMORY);
+                self.var += alpha * (sample - self.var);
+            }
+        }
+        self.prev[0] = self.prev[1];
+        self.prev[1] = (t, h);
+        self.have = (self.have + 1).min(2);
+    }
+
+    /// Forget the neighbours (after a gap the local line means nothing).
+    pub fn break_sequence(&mut self) {
+        self.have = 0;
+    }
+}
+
+/// Accelerometer noise variance from the data: the variance of the vertical
+/// acceleration over confirmed rest periods.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccelNoiseEstimator {
+    var: f64,
+    weight_s: f64,
+}
+
+/// Memory of the at-rest accelerometer variance, s.
+const ACCEL_MEMORY_S: f64 = 30.0;
+
+impl AccelNoiseEstimator {
+    pub fn new(initial_var: f64) -> Self {
+        Self {
+            var: initial_var,
+            weight_s: 0.0,
+        }
+    }
+
+    pub fn variance(&self) -> f64 {
+        self.var
+    }
+
+    /// Seconds of rest the estimate is based on (saturates at the memory).
+    pub fn rest_s(&self) -> f64 {
+        self.weight_s
+    }
+
+    /// `window_var`: the detector's variance of a over its window, at rest.
+    #[inline]
+    pub fn push_rest(&mut self, dt: f64, window_var: f64) {
+        self.weight_s = (self.weight_s + dt).min(ACCEL_MEMORY_S);
+        let alpha = dt / self.weight_s.max(dt);
+        self.var += alpha * (window_var - self.var);
+    }
+}

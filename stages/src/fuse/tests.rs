@@ -1,0 +1,618 @@
+use super::*;
+use altifuse_pipeline::config::SensorProfile;
+use altifuse_pipeline::wire::Header;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+fn header(t: f64) -> Header {
+    Header {
+        sensor_time_s: t,
+        ..Header::default()
+    }
+}
+
+fn vertical(t: f64, a: f64, gyro: f64) -> FuseInput {
+    FuseInput::Vertical(VerticalAccel {
+        header: header(t),
+        accel_up_mps2: a,
+        specific_force_norm_mps2: 9.81 + a,
+        gyro_norm_rps: gyro,
+        ..VerticalAccel::default()
+    })
+}
+
+fn baro(t: f64, h: f64) -> FuseInput {
+    FuseInput::Baro(BaroHeight {
+        header: header(t),
+        height_m: h,
+        raw_height_m: h,
+        valid: 1,
+        ..BaroHeight::default()
+    })
+}
+
+fn cfg(mode: FilterMode, profile: SensorProfile) -> FilterConfig {
+    FilterConfig {
+        mode,
+        profile,
+        ..FilterConfig::default()
+    }
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * (1.0 + b.abs())
+}
+
+// ---------------------------------------------------------------- kalman.rs
+
+#[test]
+fn paper_predict_matches_hand_computation() {
+    // eq. 6 with T = 0.005, a = 3, from x = [1, 2], P = I, σ_a = 0.08.
+    let t = 0.005;
+    let mut k = Kalman::<2>::new(Vector2::new(1.0, 2.0), Matrix2::identity());
+    let (f, u, q) = paper_model(t, 3.0, 0.08 * 0.08);
+    k.predict(&f, &u, &q).unwrap();
+    // h⁺ = 1 + 0.005·2 + ½·0.005²·3 = 1.0100375, v⁺ = 2 + 0.005·3 = 2.015
+    assert!(close(k.x[0], 1.0100375, 1e-14), "{}", k.x[0]);
+    assert!(close(k.x[1], 2.015, 1e-14), "{}", k.x[1]);
+    // F P Fᵀ = [[1 + T², T], [T, 1]]; Q = 0.0064·[[T⁴/4, T³/2], [T³/2, T²]]
+    assert!(close(k.p[(0, 0)], 1.000025 + 1.0e-12, 1e-14));
+    assert!(close(k.p[(0, 1)], 0.005 + 4.0e-10, 1e-14));
+    assert!(close(k.p[(1, 0)], 0.005 + 4.0e-10, 1e-14));
+    assert!(close(k.p[(1, 1)], 1.0 + 1.6e-7, 1e-14));
+}
+
+#[test]
+fn joseph_update_matches_hand_computation() {
+    // P = [[1, 0.2], [0.2, 0.5]], z = 2, R = 1: s = 2, K = [0.5, 0.1],
+    // x = [1, 0.2], P = P − K s Kᵀ = [[0.5, 0.1], [0.1, 0.48]].
+    let mut k = Kalman::<2>::new(Vector2::zeros(), Matrix2::new(1.0, 0.2, 0.2, 0.5));
+    let inn = k.update(&measure(0), 2.0, 1.0).unwrap();
+    assert_eq!(inn, Innovation { y: 2.0, s: 2.0 });
+    assert!(close(k.x[0], 1.0, 1e-15) && close(k.x[1], 0.2, 1e-15));
+    assert!(close(k.p[(0, 0)], 0.5, 1e-15));
+    assert!(close(k.p[(0, 1)], 0.1, 1e-15) && close(k.p[(1, 0)], 0.1, 1e-15));
+    assert!(close(k.p[(1, 1)], 0.48, 1e-15));
+}
+
+#[test]
+fn bias_model_matches_hand_computation() {
+    // With the bias equal to the measured acceleration the net acceleration is 0:
+    // h⁺ = h + T·v, v⁺ = v, b⁺ = b; Q has q_b·T on the bias.
+    let t = 0.01;
+    let mut k = Kalman::<3>::new(Vector3::new(0.5, 1.0, 0.1), Matrix3::identity() * 0.01);
+    let (f, u, q) = bias_model(t, 0.1, 0.04, 1e-6);
+    k.predict(&f, &u, &q).unwrap();
+    assert!(close(k.x[0], 0.5 + 0.01, 1e-14), "{}", k.x[0]);
+    assert!(close(k.x[1], 1.0, 1e-14) && close(k.x[2], 0.1, 1e-14));
+    assert!(close(q[(2, 2)], 1e-8, 1e-12));
+    assert!(close(q[(0, 0)], 0.04 * 0.25e-8, 1e-12));
+    // P⁺(v, b) = P(v, b) − T·P(b, b) = 0 − 0.01·0.01
+    assert!(close(k.p[(1, 2)], -1e-4, 1e-12));
+    // An unbiased measured 1 m/s² over T with bias 0.1 drives v by T·0.9.
+    let mut k = Kalman::<3>::new(Vector3::new(0.0, 0.0, 0.1), Matrix3::identity());
+    let (f, u, q) = bias_model(t, 1.0, 0.0, 0.0);
+    k.predict(&f, &u, &q).unwrap();
+    assert!(close(k.x[1], 0.009, 1e-12) && close(k.x[0], 0.5 * 1e-4 * 0.9, 1e-12));
+}
+
+#[test]
+fn kalman_refuses_bad_steps_without_changing_state() {
+    let mut k = Kalman::<2>::new(Vector2::new(1.0, 0.0), Matrix2::identity());
+    let before = k;
+    assert_eq!(
+        k.update(&measure(0), 1.0, -5.0),
+        Err(KalmanError::MeasurementVariance(-5.0))
+    );
+    assert!(k.update(&measure(0), f64::NAN, 1.0).is_err());
+    assert!(k.update(&measure(0), 1.0, f64::INFINITY).is_err());
+    assert_eq!(k, before);
+    // Zero variance measured exactly: innovation variance 0.
+    let mut z = Kalman::<2>::new(Vector2::zeros(), Matrix2::new(0.0, 0.0, 0.0, 1.0));
+    assert_eq!(
+        z.update(&measure(0), 1.0, 0.0),
+        Err(KalmanError::InnovationVariance(0.0))
+    );
+    // A predict that would make the covariance non-positive.
+    let mut n = Kalman::<2>::new(Vector2::zeros(), Matrix2::identity());
+    let q = Matrix2::new(-2.0, 0.0, 0.0, 0.0);
+    assert_eq!(
+        n.predict(&Matrix2::identity(), &Vector2::zeros(), &q),
+        Err(KalmanError::Covariance)
+    );
+    let f = Matrix2::new(f64::NAN, 0.0, 0.0, 1.0);
+    assert!(n.predict(&f, &Vector2::zeros(), &Matrix2::zeros()).is_err());
+    assert_eq!(n.p, Matrix2::identity());
+}
+
+// ---------------------------------------------------------------- synthetic runs
+
+/// A synthetic sensor: truth h(t), a(t); IMU at 200 Hz with bias and noise,
+/// barometer at `baro_hz` with noise and quantisation.
+struct Synth {
+    imu_hz: f64,
+    baro_hz: f64,
+    accel_bias: f64,
+    accel_std: f64,
+    baro_std: f64,
+    baro_q: f64,
+    baro_offset: f64,
+}
+
+impl Synth {
+    fn phone() -> Self {
+        Self {
+            imu_hz: 200.0,
+            baro_hz: 25.0,
+            accel_bias: 0.05,
+            accel_std: 0.03,
+            baro_std: 0.1,
+            baro_q: 0.0,
+            baro_offset: 350.0,
+        }
+    }
+    fn mtig() -> Self {
+        Self {
+            baro_hz: 7.0,
+            accel_std: 0.02,
+            baro_std: 1.0,
+            baro_q: 0.2,
+            ..Self::phone()
+        }
+    }
+
+    /// Runs `fuse` over [0, duration) and calls `each(t, truth_h, truth_v, &estimate)`.
+    fn run(
+        &self,
+        fuse: &mut Fuse,
+        seed: u64,
+        duration: f64,
+        truth: impl Fn(f64) -> (f64, f64, f64),
+        mut each: impl FnMut(&Fuse, f64, f64, f64, &HeightEstimate),
+    ) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let na = Normal::new(0.0, self.accel_std).unwrap();
+        let nb = Normal::new(0.0, self.baro_std).unwrap();
+        let n = (duration * self.imu_hz) as u64;
+        let baro_every = self.imu_hz / self.baro_hz;
+        let mut next_baro = 0.0;
+        let mut out = HeightEstimate::default();
+        for i in 0..n {
+            let t = i as f64 / self.imu_hz;
+            let (h, v, a) = truth(t);
+            if i as f64 >= next_baro {
+                next_baro += baro_every;
+                let mut z = h + nb.sample(&mut rng);
+                if self.baro_q > 0.0 {
+                    z = (z / self.baro_q).round() * self.baro_q;
+                }
+                fuse.process(&baro(t, z + self.baro_offset), &mut out);
+            }
+            let am = a + self.accel_bias + na.sample(&mut rng);
+            assert!(fuse.process(&vertical(t, am, 0.01), &mut out));
+            each(fuse, t, h, v, &out);
+        }
+    }
+}
+
+fn rest(_t: f64) -> (f64, f64, f64) {
+    (0.0, 0.0, 0.0)
+}
+
+/// Vertical sinusoid, amplitude 1 m, period 10 s: never at rest.
+fn sway(t: f64) -> (f64, f64, f64) {
+    let w = std::f64::consts::TAU / 10.0;
+    ((w * t).sin(), w * (w * t).cos(), -w * w * (w * t).sin())
+}
+
+/// An elevator ride: rest until 20 s, +1 m/s² for 1.5 s, cruise at 1.5 m/s for
+/// 12 s, −1 m/s² for 1.5 s, rest from 35 s.
+fn elevator(t: f64) -> (f64, f64, f64) {
+    let (t0, ta, tc) = (20.0, 1.5, 12.0);
+    let (vmax, acc) = (1.5, 1.0);
+    let ha = 0.5 * acc * ta * ta;
+    if t < t0 {
+        (0.0, 0.0, 0.0)
+    } else if t < t0 + ta {
+        let s = t - t0;
+        (0.5 * acc * s * s, acc * s, acc)
+    } else if t < t0 + ta + tc {
+        let s = t - t0 - ta;
+        (ha + vmax * s, vmax, 0.0)
+    } else if t < t0 + 2.0 * ta + tc {
+        let s = t - t0 - ta - tc;
+        (
+            ha + vmax * tc + vmax * s - 0.5 * acc * s * s,
+            vmax - acc * s,
+            -acc,
+        )
+    } else {
+        (2.0 * ha + vmax * tc, 0.0, 0.0)
+    }
+}
+
+fn is_spd3(p: &Matrix3<f64>) -> bool {
+    *p == p.transpose() && p.cholesky().is_some()
+}
+
+fn core_p3(f: &Fuse) -> Matrix3<f64> {
+    match f.core {
+        Core::Bias(k) => k.p,
+        Core::Paper(_) => panic!("not the default filter"),
+    }
+}
+
+#[test]
+fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
+    for mode in [FilterMode::Default, FilterMode::Paper] {
+        let mut fuse = Fuse::new(&cfg(mode, SensorProfile::Auto));
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let na = Normal::new(0.0, 0.05).unwrap();
+        let nb = Normal::new(0.0, 0.3).unwrap();
+        let mut out = HeightEstimate::default();
+        let mut t = 0.0;
+        for i in 0u64..1_000_000 {
+            // Jittery 200 Hz; a 3 s gap every 100 000 samples; baro only in
+            // the first half and in every other 50 s slice of the second.
+            t += 0.005 * (1.0 + 0.2 * (i as f64 * 0.37).sin());
+            if i % 100_000 == 99_999 {
+                t += 3.0;
+            }
+            let with_baro = i < 500_000 || (i / 10_000) % 2 == 0;
+            if with_baro && i % 8 == 0 {
+                fuse.process(&baro(t, 100.0 + nb.sample(&mut rng)), &mut out);
+            }
+            let a = na.sample(&mut rng) + 0.03;
+            assert!(fuse.process(&vertical(t, a, 0.05), &mut out));
+            assert!(out.height_m.is_finite() && out.height_std_m.is_finite());
+            if i % 997 == 0 {
+                match fuse.core {
+                    Core::Bias(k) => assert!(is_spd3(&k.p), "step {i}: {}", k.p),
+                    Core::Paper(k) => {
+                        assert!(k.p == k.p.transpose() && k.p.cholesky().is_some(), "{i}")
+                    }
+                }
+            }
+        }
+        let c = fuse.counters();
+        assert_eq!(c.time_gaps, 10, "{c:?}");
+        assert_eq!(c.filter_resets, 0, "{c:?}");
+        assert_eq!(c.imu_samples, 1_000_000);
+    }
+}
+
+#[test]
+fn bias_converges_on_a_constant_bias_while_moving() {
+    // Never at rest (no ZUPT help): the bias is learnt from the barometer alone.
+    for (synth, after_s, tol) in [(Synth::phone(), 60.0, 0.01), (Synth::mtig(), 240.0, 0.02)] {
+        for seed in 1..=3 {
+            let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Auto));
+            let mut worst: f64 = 0.0;
+            synth.run(&mut fuse, seed, after_s + 60.0, sway, |_, t, _, _, e| {
+                if t > after_s {
+                    worst = worst.max((e.accel_bias_mps2 - synth.accel_bias).abs());
+                }
+            });
+            assert!(
+                worst < tol,
+                "baro {} m seed {seed}: bias error {worst}",
+                synth.baro_std
+            );
+        }
+    }
+}
+
+#[test]
+fn bias_converges_fast_at_rest() {
+    let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Mtig));
+    let mut last = HeightEstimate::default();
+    Synth::mtig().run(&mut fuse, 3, 30.0, rest, |_, _, _, _, e| last = *e);
+    assert!(
+        (last.accel_bias_mps2 - 0.05).abs() < 0.005,
+        "{}",
+        last.accel_bias_mps2
+    );
+    assert!(last.stationary());
+    assert!(fuse.counters().zupts > 300);
+}
+
+#[test]
+fn first_estimate_is_zero_and_origin_is_the_first_baro_height() {
+    let mut fuse = Fuse::new(&FilterConfig::default());
+    let mut first = None;
+    let mut last = HeightEstimate::default();
+    Synth::phone().run(&mut fuse, 1, 20.0, rest, |_, _, _, _, e| {
+        first.get_or_insert(*e);
+        last = *e;
+    });
+    assert_eq!(first.unwrap().height_m, 0.0);
+    // 350 m of absolute baro height removed; ~0.1 m noise of the first sample remains.
+    assert!(last.height_m.abs() < 0.4, "{}", last.height_m);
+}
+
+#[test]
+fn gate_rejects_a_pressure_spike_and_counts_it() {
+    let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
+    let mut out = HeightEstimate::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let nb = Normal::new(0.0, 0.1).unwrap();
+    let mut before = 0.0;
+    let mut max_dev: f64 = 0.0;
+    let mut rejected_flag = 0;
+    for i in 0..(60 * 200) {
+        let t = i as f64 * 0.005;
+        if i % 8 == 0 {
+            let spike = if i == 30 * 200 { 5.0 } else { 0.0 };
+            fuse.process(&baro(t, nb.sample(&mut rng) + spike), &mut out);
+        }
+        fuse.process(&vertical(t, 0.0, 0.0), &mut out);
+        if i == 30 * 200 - 1 {
+            before = out.height_m;
+        }
+        if i >= 30 * 200 {
+            max_dev = max_dev.max((out.height_m - before).abs());
+            rejected_flag += (out.flags & EST_BARO_REJECTED != 0) as u32;
+        }
+    }
+    let c = fuse.counters();
+    assert_eq!(c.baro_rejected, 1, "{c:?}");
+    assert_eq!(rejected_flag, 1);
+    assert_eq!(c.gate_reopens, 0);
+    assert!(max_dev < 0.05, "the spike moved the estimate by {max_dev}");
+}
+
+#[test]
+fn long_rejection_reopens_the_gate() {
+    // The barometer steps by 10 m with no acceleration seen (e.g. the IMU
+    // stream is wrong): after `gate_reopen_s` the filter must follow.
+    let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
+    let mut out = HeightEstimate::default();
+    for i in 0..(60 * 200) {
+        let t = i as f64 * 0.005;
+        if i % 8 == 0 {
+            let z = if t >= 30.0 { 10.0 } else { 0.0 };
+            fuse.process(&baro(t, z + 0.01 * ((i / 8) % 3) as f64), &mut out);
+        }
+        fuse.process(&vertical(t, 0.0, 0.0), &mut out);
+    }
+    let c = fuse.counters();
+    assert!(c.gate_reopens >= 1, "{c:?}");
+    assert!(c.baro_rejected >= 40 && c.baro_rejected < 200, "{c:?}");
+    assert!((out.height_m - 10.0).abs() < 0.1, "{}", out.height_m);
+}
+
+#[test]
+fn zupt_fires_at_rest_but_not_in_a_cruising_elevator() {
+    for (name, synth) in [("phone", Synth::phone()), ("mtig", Synth::mtig())] {
+        for seed in 1..=3 {
+            let mut fuse = Fuse::new(&FilterConfig::default());
+            let (mut rest_zupts, mut ride_zupts, mut ride_stationary) = (0, 0, 0);
+            let mut err: f64 = 0.0;
+            synth.run(&mut fuse, seed, 60.0, elevator, |_, t, h, _, e| {
+                let zupt = e.flags & EST_ZUPT != 0;
+                if (5.0..20.0).contains(&t) || t > 40.0 {
+                    rest_zupts += zupt as u32;
+                }
+                if (20.0..35.0).contains(&t) {
+                    ride_zupts += zupt as u32;
+                    ride_stationary += e.stationary() as u32;
+                }
+                if t > 10.0 {
+                    err = err.max((e.height_m - h).abs());
+                }
+            });
+            assert_eq!(ride_zupts, 0, "{name} seed {seed}: ZUPT during the ride");
+            assert_eq!(ride_stationary, 0, "{name} seed {seed}");
+            assert!(
+                rest_zupts > 300,
+                "{name} seed {seed}: {rest_zupts} ZUPTs at rest"
+            );
+            // Offset of the first baro sample included: within a few σ_baro/√N.
+            assert!(
+                err < 1.5 * synth.baro_std,
+                "{name} seed {seed}: error {err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn paper_mode_uses_the_seeds_numbers() {
+    let mut cfg = cfg(FilterMode::Paper, SensorProfile::Phone);
+    cfg.baro_noise_m = 0.3; // ignored: the paper's configuration is fixed
+    let mut fuse = Fuse::new(&cfg);
+    assert_eq!(fuse.accel_noise_var(), 0.08 * 0.08);
+    assert_eq!(fuse.baro_noise_var(), 1.0);
+    assert!(matches!(fuse.core, Core::Paper(_)));
+    let mut out = HeightEstimate::default();
+    fuse.process(&vertical(0.0, 0.0, 0.0), &mut out);
+    fuse.process(&vertical(0.005, 2.0, 0.0), &mut out);
+    // One step of eq. 6 from rest with a = 2, T = 0.005.
+    assert!(close(out.height_m, 0.5 * 0.005 * 0.005 * 2.0, 1e-12));
+    assert!(close(out.velocity_mps, 0.01, 1e-12));
+    assert_eq!(out.accel_bias_mps2, 0.0);
+    // eq. 7: the first baro sets the origin (P_hh = 1 m²); the next one, 1 m
+    // above, fuses with R = 1 m²: K_h = P_hh / (P_hh + 1).
+    let p_hh = match fuse.core {
+        Core::Paper(k) => k.p[(0, 0)],
+        _ => unreachable!(),
+    };
+    fuse.process(&baro(0.006, 0.0), &mut out);
+    let (h0, p0) = match fuse.core {
+        Core::Paper(k) => (k.x[0], k.p[(0, 0)]),
+        _ => unreachable!(),
+    };
+    assert!(
+        close(p0, 0.5, 1e-9),
+        "P_hh {p_hh} → inflated to 1 → fused to {p0}"
+    );
+    fuse.process(&baro(0.007, 1.0), &mut out);
+    let h1 = match fuse.core {
+        Core::Paper(k) => k.x[0],
+        _ => unreachable!(),
+    };
+    let k_h = p0 / (p0 + 1.0);
+    // The origin absorbed the integrated h0, so z = 1 + h0 and y = 1.
+    assert!(close(h1 - h0, k_h, 1e-9), "{h0} {h1}");
+    // No ZUPT, no gate in paper mode.
+    let mut ppr = Fuse::new(&FilterConfig {
+        mode: FilterMode::Paper,
+        ..FilterConfig::default()
+    });
+    Synth::phone().run(&mut ppr, 1, 20.0, rest, |_, _, _, _, e| {
+        assert_eq!(e.flags & (EST_ZUPT | EST_STATIONARY), 0)
+    });
+    assert_eq!(ppr.counters().zupts, 0);
+}
+
+#[test]
+fn bad_inputs_never_produce_a_non_finite_estimate() {
+    for mode in [FilterMode::Default, FilterMode::Paper] {
+        let mut fuse = Fuse::new(&cfg(mode, SensorProfile::Auto));
+        let mut out = HeightEstimate::default();
+        let bad_a = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e9];
+        let mut t = 0.0;
+        for i in 0..20_000u64 {
+            t += 0.005;
+            let ts = match i % 500 {
+                100 => f64::NAN,
+                200 => t - 1.0, // backwards
+                300 => t,       // repeated below
+                _ => t,
+            };
+            if i % 8 == 0 {
+                let b = match i % 64 {
+                    0 => FuseInput::Baro(BaroHeight {
+                        header: header(t),
+                        height_m: f64::NAN,
+                        valid: 1,
+                        ..BaroHeight::default()
+                    }),
+                    8 => FuseInput::Baro(BaroHeight {
+                        header: header(t),
+                        height_m: 5.0,
+                        valid: 0,
+                        ..BaroHeight::default()
+                    }),
+                    16 => baro(f64::NAN, 1.0),
+                    24 => baro(t, f64::INFINITY),
+                    _ => baro(t, 0.0),
+                };
+                fuse.process(&b, &mut out);
+            }
+            let a = if i % 7 == 0 {
+                bad_a[(i / 7) as usize % 5]
+            } else {
+                0.01
+            };
+            let g = if i % 11 == 0 { f64::NAN } else { 0.0 };
+            assert!(fuse.process(&vertical(ts, a, g), &mut out));
+            if i % 500 == 300 {
+                assert!(fuse.process(&vertical(ts, a, g), &mut out));
+            }
+            for v in [
+                out.height_m,
+                out.velocity_mps,
+                out.height_std_m,
+                out.accel_bias_mps2,
+            ] {
+                assert!(v.is_finite(), "{mode:?} step {i}: {out:?}");
+            }
+            assert!(out.accel_up_mps2.is_finite());
+        }
+        let c = fuse.counters();
+        assert!(c.accel_invalid > 2000, "{c:?}");
+        assert!(c.baro_invalid >= 4 * 312, "{c:?}");
+        assert!(c.time_backwards >= 3 * 40, "{c:?}");
+        assert!(out.height_m.abs() < 0.5, "{mode:?}: {out:?}");
+    }
+}
+
+#[test]
+fn a_timestamp_gap_inflates_instead_of_integrating() {
+    let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
+    let mut out = HeightEstimate::default();
+    fuse.process(&baro(0.0, 0.0), &mut out);
+    fuse.process(&vertical(0.0, 1.0, 0.0), &mut out);
+    fuse.process(&vertical(0.005, 1.0, 0.0), &mut out);
+    let std_before = out.height_std_m;
+    // 5 s gap while reading 1 m/s²: integrating would give ½·1·25 = 12.5 m.
+    fuse.process(&vertical(5.005, 1.0, 0.0), &mut out);
+    assert!(out.height_m.abs() < 0.01, "{}", out.height_m);
+    assert!(
+        out.height_std_m > 5.0 * std_before + 1.0,
+        "{}",
+        out.height_std_m
+    );
+    assert_eq!(fuse.counters().time_gaps, 1);
+    assert!(is_spd3(&core_p3(&fuse)));
+}
+
+#[test]
+fn baro_noise_is_adapted_from_the_data_in_auto_mode() {
+    for (std, q) in [(0.3, 0.0), (0.05, 0.0), (1.0, 0.2), (0.05, 0.2)] {
+        let synth = Synth {
+            baro_std: std,
+            baro_q: q,
+            ..Synth::mtig()
+        };
+        let mut fuse = Fuse::new(&FilterConfig::default());
+        synth.run(&mut fuse, 11, 120.0, sway, |_, _, _, _, _| {});
+        // Quantisation of a moving height adds uniform noise: σ² + q²/12.
+        let expect = std * std + q * q / 12.0;
+        let got = fuse.baro_noise_var();
+        assert!(
+            got > 0.6 * expect && got < 1.4 * expect,
+            "σ {std} q {q}: {got} vs {expect}"
+        );
+    }
+}
+
+#[test]
+fn accel_noise_is_adapted_from_rest_in_auto_mode() {
+    let synth = Synth {
+        accel_std: 0.05,
+        ..Synth::phone()
+    };
+    let mut fuse = Fuse::new(&FilterConfig::default());
+    synth.run(&mut fuse, 2, 60.0, rest, |_, _, _, _, _| {});
+    let got = fuse.accel_noise_var().sqrt();
+    assert!((got - 0.05).abs() < 0.01, "{got}");
+    // A profile does not adapt.
+    let mut fixed = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
+    synth.run(&mut fixed, 2, 60.0, rest, |_, _, _, _, _| {});
+    assert_eq!(fixed.accel_noise_var(), 0.03 * 0.03);
+}
+
+#[test]
+fn explicit_config_values_override_the_profile() {
+    let mut c = cfg(FilterMode::Default, SensorProfile::Mtig);
+    let f = Fuse::new(&c);
+    assert!(close(f.baro_noise_var(), 1.0 + 0.04 / 12.0, 1e-12));
+    c.baro_noise_m = 0.5;
+    c.baro_quantization_m = 0.1;
+    c.accel_noise_mps2 = 0.07;
+    let f = Fuse::new(&c);
+    assert!(close(f.baro_noise_var(), 0.25 + 0.01 / 12.0, 1e-12));
+    assert!(close(f.accel_noise_var(), 0.0049, 1e-12));
+    // Explicit values are not adapted even with the auto profile.
+    c.profile = SensorProfile::Auto;
+    let mut f = Fuse::new(&c);
+    Synth::phone().run(&mut f, 1, 20.0, rest, |_, _, _, _, _| {});
+    assert!(close(f.baro_noise_var(), 0.25 + 0.01 / 12.0, 1e-12));
+}
+
+#[test]
+fn counters_and_flags_report_fusion() {
+    let mut fuse = Fuse::new(&FilterConfig::default());
+    let mut fused_flags = 0u64;
+    Synth::phone().run(&mut fuse, 4, 10.0, rest, |_, _, _, _, e| {
+        fused_flags += (e.flags & EST_BARO_FUSED != 0) as u64;
+    });
+    let c = fuse.counters();
+    assert_eq!(c.imu_samples, 2000);
+    assert_eq!(c.baro_fused, 250);
+    assert_eq!(fused_flags, 250);
+    assert!(c.zupts > 0 && c.stationary_samples > 0);
+}
