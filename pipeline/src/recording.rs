@@ -620,7 +620,7 @@ mod tests {
         let text =
             "imu,0,0,0,9.8,0,0,0,,,,\nimu,0.005,0,0,9.8,0,0,0,,,,\nimu,3.0,0,0,9.8,0,0,0,,,,\n";
         let mut r = RecordingReader::new(text.as_bytes(), Path::new("g.csv"));
-        while let Some(x) = r.next() {
+        for x in r.by_ref() {
             x.unwrap();
         }
         let (gaps, n) = r.gaps();
