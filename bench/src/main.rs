@@ -1,5 +1,7 @@
 //! `altifuse-bench`: accuracy, throughput, latency and real-recording benchmarks.
 
+mod real;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
@@ -16,12 +18,13 @@ enum Command {
     /// End-to-end latency of the real pipeline, against baselines.
     Latency,
     /// Estimator on the real recordings in ../shared/data.
-    Real,
+    Real(real::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Accuracy | Command::Latency | Command::Real => {
+        Command::Real(a) => real::run(a),
+        Command::Accuracy | Command::Latency => {
             anyhow::bail!("this benchmark is not built yet")
         }
     }

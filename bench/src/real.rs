@@ -1,0 +1,449 @@
+//! `altifuse-bench real`: the estimator on the real recordings in ../shared/data.
+//!
+//! None of them has a reference barometer or surveyed heights, so what they
+//! show is floor consistency (IPIN landmarks), start = end (phyphox), and
+//! agreement with Apple's own fused altitude (CoreMotion).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use altifuse::plot::{self, Line, Panel};
+use altifuse_pipeline::import::{self, coremotion, Format};
+use altifuse_pipeline::recording::Record;
+use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::Config;
+use altifuse_stages::eval;
+use altifuse_stages::Estimator;
+use anyhow::Context;
+use serde::Serialize;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The shared data folder.
+    #[arg(long, default_value = "../shared/data")]
+    pub data: PathBuf,
+    /// Where to write the plots (PNG).
+    #[arg(long, default_value = "docs/img")]
+    pub plots: PathBuf,
+    /// Write every figure as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub const IPIN_TRIALS: [&str; 4] = [
+    "T51r2_stairs_mezzanine_S7.txt",
+    "T52r1_stairs_S7.txt",
+    "T53r1_elevator_A5.txt",
+    "T21r1_flat_S7.txt",
+];
+
+/// A run of the default estimator over imported records.
+pub struct Run {
+    pub t: Vec<f64>,
+    pub h: Vec<f64>,
+    pub non_finite: usize,
+    /// Barometer-only height (1 s centred moving average): (t, h).
+    pub baro: (Vec<f64>, Vec<f64>),
+}
+
+pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    let (mut t, mut h) = (Vec::new(), Vec::new());
+    let mut non_finite = 0;
+    for r in records {
+        if est.push(r, &mut e) {
+            let fields = [
+                e.height_m,
+                e.velocity_mps,
+                e.height_std_m,
+                e.accel_bias_mps2,
+            ];
+            if fields.iter().any(|v| !v.is_finite()) {
+                non_finite += 1;
+            }
+            t.push(e.header.sensor_time_s);
+            h.push(e.height_m);
+        }
+    }
+    let baro = eval::baro_only(records, &cfg.barometer, 1.0);
+    // relative to the start, like the fused height
+    let b0 = baro.1.first().copied().unwrap_or(0.0);
+    let baro = (baro.0, baro.1.iter().map(|v| v - b0).collect());
+    Run {
+        t,
+        h,
+        non_finite,
+        baro,
+    }
+}
+
+/// Per-floor statistics of the heights at the landmarks.
+#[derive(Debug, Clone, Serialize)]
+pub struct FloorStats {
+    pub floor: i32,
+    pub visits: usize,
+    /// max − min of the heights at this floor's landmarks, m.
+    pub spread_m: f64,
+    pub baro_spread_m: f64,
+    /// Mean height relative to floor 0's mean, m.
+    pub rel_height_m: f64,
+    pub baro_rel_height_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct IpinResult {
+    pub trial: String,
+    pub landmarks: usize,
+    /// Landmarks whose estimated height is nearest their own floor's level
+    /// (levels = the height at the first visit of each floor).
+    pub assigned_right: usize,
+    pub baro_assigned_right: usize,
+    pub floors: Vec<FloorStats>,
+    pub non_finite: usize,
+    pub duration_s: f64,
+}
+
+fn floor_table(lm: &[(f64, i32)], at: impl Fn(f64) -> f64) -> (usize, BTreeMap<i32, Vec<f64>>) {
+    let mut by_floor: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
+    let mut level: BTreeMap<i32, f64> = BTreeMap::new();
+    let heights: Vec<(i32, f64)> = lm.iter().map(|&(t, f)| (f, at(t))).collect();
+    for &(f, h) in &heights {
+        level.entry(f).or_insert(h);
+        by_floor.entry(f).or_default().push(h);
+    }
+    let right = heights
+        .iter()
+        .filter(|&&(f, h)| {
+            let nearest = level
+                .iter()
+                .min_by(|a, b| (a.1 - h).abs().total_cmp(&(b.1 - h).abs()))
+                .map(|(k, _)| *k);
+            nearest == Some(f)
+        })
+        .count();
+    (right, by_floor)
+}
+
+fn spread(v: &[f64]) -> f64 {
+    let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    hi - lo
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result<IpinResult> {
+    let imported = import::import(Format::Ipin, path)?;
+    let recs = &imported.records;
+    let run = run_estimator(recs, cfg);
+    let lm: Vec<(f64, i32)> = recs
+        .iter()
+        .filter_map(|r| match r {
+            Record::Landmark(l) => Some((l.t_s, l.floor)),
+            _ => None,
+        })
+        .collect();
+    let fused_at = |t: f64| eval::interp(&run.t, &run.h, t).unwrap_or(f64::NAN);
+    let baro_at = |t: f64| eval::interp(&run.baro.0, &run.baro.1, t).unwrap_or(f64::NAN);
+    let (right, fused) = floor_table(&lm, fused_at);
+    let (baro_right, baro) = floor_table(&lm, baro_at);
+    let f0 = fused.get(&0).map(|v| mean(v));
+    let b0 = baro.get(&0).map(|v| mean(v));
+    let floors = fused
+        .iter()
+        .map(|(&f, v)| {
+            let bv = &baro[&f];
+            FloorStats {
+                floor: f,
+                visits: v.len(),
+                spread_m: spread(v),
+                baro_spread_m: spread(bv),
+                rel_height_m: f0.map_or(f64::NAN, |z| mean(v) - z),
+                baro_rel_height_m: b0.map_or(f64::NAN, |z| mean(bv) - z),
+            }
+        })
+        .collect();
+    let name = path
+        .file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .to_string();
+    if let Some(dir) = plot_to {
+        let lt: Vec<f64> = lm.iter().map(|l| l.0).collect();
+        let lh: Vec<f64> = lm.iter().map(|l| fused_at(l.0)).collect();
+        plot::plot_panels(
+            &dir.join(format!("real_{}.png", name.trim_end_matches(".txt"))),
+            &format!("{name}: fused height, barometer only, and the height at each POSI landmark"),
+            &[Panel {
+                y_label: "height (m)",
+                lines: vec![
+                    Line {
+                        label: "barometer only (1 s MA)",
+                        t: &run.baro.0,
+                        v: &run.baro.1,
+                        color: plot::BARO,
+                    },
+                    Line {
+                        label: "fused",
+                        t: &run.t,
+                        v: &run.h,
+                        color: plot::FUSED,
+                    },
+                    Line {
+                        label: "at landmarks",
+                        t: &lt,
+                        v: &lh,
+                        color: plot::OTHER,
+                    },
+                ],
+            }],
+        )?;
+    }
+    Ok(IpinResult {
+        trial: name,
+        landmarks: lm.len(),
+        assigned_right: right,
+        baro_assigned_right: baro_right,
+        floors,
+        non_finite: run.non_finite,
+        duration_s: run.t.last().copied().unwrap_or(0.0) - run.t.first().copied().unwrap_or(0.0),
+    })
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PhyphoxResult {
+    /// Height at the end minus at the start (means over 5 s), m.
+    pub end_minus_start_m: f64,
+    pub baro_end_minus_start_m: f64,
+    /// Mean height over 95–110 s minus the start, m (the storey down).
+    pub storey_m: f64,
+    pub baro_storey_m: f64,
+    pub non_finite: usize,
+}
+
+fn window_mean(t: &[f64], v: &[f64], a: f64, b: f64) -> f64 {
+    let w: Vec<f64> = t
+        .iter()
+        .zip(v)
+        .filter(|(x, _)| **x >= a && **x <= b)
+        .map(|(_, y)| *y)
+        .collect();
+    mean(&w)
+}
+
+pub fn phyphox(dir: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result<PhyphoxResult> {
+    let imported = import::import(Format::Phyphox, dir)?;
+    let run = run_estimator(&imported.records, cfg);
+    let (t0, t1) = (run.t[0], *run.t.last().context("no estimates")?);
+    let (s0, s1) = (t0 + 5.0, t0 + 10.0);
+    let (e0, e1) = (t1 - 5.0, t1);
+    let f = |t: &[f64], v: &[f64]| {
+        let start = window_mean(t, v, s0, s1);
+        (
+            window_mean(t, v, e0, e1) - start,
+            window_mean(t, v, 95.0, 110.0) - start,
+        )
+    };
+    let (fe, fs) = f(&run.t, &run.h);
+    let (be, bs) = f(&run.baro.0, &run.baro.1);
+    if let Some(d) = plot_to {
+        plot::plot_panels(
+            &d.join("real_phyphox.png"),
+            "phyphox iPhone 13 mini: one storey down and back (no quaternion: attitude filter)",
+            &[Panel {
+                y_label: "height (m)",
+                lines: vec![
+                    Line {
+                        label: "barometer only (1 s MA)",
+                        t: &run.baro.0,
+                        v: &run.baro.1,
+                        color: plot::BARO,
+                    },
+                    Line {
+                        label: "fused",
+                        t: &run.t,
+                        v: &run.h,
+                        color: plot::FUSED,
+                    },
+                ],
+            }],
+        )?;
+    }
+    Ok(PhyphoxResult {
+        end_minus_start_m: fe,
+        baro_end_minus_start_m: be,
+        storey_m: fs,
+        baro_storey_m: bs,
+        non_finite: run.non_finite,
+    })
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CoremotionResult {
+    pub episode: String,
+    /// RMS of (ours − Apple's relativeAltitude) after removing the mean, m.
+    pub rms_vs_apple_m: f64,
+    pub baro_rms_vs_apple_m: f64,
+    /// Height change over the episode: ours and Apple's, m.
+    pub net_m: f64,
+    pub apple_net_m: f64,
+    pub non_finite: usize,
+}
+
+pub fn coremotion_episode(
+    folder: &Path,
+    name: &str,
+    cfg: &Config,
+    plot_to: Option<&Path>,
+) -> anyhow::Result<CoremotionResult> {
+    let prefix = folder.join(name);
+    let imported = coremotion::import(&prefix)?;
+    let run = run_estimator(&imported.records, cfg);
+    let apple = coremotion::altimeter(&prefix)?;
+    let at: Vec<f64> = apple.iter().map(|a| a.0).collect();
+    let ah: Vec<f64> = apple.iter().map(|a| a.1).collect();
+    let diff_rms = |t: &[f64], h: &[f64]| {
+        let d: Vec<f64> = at
+            .iter()
+            .zip(&ah)
+            .filter(|(x, _)| **x >= t[0] && **x <= t[t.len() - 1])
+            .map(|(x, y)| eval::interp(t, h, *x).unwrap_or(f64::NAN) - y)
+            .collect();
+        let m = mean(&d);
+        (d.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / d.len().max(1) as f64).sqrt()
+    };
+    let rms = diff_rms(&run.t, &run.h);
+    let brms = diff_rms(&run.baro.0, &run.baro.1);
+    if let Some(d) = plot_to {
+        // Apple's altitude starts at 0 with the episode; put ours on its origin
+        let off = eval::interp(&run.t, &run.h, at[0]).unwrap_or(0.0) - ah[0];
+        let h: Vec<f64> = run.h.iter().map(|v| v - off).collect();
+        let boff = eval::interp(&run.baro.0, &run.baro.1, at[0]).unwrap_or(0.0) - ah[0];
+        let bh: Vec<f64> = run.baro.1.iter().map(|v| v - boff).collect();
+        let t0 = at[0];
+        let rel = |t: &[f64]| t.iter().map(|x| x - t0).collect::<Vec<f64>>();
+        let (tt, bt, att) = (rel(&run.t), rel(&run.baro.0), rel(&at));
+        plot::plot_panels(
+            &d.join(format!("real_coremotion_{name}.png")),
+            &format!("CoreMotion {name} (10 Hz IMU): ours vs Apple CMAltimeter relativeAltitude"),
+            &[Panel {
+                y_label: "height (m)",
+                lines: vec![
+                    Line {
+                        label: "barometer only (1 s MA)",
+                        t: &bt,
+                        v: &bh,
+                        color: plot::BARO,
+                    },
+                    Line {
+                        label: "Apple relativeAltitude",
+                        t: &att,
+                        v: &ah,
+                        color: plot::TRUTH,
+                    },
+                    Line {
+                        label: "fused (ours)",
+                        t: &tt,
+                        v: &h,
+                        color: plot::FUSED,
+                    },
+                ],
+            }],
+        )?;
+    }
+    Ok(CoremotionResult {
+        episode: name.into(),
+        rms_vs_apple_m: rms,
+        baro_rms_vs_apple_m: brms,
+        net_m: run.h.last().copied().unwrap_or(0.0) - run.h[0],
+        apple_net_m: ah.last().copied().unwrap_or(0.0) - ah[0],
+        non_finite: run.non_finite,
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = Config::default();
+    if !args.data.is_dir() {
+        anyhow::bail!(
+            "data folder {} not found (run from the repository root)",
+            args.data.display()
+        );
+    }
+    std::fs::create_dir_all(&args.plots)
+        .with_context(|| format!("cannot create {}", args.plots.display()))?;
+    let plots = Some(args.plots.as_path());
+    let mut out = std::io::stdout().lock();
+    let mut ipin_results = Vec::new();
+    writeln!(out, "IPIN 2023 trials (phone in the hand; no reference barometer): height at each POSI landmark.")?;
+    writeln!(out, "| trial | landmarks on their true floor (fused / baro only) | floor: visits, spread fused / baro only (m), height vs floor 0 fused / baro only (m) | non-finite |")?;
+    writeln!(out, "|---|---|---|---|")?;
+    for trial in IPIN_TRIALS {
+        let r = ipin(&args.data.join("ipin2023").join(trial), &cfg, plots)
+            .with_context(|| format!("IPIN trial {trial}"))?;
+        let floors: Vec<String> = r
+            .floors
+            .iter()
+            .map(|f| {
+                format!(
+                    "{}: {}×, {:.2} / {:.2}, {:+.2} / {:+.2}",
+                    f.floor,
+                    f.visits,
+                    f.spread_m,
+                    f.baro_spread_m,
+                    f.rel_height_m,
+                    f.baro_rel_height_m
+                )
+            })
+            .collect();
+        writeln!(
+            out,
+            "| {} | {}/{} / {}/{} | {} | {} |",
+            r.trial,
+            r.assigned_right,
+            r.landmarks,
+            r.baro_assigned_right,
+            r.landmarks,
+            floors.join("; "),
+            r.non_finite
+        )?;
+        ipin_results.push(r);
+    }
+    let ph = phyphox(&args.data.join("phyphox-iphone"), &cfg, plots)?;
+    writeln!(
+        out,
+        "\nphyphox iPhone 13 mini: end − start {:+.2} m (baro only {:+.2} m); storey (95–110 s vs start) {:+.2} m (baro only {:+.2} m); non-finite {}",
+        ph.end_minus_start_m, ph.baro_end_minus_start_m, ph.storey_m, ph.baro_storey_m, ph.non_finite
+    )?;
+    let folder = args.data.join("coremotion-iphone");
+    let episodes = coremotion::episodes(&folder.join("episodes.csv"))?;
+    writeln!(out, "\nCoreMotion iPhone (10 Hz IMU, ~0.7 Hz barometer): ours vs Apple CMAltimeter relativeAltitude.")?;
+    writeln!(out, "| episode | RMS difference fused / baro only (m) | net height change ours / Apple (m) | non-finite |")?;
+    writeln!(out, "|---|---|---|---|")?;
+    let mut cm = Vec::new();
+    for ep in &episodes {
+        let r = coremotion_episode(&folder, &ep.name, &cfg, plots)
+            .with_context(|| format!("CoreMotion episode {}", ep.name))?;
+        writeln!(
+            out,
+            "| {} | {:.2} / {:.2} | {:+.2} / {:+.2} | {} |",
+            r.episode,
+            r.rms_vs_apple_m,
+            r.baro_rms_vs_apple_m,
+            r.net_m,
+            r.apple_net_m,
+            r.non_finite
+        )?;
+        cm.push(r);
+    }
+    writeln!(out, "\nplots in {}", args.plots.display())?;
+    if let Some(p) = &args.json {
+        let j = serde_json::json!({"ipin": ipin_results, "phyphox": ph, "coremotion": cm});
+        std::fs::write(p, serde_json::to_string_pretty(&j)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
