@@ -1,8 +1,135 @@
-//! `altifuse simulate`.
+//! `altifuse simulate`: a scenario through the seed's error model, written
+//! as recording v1 with ground truth (FORMAT.md).
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+
+use altifuse_pipeline::recording::{Record, RecordingWriter};
+use altifuse_pipeline::wire::BARO_REFERENCE;
+use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Scenario: lift, stairs, elevator or office.
+    #[arg(long)]
+    pub scenario: String,
+    /// Sensor class: mtig (the paper's Xsens MTi-G) or phone.
+    #[arg(long, default_value = "phone")]
+    pub sensor: String,
+    /// Random seed: the same seed gives the same recording.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output recording (v1).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// IMU sample rate, Hz.
+    #[arg(long, default_value_t = 200.0)]
+    pub imu_rate_hz: f64,
+    /// Leave the AHRS quaternion empty (as a phone without a rotation vector),
+    /// so the estimator must find the attitude from gyro and accelerometer.
+    #[arg(long)]
+    pub no_orientation: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse simulate` is not built yet")
+fn names<T: Copy>(all: &[T], name: fn(T) -> &'static str) -> String {
+    all.iter().map(|x| name(*x)).collect::<Vec<_>>().join(", ")
+}
+
+/// Counts of what was written.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Written {
+    pub imu: u64,
+    pub baro: u64,
+    pub refbaro: u64,
+    pub truth: u64,
+    pub step: u64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let Some(scenario) = Scenario::from_name(&args.scenario) else {
+        bail!(
+            "unknown scenario {:?}: expected one of {}",
+            args.scenario,
+            names(&Scenario::ALL, Scenario::name)
+        );
+    };
+    let Some(sensor) = SensorKind::from_name(&args.sensor) else {
+        bail!(
+            "unknown sensor {:?}: expected one of {}",
+            args.sensor,
+            names(&SensorKind::ALL, SensorKind::name)
+        );
+    };
+    let spec = SimSpec {
+        scenario,
+        sensor,
+        seed: args.seed,
+        imu_rate_hz: args.imu_rate_hz,
+    };
+    let sim = Simulator::new(&spec).context("cannot simulate")?;
+    let duration = sim.duration_s();
+    let file =
+        File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut w = RecordingWriter::new(BufWriter::with_capacity(1 << 20, file))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let mut header = vec![
+        format!("simulated by altifuse {}", env!("CARGO_PKG_VERSION")),
+        format!("scenario = {}", scenario.name()),
+        format!("sensor = {}", sensor.name()),
+        format!("seed = {}", args.seed),
+        format!("imu_rate_hz = {}", args.imu_rate_hz),
+        format!("duration_s = {duration:.3}"),
+        format!(
+            "quaternion = {}",
+            if args.no_orientation {
+                "omitted"
+            } else {
+                "AHRS, sensor -> ENU, with the tilt error below"
+            }
+        ),
+    ];
+    header.extend(sim.params().describe());
+    header.push(format!(
+        "truth steps = {} (step,t,rise_m: one row per foot placement)",
+        sim.truth_steps().len()
+    ));
+    w.comment(&header.join("\n"))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let mut n = Written::default();
+    for mut rec in sim {
+        match &mut rec {
+            Record::Imu(s) => {
+                n.imu += 1;
+                if args.no_orientation {
+                    s.has_orientation = 0;
+                }
+            }
+            Record::Baro(b) if b.source == BARO_REFERENCE => n.refbaro += 1,
+            Record::Baro(_) => n.baro += 1,
+            Record::Truth(_) => n.truth += 1,
+            Record::Step(_) => n.step += 1,
+            Record::Landmark(_) => {}
+        }
+        w.write(&rec)
+            .with_context(|| format!("cannot write {}", args.out.display()))?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    println!(
+        "wrote {}: {} / {} seed {}, {duration:.1} s: {} imu ({} Hz), {} baro, {} refbaro, {} truth, {} step rows",
+        args.out.display(),
+        scenario.name(),
+        sensor.name(),
+        args.seed,
+        n.imu,
+        args.imu_rate_hz,
+        n.baro,
+        n.refbaro,
+        n.truth,
+        n.step
+    );
+    Ok(())
 }

@@ -1,0 +1,253 @@
+//! Monte Carlo checks of the paper's error analysis (section II-B), as
+//! plain results for the benchmark to print and the tests to assert.
+//!
+//! (a) Pure white accelerometer noise double-integrated at rate 1/T gives a
+//!     second-order random walk, σ_h(t) = σ·t^{3/2}·sqrt(T/3). The paper calls
+//!     σ the "noise density", but the formula holds for σ = the *per-sample*
+//!     standard deviation: h_n = T²·Σ(n−i+1)·a_i has variance
+//!     σ²·T⁴·n³/3 = σ²·T·t³/3. With the density N (m/s²/√Hz, σ = N/√T) the
+//!     same is σ_h(t) = N·t^{3/2}/√3, independent of the rate.
+//! (b) eq. 4: a static sensor with tilt error φ of the assumed vertical and a
+//!     bias b at angle α to it, projected with the tilted quaternion (eq. 1)
+//!     and an assumed g off by δg, has mean vertical-acceleration error
+//!     e ≈ −g·φ²/2 + b·cos α − δg (exactly g·(cos φ − 1) + b·cos α − δg).
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::Rng;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+/// One time point of check (a).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RandomWalkPoint {
+    pub t_s: f64,
+    /// Standard deviation of the double-integrated height over the runs, m.
+    pub empirical_std_m: f64,
+    /// σ·t^{3/2}·sqrt(T/3), m.
+    pub predicted_std_m: f64,
+}
+
+/// Result of check (a).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RandomWalkCheck {
+    /// Per-sample noise std σ, m/s².
+    pub sigma_mps2: f64,
+    /// The same noise as a density σ·√T, m/s²/√Hz.
+    pub density_mps2_per_rthz: f64,
+    pub rate_hz: f64,
+    pub runs: usize,
+    pub points: Vec<RandomWalkPoint>,
+}
+
+/// Check (a): `runs` independent runs of white noise of per-sample std
+/// `sigma` at `rate_hz`, double-integrated as the filter's prediction does
+/// (v⁺ = v + T·a, h⁺ = h + T·v⁺), std of h at each of `times_s`.
+pub fn random_walk(
+    sigma: f64,
+    rate_hz: f64,
+    times_s: &[f64],
+    runs: usize,
+    seed: u64,
+) -> RandomWalkCheck {
+    let dt = 1.0 / rate_hz;
+    let idx: Vec<usize> = times_s
+        .iter()
+        .map(|t| (t * rate_hz).round() as usize)
+        .collect();
+    let n_max = idx.iter().copied().max().unwrap_or(0);
+    let mut sum_sq = vec![0.0f64; idx.len()];
+    let mut sum = vec![0.0f64; idx.len()];
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..runs {
+        let (mut v, mut h) = (0.0f64, 0.0f64);
+        let mut next = 0usize;
+        for n in 1..=n_max {
+            let a = sigma * rng.sample::<f64, _>(StandardNormal);
+            v += dt * a;
+            h += dt * v;
+            for (j, &i) in idx.iter().enumerate().skip(next) {
+                if i == n {
+                    sum[j] += h;
+                    sum_sq[j] += h * h;
+                    next = j + 1;
+                }
+            }
+        }
+    }
+    let points = times_s
+        .iter()
+        .enumerate()
+        .map(|(j, &t)| {
+            let mean = sum[j] / runs as f64;
+            let var = (sum_sq[j] / runs as f64 - mean * mean) * runs as f64 / (runs as f64 - 1.0);
+            RandomWalkPoint {
+                t_s: t,
+                empirical_std_m: var.max(0.0).sqrt(),
+                predicted_std_m: sigma * t.powf(1.5) * (dt / 3.0).sqrt(),
+            }
+        })
+        .collect();
+    RandomWalkCheck {
+        sigma_mps2: sigma,
+        density_mps2_per_rthz: sigma * dt.sqrt(),
+        rate_hz,
+        runs,
+        points,
+    }
+}
+
+/// Inputs of check (b).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Eq4Case {
+    /// Tilt error of the AHRS vertical, rad.
+    pub tilt_error_rad: f64,
+    /// |b|, m/s².
+    pub bias_mps2: f64,
+    /// Angle between b and the (assumed) vertical in the sensor frame, rad.
+    pub bias_angle_rad: f64,
+    /// Assumed g minus true g, m/s².
+    pub delta_g_mps2: f64,
+    /// True local gravity, m/s².
+    pub gravity_mps2: f64,
+    /// Per-sample accelerometer white-noise std, m/s².
+    pub noise_mps2: f64,
+    pub samples: usize,
+}
+
+/// Result of check (b).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Eq4Check {
+    pub case: Eq4Case,
+    /// Mean of the projected vertical acceleration of the static samples, m/s².
+    pub measured_mps2: f64,
+    /// Its Monte Carlo standard error, m/s².
+    pub standard_error_mps2: f64,
+    /// eq. 4: −g·φ²/2 + b·cos α − δg.
+    pub eq4_mps2: f64,
+    /// eq. 3 without the gain term: g·(cos φ − 1) + b·cos α − δg.
+    pub exact_mps2: f64,
+}
+
+/// Check (b): static samples of a sensor in a random attitude, with the bias
+/// placed at angle α to the AHRS's (tilted) vertical, projected by eq. 1.
+pub fn eq4(case: Eq4Case, seed: u64) -> Eq4Check {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let tau = std::f64::consts::TAU;
+    // random true attitude
+    let q_true = UnitQuaternion::from_euler_angles(
+        rng.gen_range(-0.5..0.5),
+        rng.gen_range(-0.5..0.5),
+        rng.gen_range(0.0..tau),
+    );
+    // AHRS attitude: tilted by φ about a random horizontal world axis
+    let az: f64 = rng.gen_range(0.0..tau);
+    let axis = Vector3::new(az.cos(), az.sin(), 0.0);
+    let q_ahrs = UnitQuaternion::from_scaled_axis(axis * case.tilt_error_rad) * q_true;
+    let g = case.gravity_mps2;
+    let force = q_true.inverse_transform_vector(&Vector3::new(0.0, 0.0, g));
+    // z: the vertical as the AHRS believes it, in the sensor frame (eq. 1)
+    let z = q_ahrs.inverse_transform_vector(&Vector3::z());
+    // a unit vector ⟂ z, at a random azimuth, for the bias direction
+    let u0 = z.cross(&Vector3::new(1.0, 0.3, -0.2)).normalize();
+    let u1 = z.cross(&u0);
+    let beta: f64 = rng.gen_range(0.0..tau);
+    let u = u0 * beta.cos() + u1 * beta.sin();
+    let bias = (z * case.bias_angle_rad.cos() + u * case.bias_angle_rad.sin()) * case.bias_mps2;
+    let g_assumed = g + case.delta_g_mps2;
+    let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
+    for _ in 0..case.samples {
+        let n = Vector3::new(
+            rng.sample::<f64, _>(StandardNormal),
+            rng.sample::<f64, _>(StandardNormal),
+            rng.sample::<f64, _>(StandardNormal),
+        ) * case.noise_mps2;
+        let y = force + bias + n;
+        let a = z.dot(&y) - g_assumed; // eq. 1; the true value is 0 (at rest)
+        sum += a;
+        sum_sq += a * a;
+    }
+    let m = case.samples as f64;
+    let mean = sum / m;
+    let var = (sum_sq / m - mean * mean).max(0.0);
+    let phi = case.tilt_error_rad;
+    let b_term = case.bias_mps2 * case.bias_angle_rad.cos();
+    Eq4Check {
+        case,
+        measured_mps2: mean,
+        standard_error_mps2: (var / m).sqrt(),
+        eq4_mps2: -g * phi * phi / 2.0 + b_term - case.delta_g_mps2,
+        exact_mps2: g * (phi.cos() - 1.0) + b_term - case.delta_g_mps2,
+    }
+}
+
+/// The cases the benchmark prints: tilt errors 0.3°–5°, MTi-G-class bias
+/// at several angles, the simulator's true g against an assumed 9.81.
+pub fn eq4_cases(samples: usize) -> Vec<Eq4Case> {
+    let mut v = Vec::new();
+    for (phi_deg, b, alpha_deg) in [
+        (0.3, 0.04, 0.0),
+        (1.0, 0.04, 60.0),
+        (2.0, 0.02, 90.0),
+        (5.0, 0.05, 120.0),
+        (3.0, 0.0, 0.0),
+    ] {
+        v.push(Eq4Case {
+            tilt_error_rad: f64::to_radians(phi_deg),
+            bias_mps2: b,
+            bias_angle_rad: f64::to_radians(alpha_deg),
+            delta_g_mps2: 9.81 - super::TRUE_GRAVITY_MPS2,
+            gravity_mps2: super::TRUE_GRAVITY_MPS2,
+            noise_mps2: 0.03,
+            samples,
+        });
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn second_order_random_walk_matches_the_paper() {
+        // 4000 runs: the relative std error of a std estimate is 1/sqrt(2·4000) ≈ 1.1 %;
+        // allow 6 % (> 5 standard errors) plus the discretisation (n³/3 vs n(n+1)(2n+1)/6).
+        let sigma = 0.028; // MTi-G: 0.002 m/s²/√Hz at 200 Hz
+        let r = random_walk(sigma, 200.0, &[1.0, 2.0, 5.0, 10.0], 4000, 7);
+        for p in &r.points {
+            let rel = p.empirical_std_m / p.predicted_std_m - 1.0;
+            assert!(rel.abs() < 0.06, "{p:?}: {rel}");
+        }
+        assert!((r.density_mps2_per_rthz - 0.028 / 200f64.sqrt()).abs() < 1e-12);
+        // t^{3/2} growth: 10 s is 31.6× the 1 s value
+        let ratio = r.points[3].empirical_std_m / r.points[0].empirical_std_m;
+        assert!((ratio / 10f64.powf(1.5) - 1.0).abs() < 0.1, "{ratio}");
+    }
+
+    #[test]
+    fn eq4_predicts_the_static_vertical_error() {
+        for (i, case) in eq4_cases(200_000).into_iter().enumerate() {
+            let c = eq4(case, 11 + i as u64);
+            // 5 standard errors of the mean, plus eq. 4's φ⁴ truncation (g·φ⁴/24)
+            let phi = case.tilt_error_rad;
+            let tol = 5.0 * c.standard_error_mps2 + case.gravity_mps2 * phi.powi(4) / 24.0 + 1e-9;
+            assert!((c.measured_mps2 - c.eq4_mps2).abs() < tol, "{c:?}");
+            assert!((c.measured_mps2 - c.exact_mps2).abs() < 5.0 * c.standard_error_mps2 + 1e-9);
+        }
+        // a 5° tilt alone costs −g·φ²/2 ≈ −0.037 m/s²: it must show
+        let c = eq4(
+            Eq4Case {
+                tilt_error_rad: 5f64.to_radians(),
+                bias_mps2: 0.0,
+                bias_angle_rad: 0.0,
+                delta_g_mps2: 0.0,
+                gravity_mps2: 9.8123,
+                noise_mps2: 0.03,
+                samples: 100_000,
+            },
+            3,
+        );
+        assert!((c.measured_mps2 + 0.0373).abs() < 0.001, "{c:?}");
+    }
+}

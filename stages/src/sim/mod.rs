@@ -1,0 +1,532 @@
+//! The simulator: a 6-DoF truth trajectory of the IMU for each scenario,
+//! seen through the seed's error model (paper eq. 2, orientation error,
+//! error in assumed g, barometer noise/quantisation/rate, weather drift,
+//! a stationary reference barometer).
+//!
+//! The truth (height, specific force, body rates, orientation on the IMU
+//! grid) is precomputed at construction; [`Simulator::next`] only draws
+//! noise and merges the streams in time order, without allocating, so the
+//! daemon can pull 200 samples/s from it. Same seed, same output.
+//!
+//! Frames: world ENU (z up); the quaternion rotates sensor → world. The
+//! accelerometer measures specific force f_s = Rᵀ·(a_world + g·ẑ), so a
+//! sensor lying flat at rest reads (0, 0, +g).
+
+pub mod analysis;
+mod profile;
+mod scenario;
+pub mod traj;
+
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use altifuse_pipeline::recording::{Record, TruthSample, TruthStep};
+use altifuse_pipeline::wire::{BaroSample, Header, ImuSample, BARO_MOBILE, BARO_REFERENCE};
+
+pub use profile::{
+    altitude_of, pressure_at, pressure_gradient, SensorProfile, SimParams, MTIG, PHONE,
+    TRUE_GRAVITY_MPS2,
+};
+
+/// A scripted motion scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Scenario {
+    /// Paper experiment 1: on a table, rapid ±0.5 m hand moves, floor to 2 m.
+    Lift,
+    /// Paper experiment 2: chest-mounted, 3.42 m staircase with a landing, five squats.
+    Stairs,
+    /// Several elevator rides, standing inside.
+    Elevator,
+    /// ≥ 10 min of office life: desks, corridors, stairs and lifts, weather drift.
+    Office,
+}
+
+impl Scenario {
+    pub const ALL: [Scenario; 4] = [
+        Scenario::Lift,
+        Scenario::Stairs,
+        Scenario::Elevator,
+        Scenario::Office,
+    ];
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Lift => "lift",
+            Scenario::Stairs => "stairs",
+            Scenario::Elevator => "elevator",
+            Scenario::Office => "office",
+        }
+    }
+}
+
+/// The simulated sensor class (see [`SensorProfile`] for the numbers).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SensorKind {
+    /// The paper's Xsens MTi-G.
+    Mtig,
+    /// A current phone-class IMU and barometer.
+    Phone,
+}
+
+impl SensorKind {
+    pub const ALL: [SensorKind; 2] = [SensorKind::Mtig, SensorKind::Phone];
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SensorKind::Mtig => "mtig",
+            SensorKind::Phone => "phone",
+        }
+    }
+}
+
+/// What to simulate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimSpec {
+    pub scenario: Scenario,
+    pub sensor: SensorKind,
+    pub seed: u64,
+    pub imu_rate_hz: f64,
+}
+
+impl SimSpec {
+    /// The given scenario and sensor at the default 200 Hz IMU rate (the paper's T = 0.005 s).
+    pub fn new(scenario: Scenario, sensor: SensorKind, seed: u64) -> Self {
+        Self {
+            scenario,
+            sensor,
+            seed,
+            imu_rate_hz: 200.0,
+        }
+    }
+}
+
+/// A spec the simulator cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("imu_rate_hz must be a finite rate between 10 and 10000 Hz, got {0}")]
+    BadImuRate(f64),
+}
+
+/// Noise-free state of the IMU at one IMU sample.
+#[derive(Debug, Clone, Copy)]
+struct TruthPoint {
+    height_m: f64,
+    /// True specific force, sensor frame.
+    force: [f64; 3],
+    /// True body rates, sensor frame.
+    rate: [f64; 3],
+    /// True orientation sensor → world, [w, x, y, z].
+    q: [f64; 4],
+}
+
+/// Random-number streams, one per purpose, so changing one stream's use
+/// leaves the others' draws alone.
+const STREAM_TRAJECTORY: u64 = 1;
+const STREAM_PARAMS: u64 = 2;
+const STREAM_IMU: u64 = 3;
+const STREAM_BARO: u64 = 4;
+const STREAM_REF: u64 = 5;
+
+fn stream(seed: u64, s: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(s);
+    r
+}
+
+/// A first-order Gauss–Markov process x⁺ = a·x + s·w sampled at a fixed step.
+#[derive(Debug, Clone, Copy)]
+struct GaussMarkov {
+    a: f64,
+    s: f64,
+}
+
+impl GaussMarkov {
+    fn new(std: f64, tau_s: f64, dt_s: f64) -> Self {
+        let a = (-dt_s / tau_s).exp();
+        Self {
+            a,
+            s: std * (1.0 - a * a).sqrt(),
+        }
+    }
+    #[inline]
+    fn step(&self, x: f64, rng: &mut ChaCha8Rng) -> f64 {
+        self.a * x + self.s * rng.sample::<f64, _>(StandardNormal)
+    }
+}
+
+/// The simulated sensors of one scenario run (or of endless runs, [`Simulator::looping`]).
+pub struct Simulator {
+    spec: SimSpec,
+    params: SimParams,
+    truth: Vec<TruthPoint>,
+    steps: Vec<TruthStep>,
+    /// One run's length: `truth.len() / imu_rate_hz` (the next run starts there).
+    period_s: f64,
+    /// Height change over one run (0 for the scripted scenarios, which end where they start).
+    height_per_loop_m: f64,
+    looping: bool,
+    // stream cursors (global sample indices)
+    imu_n: u64,
+    truth_pending: Option<TruthSample>,
+    baro_j: u64,
+    ref_j: u64,
+    step_k: u64,
+    baro_phase: f64,
+    ref_phase: f64,
+    // error-model state
+    rng_imu: ChaCha8Rng,
+    rng_baro: ChaCha8Rng,
+    rng_ref: ChaCha8Rng,
+    bias_gm: [f64; 3],
+    tilt: [f64; 2],
+    bias_proc: GaussMarkov,
+    tilt_proc: GaussMarkov,
+    /// Slow weather wander: (amplitude Pa, frequency Hz, phase rad).
+    wander: [(f64, f64, f64); 3],
+}
+
+impl Simulator {
+    /// One run of the scenario.
+    pub fn new(spec: &SimSpec) -> Result<Self, SimError> {
+        Self::build(spec, false)
+    }
+
+    /// Repeats the scenario forever: time continues, each run draws new noise.
+    pub fn looping(spec: &SimSpec) -> Result<Self, SimError> {
+        Self::build(spec, true)
+    }
+
+    fn build(spec: &SimSpec, looping: bool) -> Result<Self, SimError> {
+        let rate = spec.imu_rate_hz;
+        if !(rate.is_finite() && (10.0..=10_000.0).contains(&rate)) {
+            return Err(SimError::BadImuRate(rate));
+        }
+        let script = scenario::build(spec.scenario, stream(spec.seed, STREAM_TRAJECTORY));
+        let mut prng = stream(spec.seed, STREAM_PARAMS);
+        let profile = spec.sensor.profile();
+        let params = SimParams::draw(
+            &profile,
+            rate,
+            script.weather_drift_pa_per_h,
+            script.weather_wander_pa,
+            &mut prng,
+        );
+
+        let n = (script.duration_s * rate).round().max(2.0) as usize;
+        let times = || (0..n).map(|i| i as f64 / rate);
+        let ch: Vec<Vec<traj::Pva>> = script.ch.iter().map(|c| c.sample(times())).collect();
+        let mount = Rotation3::from_matrix_unchecked(script.mount);
+        let q_mount = UnitQuaternion::from_rotation_matrix(&mount);
+        let g = params.gravity_mps2;
+        let truth: Vec<TruthPoint> = (0..n)
+            .map(|i| {
+                let [h, x, y, roll, pitch, yaw] = [0, 1, 2, 3, 4, 5].map(|c| ch[c][i]);
+                let q_body = UnitQuaternion::from_euler_angles(roll.p, pitch.p, yaw.p);
+                let q = q_body * q_mount;
+                let force = q.inverse_transform_vector(&Vector3::new(x.a, y.a, h.a + g));
+                // body rates of the ZYX Euler angles
+                let (sr, cr) = roll.p.sin_cos();
+                let (sp, cp) = pitch.p.sin_cos();
+                let w_body = Vector3::new(
+                    roll.v - yaw.v * sp,
+                    pitch.v * cr + yaw.v * sr * cp,
+                    -pitch.v * sr + yaw.v * cr * cp,
+                );
+                let rate_s = mount.inverse_transform_vector(&w_body);
+                TruthPoint {
+                    height_m: script.h0 + h.p,
+                    force: force.into(),
+                    rate: rate_s.into(),
+                    q: [q.w, q.i, q.j, q.k],
+                }
+            })
+            .collect();
+        let end = script.ch[0].eval(n as f64 / rate).p;
+        let height_per_loop_m = end;
+
+        let bias_proc = GaussMarkov::new(
+            params.accel_bias_instability_mps2,
+            params.accel_bias_tau_s,
+            1.0 / rate,
+        );
+        let tilt_proc = GaussMarkov::new(
+            params.tilt_error_std_rad,
+            params.tilt_error_tau_s,
+            1.0 / rate,
+        );
+        // start the slow processes in their stationary distribution
+        let bias_gm = [0; 3]
+            .map(|_| params.accel_bias_instability_mps2 * prng.sample::<f64, _>(StandardNormal));
+        let tilt =
+            [0; 2].map(|_| params.tilt_error_std_rad * prng.sample::<f64, _>(StandardNormal));
+        let wander = [0; 3].map(|_| {
+            (
+                params.weather_wander_pa / 3.0,
+                1.0 / prng.gen_range(400.0..1500.0),
+                prng.gen_range(0.0..std::f64::consts::TAU),
+            )
+        });
+        Ok(Self {
+            spec: *spec,
+            baro_phase: prng.gen_range(0.0..1.0),
+            ref_phase: prng.gen_range(0.0..1.0),
+            params,
+            truth,
+            steps: script.steps,
+            period_s: n as f64 / rate,
+            height_per_loop_m,
+            looping,
+            imu_n: 0,
+            truth_pending: None,
+            baro_j: 0,
+            ref_j: 0,
+            step_k: 0,
+            rng_imu: stream(spec.seed, STREAM_IMU),
+            rng_baro: stream(spec.seed, STREAM_BARO),
+            rng_ref: stream(spec.seed, STREAM_REF),
+            bias_gm,
+            tilt,
+            bias_proc,
+            tilt_proc,
+            wander,
+        })
+    }
+
+    /// One run's duration, s.
+    pub fn duration_s(&self) -> f64 {
+        self.period_s
+    }
+
+    pub fn spec(&self) -> &SimSpec {
+        &self.spec
+    }
+
+    /// The true error parameters of this simulated device.
+    pub fn params(&self) -> &SimParams {
+        &self.params
+    }
+
+    /// IMU samples in one run.
+    pub fn imu_samples_per_run(&self) -> usize {
+        self.truth.len()
+    }
+
+    /// The truth steps (foot placements) of one run, times from the run's start.
+    pub fn truth_steps(&self) -> &[TruthStep] {
+        &self.steps
+    }
+
+    /// Time of the last IMU sample of a single run.
+    fn t_last(&self) -> f64 {
+        (self.truth.len() - 1) as f64 / self.spec.imu_rate_hz
+    }
+
+    /// True height at any time (linear between IMU samples), m.
+    fn height_at(&self, t: f64) -> f64 {
+        let n = self.truth.len();
+        let loops = (t / self.period_s).floor();
+        let local = (t - loops * self.period_s) * self.spec.imu_rate_hz;
+        let i0 = (local.floor() as usize).min(n - 1);
+        let frac = local - i0 as f64;
+        let h0 = self.truth[i0].height_m;
+        let h1 = if i0 + 1 < n {
+            self.truth[i0 + 1].height_m
+        } else {
+            self.truth[0].height_m + self.height_per_loop_m
+        };
+        h0 + frac * (h1 - h0) + loops * self.height_per_loop_m
+    }
+
+    /// Atmospheric pressure change since t = 0 seen by both barometers, Pa.
+    fn weather_pa(&self, t: f64) -> f64 {
+        let mut p = self.params.weather_drift_pa_per_h * t / 3600.0;
+        for (amp, f, ph) in self.wander {
+            p += amp * ((std::f64::consts::TAU * f * t + ph).sin() - ph.sin());
+        }
+        p
+    }
+
+    fn imu_time(&self) -> f64 {
+        self.imu_n as f64 / self.spec.imu_rate_hz
+    }
+    fn baro_time(&self) -> f64 {
+        (self.baro_j as f64 + self.baro_phase) / self.params.baro_rate_hz
+    }
+    fn ref_time(&self) -> f64 {
+        (self.ref_j as f64 + self.ref_phase) / self.params.ref_rate_hz
+    }
+    fn step_time(&self) -> f64 {
+        if self.steps.is_empty() {
+            return f64::INFINITY;
+        }
+        let len = self.steps.len() as u64;
+        let loops = self.step_k / len;
+        loops as f64 * self.period_s + self.steps[(self.step_k % len) as usize].t_s
+    }
+
+    fn next_imu(&mut self) -> Record {
+        let t = self.imu_time();
+        let i = (self.imu_n % self.truth.len() as u64) as usize;
+        let loops = self.imu_n / self.truth.len() as u64;
+        self.imu_n += 1;
+        let p = self.truth[i];
+        let prm = &self.params;
+        let rng = &mut self.rng_imu;
+        let mut accel = [0.0; 3];
+        let mut gyro = [0.0; 3];
+        for a in 0..3 {
+            self.bias_gm[a] = self.bias_proc.step(self.bias_gm[a], rng);
+            // eq. 2: y = K·(a − g) + b + n, K = I + D
+            accel[a] = (1.0 + prm.accel_gain_error[a]) * p.force[a]
+                + prm.accel_bias_mps2[a]
+                + self.bias_gm[a]
+                + prm.accel_noise_std_mps2 * rng.sample::<f64, _>(StandardNormal);
+            gyro[a] = p.rate[a]
+                + prm.gyro_bias_rps[a]
+                + prm.gyro_noise_std_rps * rng.sample::<f64, _>(StandardNormal);
+        }
+        for e in &mut self.tilt {
+            *e = self.tilt_proc.step(*e, rng);
+        }
+        // AHRS output: the true attitude rotated by a small world-frame
+        // error (tilt about x and y, heading about z)
+        let q_true = UnitQuaternion::new_unchecked(Quaternion::new(p.q[0], p.q[1], p.q[2], p.q[3]));
+        let q_err = UnitQuaternion::from_scaled_axis(Vector3::new(
+            self.tilt[0],
+            self.tilt[1],
+            prm.heading_error_rad,
+        ));
+        let q = q_err * q_true;
+        self.truth_pending = Some(TruthSample {
+            t_s: t,
+            height_m: p.height_m + loops as f64 * self.height_per_loop_m,
+        });
+        Record::Imu(ImuSample {
+            header: Header {
+                sensor_time_s: t,
+                ..Header::default()
+            },
+            accel_mps2: accel,
+            gyro_rps: gyro,
+            orientation_wxyz: [q.w, q.i, q.j, q.k],
+            has_orientation: 1,
+            _reserved: 0,
+        })
+    }
+
+    fn next_baro(&mut self, reference: bool) -> Record {
+        let (t, h, noise, quant) = if reference {
+            let t = self.ref_time();
+            self.ref_j += 1;
+            (
+                t,
+                self.params.ref_height_m,
+                self.params.ref_noise_pa,
+                self.params.ref_quant_pa,
+            )
+        } else {
+            let t = self.baro_time();
+            self.baro_j += 1;
+            (
+                t,
+                self.height_at(t),
+                self.params.baro_noise_pa,
+                self.params.baro_quant_pa,
+            )
+        };
+        let weather = self.weather_pa(t);
+        let rng = if reference {
+            &mut self.rng_ref
+        } else {
+            &mut self.rng_baro
+        };
+        // inverse of eq. 5 at the site, plus weather, white noise, quantisation
+        let p = pressure_at(self.params.site_altitude_m + h)
+            + weather
+            + noise * rng.sample::<f64, _>(StandardNormal);
+        let p = (p / quant).round() * quant;
+        // worn sensors sit warm near the body; the reference stays at room temperature
+        let (base, swing) = if reference { (21.0, 0.2) } else { (25.0, 0.5) };
+        let temp = base
+            + swing * (std::f64::consts::TAU * t / 900.0).sin()
+            + 0.02 * rng.sample::<f64, _>(StandardNormal);
+        Record::Baro(BaroSample {
+            header: Header {
+                sensor_time_s: t,
+                ..Header::default()
+            },
+            pressure_pa: p,
+            temperature_c: (temp * 100.0).round() / 100.0,
+            source: if reference {
+                BARO_REFERENCE
+            } else {
+                BARO_MOBILE
+            },
+            _reserved: 0,
+        })
+    }
+}
+
+impl Iterator for Simulator {
+    type Item = Record;
+
+    /// The next record of any stream, in time order. Allocation-free.
+    fn next(&mut self) -> Option<Record> {
+        if let Some(t) = self.truth_pending.take() {
+            return Some(Record::Truth(t));
+        }
+        let limit = if self.looping {
+            f64::INFINITY
+        } else {
+            self.t_last()
+        };
+        let imu_done = !self.looping && self.imu_n >= self.truth.len() as u64;
+        let cand = [
+            if imu_done {
+                f64::INFINITY
+            } else {
+                self.imu_time()
+            },
+            self.baro_time(),
+            self.ref_time(),
+            self.step_time(),
+        ];
+        let (which, t) = cand
+            .iter()
+            .enumerate()
+            .fold(
+                (0, f64::INFINITY),
+                |(bi, bt), (i, &t)| if t < bt { (i, t) } else { (bi, bt) },
+            );
+        if t.is_nan() || t > limit {
+            return None;
+        }
+        Some(match which {
+            0 => self.next_imu(),
+            1 => self.next_baro(false),
+            2 => self.next_baro(true),
+            _ => {
+                let len = self.steps.len() as u64;
+                let s = self.steps[(self.step_k % len) as usize];
+                self.step_k += 1;
+                Record::Step(TruthStep {
+                    t_s: t,
+                    rise_m: s.rise_m,
+                })
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

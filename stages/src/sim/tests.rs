@@ -1,0 +1,494 @@
+use super::*;
+use altifuse_pipeline::wire::BaroSample;
+
+fn spec(scenario: Scenario, sensor: SensorKind, seed: u64) -> SimSpec {
+    SimSpec::new(scenario, sensor, seed)
+}
+
+fn run(s: &SimSpec) -> Vec<Record> {
+    Simulator::new(s).unwrap().collect()
+}
+
+fn baro(recs: &[Record], reference: bool) -> Vec<BaroSample> {
+    recs.iter()
+        .filter_map(|r| match r {
+            Record::Baro(b) if (b.source == BARO_REFERENCE) == reference => Some(*b),
+            _ => None,
+        })
+        .collect()
+}
+
+fn imu(recs: &[Record]) -> Vec<ImuSample> {
+    recs.iter()
+        .filter_map(|r| match r {
+            Record::Imu(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+fn truth(recs: &[Record]) -> Vec<TruthSample> {
+    recs.iter()
+        .filter_map(|r| match r {
+            Record::Truth(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Least-squares line through (t, y): (slope, residual std).
+fn line_fit(t: &[f64], y: &[f64]) -> (f64, f64) {
+    let n = t.len() as f64;
+    let mt = t.iter().sum::<f64>() / n;
+    let my = y.iter().sum::<f64>() / n;
+    let sxy: f64 = t.iter().zip(y).map(|(a, b)| (a - mt) * (b - my)).sum();
+    let sxx: f64 = t.iter().map(|a| (a - mt) * (a - mt)).sum();
+    let slope = sxy / sxx;
+    let res: f64 = t
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (b - my - slope * (a - mt)).powi(2))
+        .sum();
+    (slope, (res / (n - 2.0)).sqrt())
+}
+
+#[test]
+fn names_round_trip() {
+    for s in Scenario::ALL {
+        assert_eq!(Scenario::from_name(s.name()), Some(s));
+    }
+    for s in SensorKind::ALL {
+        assert_eq!(SensorKind::from_name(s.name()), Some(s));
+    }
+    assert_eq!(Scenario::from_name("escalator"), None);
+    assert_eq!(SensorKind::from_name("MTIG"), None);
+}
+
+#[test]
+fn same_seed_same_records_other_seed_other_records() {
+    let a = run(&spec(Scenario::Stairs, SensorKind::Phone, 3));
+    let b = run(&spec(Scenario::Stairs, SensorKind::Phone, 3));
+    assert_eq!(a, b);
+    let c = run(&spec(Scenario::Stairs, SensorKind::Phone, 4));
+    assert_ne!(imu(&a)[100].accel_mps2, imu(&c)[100].accel_mps2);
+    assert_ne!(truth(&a), truth(&c)); // the motion differs too
+}
+
+#[test]
+fn rates_counts_and_time_order() {
+    for sensor in SensorKind::ALL {
+        let sim = Simulator::new(&spec(Scenario::Stairs, sensor, 1)).unwrap();
+        let dur = sim.duration_s();
+        let n_imu = sim.imu_samples_per_run();
+        let n_steps = sim.truth_steps().len();
+        let prof = sensor.profile();
+        let recs: Vec<Record> = sim.collect();
+        let imus = imu(&recs);
+        assert_eq!(imus.len(), n_imu);
+        assert_eq!(truth(&recs).len(), n_imu);
+        assert!((n_imu as f64 - dur * 200.0).abs() < 1.0);
+        for w in imus.windows(2) {
+            let dt = w[1].header.sensor_time_s - w[0].header.sensor_time_s;
+            assert!((dt - 0.005).abs() < 1e-9);
+        }
+        let nb = baro(&recs, false).len() as f64;
+        let nr = baro(&recs, true).len() as f64;
+        assert!(
+            (nb - dur * prof.baro_rate_hz).abs() <= 1.0,
+            "{nb} baro in {dur} s"
+        );
+        assert!(
+            (nr - dur * prof.ref_rate_hz).abs() <= 1.0,
+            "{nr} refbaro in {dur} s"
+        );
+        let steps = recs.iter().filter(|r| matches!(r, Record::Step(_))).count();
+        assert_eq!(steps, n_steps);
+        for w in recs.windows(2) {
+            assert!(w[1].t_s() >= w[0].t_s());
+        }
+    }
+    // a different IMU rate
+    let mut s = spec(Scenario::Lift, SensorKind::Mtig, 2);
+    s.imu_rate_hz = 100.0;
+    let sim = Simulator::new(&s).unwrap();
+    let dur = sim.duration_s();
+    let n = imu(&sim.collect::<Vec<_>>()).len() as f64;
+    assert!((n - dur * 100.0).abs() < 1.0);
+}
+
+#[test]
+fn bad_rates_are_rejected() {
+    for r in [0.0, -5.0, f64::NAN, f64::INFINITY, 1e6] {
+        let mut s = spec(Scenario::Lift, SensorKind::Phone, 1);
+        s.imu_rate_hz = r;
+        assert!(matches!(Simulator::new(&s), Err(SimError::BadImuRate(_))));
+    }
+}
+
+/// The noise-free vertical acceleration (true specific force rotated by the
+/// true attitude, minus the true g), double-integrated, reproduces the truth
+/// height; the true body rates integrate to the true attitude.
+#[test]
+fn truth_kinematics_are_consistent() {
+    for sc in Scenario::ALL {
+        let sim = Simulator::new(&spec(sc, SensorKind::Phone, 5)).unwrap();
+        let dt = 1.0 / sim.spec.imu_rate_hz;
+        let g = sim.params.gravity_mps2;
+        let tr = &sim.truth;
+        let quat = |p: &TruthPoint| {
+            UnitQuaternion::new_normalize(Quaternion::new(p.q[0], p.q[1], p.q[2], p.q[3]))
+        };
+        let a_up = |p: &TruthPoint| quat(p).transform_vector(&Vector3::from(p.force)).z - g;
+        let (mut h, mut v) = (tr[0].height_m, 0.0);
+        let mut worst = 0.0f64;
+        let mut q = quat(&tr[0]);
+        let mut worst_angle = 0.0f64;
+        for k in 1..tr.len() {
+            let (a0, a1) = (a_up(&tr[k - 1]), a_up(&tr[k]));
+            let v1 = v + 0.5 * dt * (a0 + a1);
+            // exact for a cubic height between samples
+            h += 0.5 * dt * (v + v1) - dt * dt * (a1 - a0) / 12.0;
+            v = v1;
+            worst = worst.max((h - tr[k].height_m).abs());
+            let w = 0.5 * (Vector3::from(tr[k - 1].rate) + Vector3::from(tr[k].rate));
+            q *= UnitQuaternion::from_scaled_axis(w * dt);
+            worst_angle = worst_angle.max(q.angle_to(&quat(&tr[k])));
+        }
+        assert!(
+            worst < 0.005,
+            "{sc:?}: height from acceleration off by {worst} m"
+        );
+        assert!(
+            worst_angle.to_degrees() < 0.2,
+            "{sc:?}: attitude from gyro off by {} deg",
+            worst_angle.to_degrees()
+        );
+        // every scenario starts and ends at rest at the same height
+        let (first, last) = (tr[0], tr[tr.len() - 1]);
+        assert!((first.height_m - last.height_m).abs() < 1e-6, "{sc:?}");
+        assert!(sim.height_per_loop_m.abs() < 1e-6);
+    }
+}
+
+#[test]
+fn at_rest_on_the_table_the_accelerometer_reads_g_up() {
+    for sensor in SensorKind::ALL {
+        let sim = Simulator::new(&spec(Scenario::Lift, sensor, 9)).unwrap();
+        let p = sim.params.clone();
+        let recs: Vec<Record> = sim.collect();
+        let rest: Vec<ImuSample> = imu(&recs).into_iter().take(15 * 200).collect();
+        let n = rest.len() as f64;
+        let mean = [0, 1, 2].map(|a| rest.iter().map(|s| s.accel_mps2[a]).sum::<f64>() / n);
+        // eq. 2 at rest, flat: y = (b_x, b_y, (1 + D_z)·g + b_z); the bias wander adds ≲ 0.01
+        let want = [
+            p.accel_bias_mps2[0],
+            p.accel_bias_mps2[1],
+            (1.0 + p.accel_gain_error[2]) * p.gravity_mps2 + p.accel_bias_mps2[2],
+        ];
+        for a in 0..3 {
+            assert!(
+                (mean[a] - want[a]).abs() < 0.015,
+                "{sensor:?} axis {a}: {} vs {}",
+                mean[a],
+                want[a]
+            );
+        }
+        assert!((mean[2] - 9.81).abs() < 0.3 && mean[0].abs() < 0.2 && mean[1].abs() < 0.2);
+        // white noise at the profile's level
+        let sd = (rest
+            .iter()
+            .map(|s| (s.accel_mps2[0] - mean[0]).powi(2))
+            .sum::<f64>()
+            / (n - 1.0))
+            .sqrt();
+        assert!(
+            (sd / p.accel_noise_std_mps2 - 1.0).abs() < 0.1,
+            "{sensor:?}: {sd}"
+        );
+        // the AHRS quaternion's vertical, applied to the reading, gives about g
+        let s = rest[100];
+        let q = UnitQuaternion::new_normalize(Quaternion::new(
+            s.orientation_wxyz[0],
+            s.orientation_wxyz[1],
+            s.orientation_wxyz[2],
+            s.orientation_wxyz[3],
+        ));
+        let up = q.transform_vector(&Vector3::from(s.accel_mps2)).z;
+        assert!((up - 9.81).abs() < 0.6, "{up}");
+    }
+    // chest-mounted: the sensor's x axis is up, the quaternion knows it
+    let recs = run(&spec(Scenario::Stairs, SensorKind::Mtig, 9));
+    let rest = &imu(&recs)[..1000];
+    let ax = rest.iter().map(|s| s.accel_mps2[0]).sum::<f64>() / 1000.0;
+    assert!((ax - 9.81).abs() < 0.3, "{ax}");
+    let ups: f64 = rest
+        .iter()
+        .map(|s| {
+            let [w, x, y, z] = s.orientation_wxyz;
+            let q = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+            q.transform_vector(&Vector3::from(s.accel_mps2)).z
+        })
+        .sum::<f64>()
+        / 1000.0;
+    assert!((ups - 9.8123).abs() < 0.12, "{ups}");
+}
+
+#[test]
+fn ahrs_tilt_error_is_a_few_tenths_of_a_degree() {
+    let sim = Simulator::new(&spec(Scenario::Stairs, SensorKind::Mtig, 2)).unwrap();
+    let tr: Vec<[f64; 4]> = sim.truth.iter().map(|p| p.q).collect();
+    let recs: Vec<Record> = sim.collect();
+    let mut sum_sq = 0.0;
+    let mut worst = 0.0f64;
+    let imus = imu(&recs);
+    for (s, qt) in imus.iter().zip(&tr) {
+        let [w, x, y, z] = s.orientation_wxyz;
+        let q = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+        let qt = UnitQuaternion::new_normalize(Quaternion::new(qt[0], qt[1], qt[2], qt[3]));
+        // tilt: angle between the true and the reported sensor vertical
+        let up_t = qt.inverse_transform_vector(&Vector3::z());
+        let up_r = q.inverse_transform_vector(&Vector3::z());
+        let e = up_t.angle(&up_r).to_degrees();
+        sum_sq += e * e;
+        worst = worst.max(e);
+    }
+    let rms = (sum_sq / imus.len() as f64).sqrt();
+    assert!(rms > 0.05 && rms < 1.0, "tilt error rms {rms} deg");
+    assert!(worst < 2.0, "{worst}");
+}
+
+#[test]
+fn barometer_noise_and_quantisation_match_the_profile() {
+    for sensor in SensorKind::ALL {
+        let sim = Simulator::new(&spec(Scenario::Lift, sensor, 4)).unwrap();
+        let p = sim.params.clone();
+        let recs: Vec<Record> = sim.collect();
+        // the first 19 s the device lies still on the table
+        let still: Vec<BaroSample> = baro(&recs, false)
+            .into_iter()
+            .filter(|b| b.header.sensor_time_s < 19.0)
+            .collect();
+        let t: Vec<f64> = still.iter().map(|b| b.header.sensor_time_s).collect();
+        let y: Vec<f64> = still.iter().map(|b| b.pressure_pa).collect();
+        let (_, sd) = line_fit(&t, &y);
+        let want = (p.baro_noise_pa.powi(2) + p.baro_quant_pa.powi(2) / 12.0).sqrt();
+        let tol = if sensor == SensorKind::Mtig {
+            0.2
+        } else {
+            0.12
+        };
+        assert!(
+            (sd / want - 1.0).abs() < tol,
+            "{sensor:?}: {sd} Pa vs {want}"
+        );
+        // noise in height: ~1 m (mtig), ~0.1 m (phone)
+        let sd_m = sd / pressure_gradient(p.site_altitude_m);
+        assert!((sd_m / sensor.profile().baro_noise_m - 1.0).abs() < tol);
+        for b in baro(&recs, false).iter().chain(&baro(&recs, true)) {
+            let q = if b.source == BARO_REFERENCE {
+                p.ref_quant_pa
+            } else {
+                p.baro_quant_pa
+            };
+            let k = b.pressure_pa / q;
+            assert!(
+                (k - k.round()).abs() < 1e-6,
+                "{} not a multiple of {q}",
+                b.pressure_pa
+            );
+            assert!(b.temperature_c.is_finite());
+        }
+        // the pressure level is that of the site's altitude (eq. 5)
+        let h = altitude_of(y[0]) - p.site_altitude_m;
+        assert!(
+            (h - 1.10).abs() < 5.0 * sensor.profile().baro_noise_m,
+            "{h}"
+        );
+    }
+}
+
+#[test]
+fn weather_drift_shows_in_both_barometers_and_cancels_in_their_difference() {
+    // 30 min of the looping lift scenario (phone): the reference sees +190 Pa/h
+    let mut sim = Simulator::looping(&spec(Scenario::Lift, SensorKind::Phone, 6)).unwrap();
+    let period = sim.duration_s();
+    let noise_ref = sim.params.ref_noise_pa;
+    let mut refs = Vec::new();
+    let mut mobile_rest = Vec::new(); // (loop, pressure) while on the table at each loop's start
+    for r in sim.by_ref() {
+        let t = r.t_s();
+        if t > 1800.0 {
+            break;
+        }
+        if let Record::Baro(b) = r {
+            let loop_t = t % period;
+            if b.source == BARO_REFERENCE {
+                refs.push((t, b.pressure_pa));
+            } else if loop_t < 18.0 {
+                mobile_rest.push(((t / period).floor(), t, b.pressure_pa));
+            }
+        }
+    }
+    let t: Vec<f64> = refs.iter().map(|x| x.0).collect();
+    let y: Vec<f64> = refs.iter().map(|x| x.1).collect();
+    let (slope, sd) = line_fit(&t, &y);
+    assert!(
+        (slope * 3600.0 - 190.0).abs() < 3.0,
+        "{} Pa/h",
+        slope * 3600.0
+    );
+    assert!((sd / noise_ref - 1.0).abs() < 0.1);
+    // mobile minus reference at rest on the table: the same in the first and the last loop
+    let ref_at = |tq: f64| {
+        let (s, _) = line_fit(&t, &y);
+        let my = y.iter().sum::<f64>() / y.len() as f64;
+        let mt = t.iter().sum::<f64>() / t.len() as f64;
+        my + s * (tq - mt)
+    };
+    let last_loop = mobile_rest.last().unwrap().0;
+    let diff = |lp: f64| {
+        let v: Vec<f64> = mobile_rest
+            .iter()
+            .filter(|x| x.0 == lp)
+            .map(|x| x.2 - ref_at(x.1))
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let (d0, d1) = (diff(0.0), diff(last_loop));
+    assert!(last_loop >= 10.0);
+    assert!((d0 - d1).abs() < 0.5, "{d0} vs {d1}");
+    // while the mobile barometer alone moved by ~190 Pa/h × the elapsed time
+    let m0 = mobile_rest.iter().find(|x| x.0 == 0.0).unwrap();
+    let m1 = mobile_rest.iter().rev().find(|x| x.0 == last_loop).unwrap();
+    let expect = 190.0 * (m1.1 - m0.1) / 3600.0;
+    assert!(
+        ((m1.2 - m0.2) - expect).abs() < 10.0,
+        "{} vs {expect}",
+        m1.2 - m0.2
+    );
+}
+
+#[test]
+fn stairs_rise_3_42_m_with_twenty_steps_each_way() {
+    let sim = Simulator::new(&spec(Scenario::Stairs, SensorKind::Phone, 8)).unwrap();
+    let steps = sim.truth_steps().to_vec();
+    let h0 = sim.truth[0].height_m;
+    let dur = sim.duration_s();
+    let height = |t: f64| sim.height_at(t);
+    let up: Vec<_> = steps.iter().filter(|s| s.rise_m > 0.1).collect();
+    let down: Vec<_> = steps.iter().filter(|s| s.rise_m < -0.1).collect();
+    assert_eq!((up.len(), down.len()), (20, 20));
+    assert!((up.iter().map(|s| s.rise_m).sum::<f64>() - 3.42).abs() < 1e-9);
+    assert!((down.iter().map(|s| s.rise_m).sum::<f64>() + 3.42).abs() < 1e-9);
+    assert!(steps
+        .iter()
+        .all(|s| s.rise_m.abs() < 1e-12 || (s.rise_m.abs() - 0.171).abs() < 1e-9));
+    assert!(steps.len() > 40 + 10, "level steps too: {}", steps.len());
+    // standing at the top before the squats: 3.42 m above the start
+    let top = up.last().unwrap().t_s + 3.9;
+    assert!(
+        (height(top) - h0 - 3.42).abs() < 0.03,
+        "{}",
+        height(top) - h0
+    );
+    // each step's rise shows in the truth (interior steps of each flight)
+    for flight in up.chunks(10).chain(down.chunks(10)) {
+        for w in flight[1..flight.len() - 1].windows(2) {
+            let dh = height(w[1].t_s) - height(w[0].t_s);
+            assert!((dh - w[0].rise_m).abs() < 0.04, "{dh} vs {}", w[0].rise_m);
+        }
+    }
+    // five squats at the top: the truth dips by 0.38–0.5 m five times
+    let (t0, t1) = (top, down[0].t_s - 2.0);
+    let mut dips = 0;
+    let mut below = false;
+    let mut t = t0;
+    while t < t1 {
+        let d = height(t) - h0 - 3.42;
+        if !below && d < -0.3 {
+            dips += 1;
+            below = true;
+        } else if below && d > -0.1 {
+            below = false;
+        }
+        t += 0.01;
+    }
+    assert_eq!(dips, 5);
+    assert!(dur > 60.0 && dur < 110.0, "{dur}");
+}
+
+#[test]
+fn elevator_rides_cruise_at_up_to_1_5_m_s_without_steps_during_rides() {
+    let sim = Simulator::new(&spec(Scenario::Elevator, SensorKind::Phone, 2)).unwrap();
+    let dt = 1.0 / 200.0;
+    let tr = &sim.truth;
+    let mut vmax = 0.0f64;
+    let mut moving_since = None;
+    let mut rides = 0;
+    for k in 1..tr.len() {
+        let v = (tr[k].height_m - tr[k - 1].height_m) / dt;
+        vmax = vmax.max(v.abs());
+        let t = k as f64 * dt;
+        if v.abs() > 0.5 && moving_since.is_none() {
+            moving_since = Some(t);
+            rides += 1;
+            // no foot placement during a ride
+            assert!(sim.truth_steps().iter().all(|s| (s.t_s - t).abs() > 1.0));
+        } else if v.abs() < 0.05 {
+            moving_since = None;
+        }
+    }
+    assert!(vmax > 1.2 && vmax < 1.7, "{vmax}");
+    assert!(rides >= 4, "{rides}");
+    let floors: Vec<f64> = tr.iter().map(|p| p.height_m).collect();
+    let span = floors.iter().cloned().fold(f64::MIN, f64::max)
+        - floors.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(span > 3.0, "{span}");
+}
+
+#[test]
+fn office_lasts_ten_minutes_and_changes_floors_both_ways() {
+    let sim = Simulator::new(&spec(Scenario::Office, SensorKind::Mtig, 1)).unwrap();
+    assert!(sim.duration_s() >= 600.0, "{}", sim.duration_s());
+    let steps = sim.truth_steps();
+    let up = steps.iter().filter(|s| s.rise_m > 0.1).count();
+    let down = steps.iter().filter(|s| s.rise_m < -0.1).count();
+    assert!(up >= 18 && up == down, "{up} {down}");
+    let hs: Vec<f64> = sim.truth.iter().map(|p| p.height_m).collect();
+    let top = hs.iter().cloned().fold(f64::MIN, f64::max) - hs[0];
+    assert!(top > 3.0 * 3.2 && top < 3.0 * 3.8 + 0.2, "{top}");
+    assert!(sim.params.weather_drift_pa_per_h.abs() >= 50.0);
+}
+
+#[test]
+fn looping_continues_time_and_draws_new_noise() {
+    let s = spec(Scenario::Lift, SensorKind::Phone, 1);
+    let single: Vec<Record> = run(&s);
+    let mut sim = Simulator::looping(&s).unwrap();
+    let n = sim.imu_samples_per_run();
+    let period = sim.duration_s();
+    let mut imus = Vec::new();
+    let mut truths = Vec::new();
+    let mut first_loop = Vec::new();
+    for r in sim.by_ref() {
+        if r.t_s() <= period - 0.005 + 1e-9 {
+            first_loop.push(r);
+        }
+        match r {
+            Record::Imu(s) => imus.push(s),
+            Record::Truth(t) => truths.push(t),
+            _ => {}
+        }
+        if imus.len() >= 2 * n + 10 && truths.len() == imus.len() {
+            break;
+        }
+    }
+    // the first run of the looping simulator is the single run
+    assert_eq!(first_loop, single);
+    for w in imus.windows(2) {
+        assert!((w[1].header.sensor_time_s - w[0].header.sensor_time_s - 0.005).abs() < 1e-9);
+    }
+    // same truth, new noise in the second run
+    assert_eq!(truths[5].height_m, truths[n + 5].height_m);
+    assert_ne!(imus[5].accel_mps2, imus[n + 5].accel_mps2);
+}
