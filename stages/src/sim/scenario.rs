@@ -278,12 +278,14 @@ impl Builder {
         }
     }
 
-    /// Five (or `n`) squats: chest down ~0.45 m and up, trunk leaning forward.
+    /// `n` squats: chest down ~0.3 m and up, trunk leaning forward.
     fn squats(&mut self, n: usize) {
         for _ in 0..n {
-            let depth = self.rng.gen_range(0.38..0.5);
-            let down = self.rng.gen_range(0.55..0.7);
-            let up = self.rng.gen_range(0.5..0.65);
+            // quick partial squats (paper: five in ~7 s): chest 0.28–0.38 m
+            // down and up, peaks of ~4–6 m/s²
+            let depth = self.rng.gen_range(0.28..0.38);
+            let down = self.rng.gen_range(0.65..0.75);
+            let up = self.rng.gen_range(0.62..0.72);
             let lean = self.rng.gen_range(15.0..25.0f64).to_radians();
             self.mv(H, self.t, down, -depth);
             self.mv(PITCH, self.t, down, lean);
@@ -397,7 +399,7 @@ fn stairs(rng: ChaCha8Rng) -> Script {
         Gait::Level(8),
         Gait::Stairs(10, rise),
         Gait::Level(1),
-        Gait::Turn(2, PI),
+        Gait::Turn(3, PI),
         Gait::Stairs(10, rise),
         Gait::Level(3),
     ]);
@@ -405,14 +407,14 @@ fn stairs(rng: ChaCha8Rng) -> Script {
     b.squats(5); // paper: top reached ~30 s after the start, squats 35–42 s
     b.stand(3.0, 1.0);
     b.walk(&[
-        Gait::Turn(2, -PI),
+        Gait::Turn(3, -PI),
         Gait::Level(2),
         Gait::Stairs(10, -rise),
         Gait::Level(1),
-        Gait::Turn(2, PI),
+        Gait::Turn(3, PI),
         Gait::Stairs(10, -rise),
         Gait::Level(3),
-        Gait::Turn(2, -PI),
+        Gait::Turn(3, -PI),
     ]);
     b.stand(7.0, 1.0);
     // paper: −93 Pa/h during experiment 2
@@ -485,7 +487,7 @@ fn elevator(rng: ChaCha8Rng) -> Script {
     let mut b = Builder::new(rng);
     let storey = b.rng.gen_range(3.0..4.0);
     b.stand(5.0, 1.0);
-    b.walk(&[Gait::Level(5), Gait::Turn(2, PI)]);
+    b.walk(&[Gait::Level(5), Gait::Turn(3, PI)]);
     b.stand(4.0, 1.0); // doors close
     let n_rides = b.rng.gen_range(4..=5);
     let plan = ride_plan(&mut b.rng, n_rides);
@@ -496,7 +498,7 @@ fn elevator(rng: ChaCha8Rng) -> Script {
         let pause = b.rng.gen_range(6.0..14.0);
         b.stand(pause, 1.0); // doors open and close, people shift weight
     }
-    b.walk(&[Gait::Level(5), Gait::Turn(2, -PI)]);
+    b.walk(&[Gait::Level(5), Gait::Turn(3, -PI)]);
     b.stand(5.0, 1.0);
     let drift = random_drift(&mut b.rng);
     b.finish(1.25, hand_mount(), drift, 0.0)
@@ -523,19 +525,19 @@ fn office(rng: ChaCha8Rng) -> Script {
         Gait::Level(8),
         Gait::Stairs(n1, rise),
         Gait::Level(1),
-        Gait::Turn(2, PI),
+        Gait::Turn(3, PI),
         Gait::Stairs(n2, rise),
         Gait::Level(10),
-        Gait::Turn(2, -PI),
+        Gait::Turn(3, -PI),
     ];
     let stairs_down = [
         Gait::Level(10),
         Gait::Stairs(n1, -rise),
         Gait::Level(1),
-        Gait::Turn(2, PI),
+        Gait::Turn(3, PI),
         Gait::Stairs(n2, -rise),
         Gait::Level(8),
-        Gait::Turn(2, -PI),
+        Gait::Turn(3, -PI),
     ];
     b.stand(5.0, 1.0);
     let d = b.sit_down();
@@ -550,9 +552,9 @@ fn office(rng: ChaCha8Rng) -> Script {
     let t = b.rng.gen_range(80.0..100.0);
     b.seated(t);
     b.stand_up(d);
-    b.walk(&[Gait::Level(20), Gait::Turn(2, PI)]);
+    b.walk(&[Gait::Level(20), Gait::Turn(3, PI)]);
     b.stand(6.0, 1.0); // waiting for the lift
-    b.walk(&[Gait::Level(3), Gait::Turn(2, -PI)]);
+    b.walk(&[Gait::Level(3), Gait::Turn(3, -PI)]);
     b.stand(3.0, 1.0);
     b.ride(2.0 * storey); // floor 1 → 3 by lift
     b.stand(3.0, 1.0);
@@ -565,12 +567,12 @@ fn office(rng: ChaCha8Rng) -> Script {
     b.walk(&[Gait::Level(6), Gait::Turn(2, -PI / 2.0), Gait::Level(18)]);
     b.walk(&stairs_down); // floor 3 → 2 by stairs
     b.stand(4.0, 1.0);
-    b.walk(&[Gait::Level(5), Gait::Turn(2, PI)]);
+    b.walk(&[Gait::Level(5), Gait::Turn(3, PI)]);
     b.stand(5.0, 1.0);
     b.ride(-2.0 * storey); // floor 2 → 0 by lift
     b.stand(3.0, 1.0);
     b.walk(&[Gait::Level(3), Gait::Turn(2, -PI / 2.0), Gait::Level(12)]);
-    b.walk(&[Gait::Turn(2, -PI), Gait::Level(4)]);
+    b.walk(&[Gait::Turn(3, -PI), Gait::Level(4)]);
     let d = b.sit_down();
     // the last desk session makes the quarter hour at least 620 s long
     let t = b.rng.gen_range(40.0..60.0f64).max(612.0 - b.t);

@@ -398,17 +398,17 @@ fn stairs_rise_3_42_m_with_twenty_steps_each_way() {
             assert!((dh - w[0].rise_m).abs() < 0.04, "{dh} vs {}", w[0].rise_m);
         }
     }
-    // five squats at the top: the truth dips by 0.38–0.5 m five times
+    // five squats at the top: the truth dips by 0.28–0.38 m five times
     let (t0, t1) = (top, down[0].t_s - 2.0);
     let mut dips = 0;
     let mut below = false;
     let mut t = t0;
     while t < t1 {
         let d = height(t) - h0 - 3.42;
-        if !below && d < -0.3 {
+        if !below && d < -0.2 {
             dips += 1;
             below = true;
-        } else if below && d > -0.1 {
+        } else if below && d > -0.08 {
             below = false;
         }
         t += 0.01;
