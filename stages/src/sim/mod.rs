@@ -530,3 +530,25 @@ impl Iterator for Simulator {
 
 #[cfg(test)]
 mod tests;
+
+/// The simulator as the acquire stage's source (the daemon's default): it
+/// never fails and must be paced by the caller.
+impl altifuse_pipeline::source::SampleSource for Simulator {
+    fn next_record(&mut self) -> Result<Option<Record>, altifuse_pipeline::source::SourceError> {
+        Ok(self.next())
+    }
+
+    fn needs_pacing(&self) -> bool {
+        true
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "simulator: {} / {} seed {}{}",
+            self.spec.scenario.name(),
+            self.spec.sensor.name(),
+            self.spec.seed,
+            if self.looping { ", looping" } else { "" }
+        )
+    }
+}

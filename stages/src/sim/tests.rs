@@ -492,3 +492,62 @@ fn looping_continues_time_and_draws_new_noise() {
     assert_eq!(truths[5].height_m, truths[n + 5].height_m);
     assert_ne!(imus[5].accel_mps2, imus[n + 5].accel_mps2);
 }
+
+/// eq. 5 applied to the simulated pressures, minus the reference
+/// barometer's height change, gives the truth height up to the barometer
+/// noise; without the reference it drifts with the weather.
+#[test]
+fn barometric_height_with_reference_tracks_the_truth() {
+    for sensor in SensorKind::ALL {
+        let sim = Simulator::new(&spec(Scenario::Office, sensor, 3)).unwrap();
+        let p = sim.params.clone();
+        let recs: Vec<Record> = sim.collect();
+        let tr = truth(&recs);
+        let refs = baro(&recs, true);
+        let ref_h = |t: f64| {
+            let k = refs
+                .partition_point(|b| b.header.sensor_time_s <= t)
+                .clamp(1, refs.len() - 1);
+            let (a, b) = (&refs[k - 1], &refs[k]);
+            let f = ((t - a.header.sensor_time_s)
+                / (b.header.sensor_time_s - a.header.sensor_time_s))
+                .clamp(0.0, 1.0);
+            altitude_of(a.pressure_pa)
+                + f * (altitude_of(b.pressure_pa) - altitude_of(a.pressure_pa))
+        };
+        let ref0 = altitude_of(refs[0].pressure_pa);
+        let truth_at = |t: f64| tr[((t * 200.0).round() as usize).min(tr.len() - 1)].height_m;
+        let mut err_ref = Vec::new();
+        let mut err_raw = Vec::new();
+        for b in baro(&recs, false) {
+            let t = b.header.sensor_time_s;
+            let h = altitude_of(b.pressure_pa) - p.site_altitude_m;
+            err_raw.push((t, h - truth_at(t)));
+            err_ref.push((t, h - (ref_h(t) - ref0) - truth_at(t)));
+        }
+        let mean = |v: &[(f64, f64)]| v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64;
+        let m = mean(&err_ref);
+        let rms =
+            (err_ref.iter().map(|x| (x.1 - m).powi(2)).sum::<f64>() / err_ref.len() as f64).sqrt();
+        let want = (p.baro_noise_m.powi(2) + p.ref_noise_m.powi(2)).sqrt();
+        assert!(
+            (rms / want - 1.0).abs() < 0.15,
+            "{sensor:?}: rms {rms} m vs {want}"
+        );
+        // the first and last 100 s agree with the reference, drift without it
+        let n = err_ref.len();
+        let k = (100.0 * p.baro_rate_hz) as usize;
+        let drift_ref = mean(&err_ref[n - k..]) - mean(&err_ref[..k]);
+        let drift_raw = mean(&err_raw[n - k..]) - mean(&err_raw[..k]);
+        let dt = err_raw[n - k / 2].0 - err_raw[k / 2].0;
+        let expect = -p.weather_drift_pa_per_h * dt / 3600.0 / pressure_gradient(p.site_altitude_m);
+        assert!(
+            drift_ref.abs() < 0.2 * p.baro_noise_m.max(0.3),
+            "{sensor:?}: {drift_ref}"
+        );
+        assert!(
+            (drift_raw - expect).abs() < 0.25 * expect.abs() + 0.3 * p.baro_noise_m,
+            "{sensor:?}: {drift_raw} vs {expect}"
+        );
+    }
+}
