@@ -1,5 +1,6 @@
 //! `altifuse-bench`: accuracy, throughput, latency and real-recording benchmarks.
 
+mod accuracy;
 mod real;
 
 use clap::{Parser, Subcommand};
@@ -14,7 +15,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Accuracy table: scenarios × sensors × estimators, and replay throughput.
-    Accuracy,
+    Accuracy(accuracy::Args),
     /// End-to-end latency of the real pipeline, against baselines.
     Latency,
     /// Estimator on the real recordings in ../shared/data.
@@ -24,7 +25,8 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Real(a) => real::run(a),
-        Command::Accuracy | Command::Latency => {
+        Command::Accuracy(a) => accuracy::run(a),
+        Command::Latency => {
             anyhow::bail!("this benchmark is not built yet")
         }
     }

@@ -1,0 +1,251 @@
+//! `altifuse-bench accuracy`: every scenario × sensor × estimator against
+//! the simulator's truth, replay throughput, and the paper's error analysis.
+
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::time::Instant;
+
+use altifuse::cmd::replay;
+use altifuse_pipeline::config::FilterMode;
+use altifuse_pipeline::estimate::EstimateWriter;
+use altifuse_pipeline::recording::{Record, RecordingWriter};
+use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::Config;
+use altifuse_stages::eval::{self, Score, WARMUP_S};
+use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
+use altifuse_stages::Estimator;
+use anyhow::Context;
+use serde::Serialize;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Seeds per scenario × sensor.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Only these scenarios (comma separated).
+    #[arg(long, value_delimiter = ',')]
+    pub scenarios: Vec<String>,
+    /// Write every figure as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Skip the throughput measurement.
+    #[arg(long)]
+    pub no_throughput: bool,
+}
+
+/// Targets of issue 2 for the default filter with no calibration given.
+pub fn targets(sensor: SensorKind) -> (f64, f64) {
+    match sensor {
+        SensorKind::Phone => (0.04, 0.12),
+        SensorKind::Mtig => (0.12, 0.35),
+    }
+}
+
+/// The RMS ratio to barometer-only every scenario must reach.
+pub const MIN_RATIO: f64 = 2.5;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub scenario: String,
+    pub sensor: String,
+    pub seeds: u64,
+    pub baro_rms_m: f64,
+    pub baro_max_m: f64,
+    pub paper_rms_m: f64,
+    pub paper_max_m: f64,
+    pub default_rms_m: f64,
+    pub default_max_m: f64,
+    /// Worst seed's RMS and max for the default filter.
+    pub default_worst_rms_m: f64,
+    pub ratio: f64,
+    pub meets_targets: bool,
+}
+
+fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    let mut t = Vec::new();
+    let mut h = Vec::new();
+    for r in records {
+        if est.push(r, &mut e) {
+            t.push(e.header.sensor_time_s);
+            h.push(e.height_m);
+        }
+    }
+    (t, h)
+}
+
+/// Scores of one simulated run: (baro-only, paper, default).
+pub fn score_run(spec: &SimSpec) -> anyhow::Result<(Score, Score, Score)> {
+    let records: Vec<Record> = Simulator::new(spec)?.collect();
+    let truth = eval::truth_of(&records);
+    let mut cfg = Config::default();
+    let (bt, bh) = eval::baro_only(&records, &cfg.barometer, 1.0);
+    let baro = eval::score(&truth, &bt, &bh, WARMUP_S).context("baro-only: nothing scored")?;
+    cfg.filter.mode = FilterMode::Paper;
+    let (t, h) = run_filter(&records, &cfg);
+    let paper = eval::score(&truth, &t, &h, WARMUP_S).context("paper: nothing scored")?;
+    cfg.filter.mode = FilterMode::Default;
+    let (t, h) = run_filter(&records, &cfg);
+    let default = eval::score(&truth, &t, &h, WARMUP_S).context("default: nothing scored")?;
+    Ok((baro, paper, default))
+}
+
+pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    let bar = indicatif::ProgressBar::new((scenarios.len() * SensorKind::ALL.len()) as u64 * seeds);
+    for &scenario in scenarios {
+        for sensor in SensorKind::ALL {
+            let mut acc = [[0.0f64; 2]; 3];
+            let mut worst = [0.0f64; 3];
+            let mut worst_rms = 0.0f64;
+            for seed in 1..=seeds {
+                let spec = SimSpec {
+                    scenario,
+                    sensor,
+                    seed,
+                    imu_rate_hz: 200.0,
+                };
+                let scores = score_run(&spec)?;
+                for (k, s) in [scores.0, scores.1, scores.2].iter().enumerate() {
+                    acc[k][0] += s.rms_m;
+                    worst[k] = worst[k].max(s.max_m);
+                }
+                worst_rms = worst_rms.max(scores.2.rms_m);
+                bar.inc(1);
+            }
+            let n = seeds as f64;
+            let (rms_t, max_t) = targets(sensor);
+            let ratio = acc[0][0] / acc[2][0];
+            rows.push(Row {
+                scenario: scenario.name().into(),
+                sensor: sensor.name().into(),
+                seeds,
+                baro_rms_m: acc[0][0] / n,
+                baro_max_m: worst[0],
+                paper_rms_m: acc[1][0] / n,
+                paper_max_m: worst[1],
+                default_rms_m: acc[2][0] / n,
+                default_max_m: worst[2],
+                default_worst_rms_m: worst_rms,
+                ratio,
+                meets_targets: worst_rms <= rms_t && worst[2] <= max_t && ratio >= MIN_RATIO,
+            });
+        }
+    }
+    bar.finish_and_clear();
+    Ok(rows)
+}
+
+/// Offline replay throughput (parse + fuse + write), IMU samples per second.
+pub fn throughput() -> anyhow::Result<(u64, f64)> {
+    let dir = std::env::temp_dir().join(format!("altifuse-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let rec = dir.join("office.csv");
+    {
+        let mut w = RecordingWriter::new(BufWriter::new(std::fs::File::create(&rec)?))?;
+        for seed in 1..=3 {
+            let spec = SimSpec {
+                scenario: Scenario::Office,
+                sensor: SensorKind::Phone,
+                seed,
+                imu_rate_hz: 200.0,
+            };
+            // keep the file time-ordered across the runs
+            let offset = (seed - 1) as f64 * 1e5;
+            for mut r in Simulator::new(&spec)? {
+                shift(&mut r, offset);
+                w.write(&r)?;
+            }
+        }
+        w.flush()?;
+    }
+    let cfg = Config::default();
+    let mut best = 0.0f64;
+    let mut imu = 0;
+    for _ in 0..3 {
+        let out = std::fs::File::create(dir.join("est.csv"))?;
+        let mut w = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out))?;
+        let t0 = Instant::now();
+        let s = replay::replay(&rec, &cfg, &replay::Options::default(), &mut w)?;
+        let secs = t0.elapsed().as_secs_f64();
+        imu = s.imu;
+        best = best.max(s.imu as f64 / secs);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok((imu, best))
+}
+
+fn shift(r: &mut Record, dt: f64) {
+    match r {
+        Record::Imu(s) => s.header.sensor_time_s += dt,
+        Record::Baro(s) => s.header.sensor_time_s += dt,
+        Record::Truth(s) => s.t_s += dt,
+        Record::Landmark(s) => s.t_s += dt,
+        Record::Step(s) => s.t_s += dt,
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let scenarios: Vec<Scenario> = if args.scenarios.is_empty() {
+        Scenario::ALL.to_vec()
+    } else {
+        args.scenarios
+            .iter()
+            .map(|n| Scenario::from_name(n).with_context(|| format!("unknown scenario {n:?}")))
+            .collect::<anyhow::Result<_>>()?
+    };
+    let t0 = Instant::now();
+    let rows = accuracy_table(&scenarios, args.seeds.max(1))?;
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "Height error after the {WARMUP_S} s warm-up, mean offset removed; RMS = mean over {} seeds, max = worst seed. No calibration given.",
+        args.seeds
+    )?;
+    writeln!(
+        out,
+        "| scenario | sensor | baro only RMS / max (m) | paper RMS / max (m) | default RMS / max (m) | default worst-seed RMS | RMS ratio vs baro | targets |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    for r in &rows {
+        let (rt, mt) = targets(SensorKind::from_name(&r.sensor).unwrap_or(SensorKind::Phone));
+        writeln!(
+            out,
+            "| {} | {} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {:.1}× | {} (≤ {rt} / ≤ {mt}, ≥ {MIN_RATIO}×) |",
+            r.scenario,
+            r.sensor,
+            r.baro_rms_m,
+            r.baro_max_m,
+            r.paper_rms_m,
+            r.paper_max_m,
+            r.default_rms_m,
+            r.default_max_m,
+            r.default_worst_rms_m,
+            r.ratio,
+            if r.meets_targets { "met" } else { "MISSED" }
+        )?;
+    }
+    let tp = if args.no_throughput {
+        None
+    } else {
+        let (n, rate) = throughput()?;
+        writeln!(
+            out,
+            "\nOffline replay throughput (parse + fuse + write, one core): {:.2} M IMU samples/s over {n} samples (target ≥ 2 M/s)",
+            rate / 1e6
+        )?;
+        Some(rate)
+    };
+    writeln!(
+        out,
+        "\n(accuracy run took {:.0} s)",
+        t0.elapsed().as_secs_f64()
+    )?;
+    if let Some(p) = &args.json {
+        let j = serde_json::json!({ "rows": rows, "replay_imu_samples_per_s": tp });
+        std::fs::write(p, serde_json::to_string_pretty(&j)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
