@@ -153,9 +153,12 @@ pub fn throughput() -> anyhow::Result<(u64, f64)> {
             };
             // keep the file time-ordered across the runs
             let offset = (seed - 1) as f64 * 1e5;
+            // a recording as users replay it: sensor rows only (no truth)
             for mut r in Simulator::new(&spec)? {
-                shift(&mut r, offset);
-                w.write(&r)?;
+                if matches!(r, Record::Imu(_) | Record::Baro(_)) {
+                    shift(&mut r, offset);
+                    w.write(&r)?;
+                }
             }
         }
         w.flush()?;

@@ -233,12 +233,18 @@ impl<R: BufRead> RecordingReader<R> {
     fn parse_line(&self, line: &[u8]) -> Result<Record, LineError> {
         let mut fields = [&[][..]; 16];
         let mut n = 0usize;
-        for f in line.split(|&b| b == b',') {
+        let mut start = 0usize;
+        for pos in memchr::memchr_iter(b',', line) {
             if n < fields.len() {
-                fields[n] = trim(f);
+                fields[n] = trim(&line[start..pos]);
             }
             n += 1;
+            start = pos + 1;
         }
+        if n < fields.len() {
+            fields[n] = trim(&line[start..]);
+        }
+        n += 1;
         let kind = fields[0];
         let (name, expected): (&'static str, usize) = match kind {
             b"imu" => ("imu", 12),
