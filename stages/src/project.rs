@@ -274,6 +274,61 @@ mod tests {
         assert!((out.accel_up_mps2 - 0.5).abs() < 1e-3, "{out:?}");
     }
 
+    /// A chest-worn phone while walking, no quaternion: sway and bob at the
+    /// step frequency, the trunk rocking, a biased noisy gyro. The vertical
+    /// from the filter must give the true vertical acceleration.
+    #[test]
+    fn walking_without_quaternion_gives_the_vertical_acceleration() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        use std::f64::consts::TAU;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let an = Normal::new(0.0, 0.03).unwrap();
+        let gn = Normal::new(0.0, 0.002).unwrap();
+        let gyro_bias = Vector3::new(0.005, -0.004, 0.003);
+        let attitude = |t: f64| {
+            UnitQuaternion::from_euler_angles(
+                0.15 * (TAU * 1.0 * t).sin(),
+                0.2 + 0.1 * (TAU * 2.0 * t + 0.5).sin(),
+                0.2 * t,
+            )
+        };
+        let accel_world = |t: f64| {
+            Vector3::new(
+                1.0 * (TAU * 1.0 * t).sin(),
+                0.5 * (TAU * 1.0 * t).cos(),
+                1.5 * (TAU * 2.0 * t).sin(),
+            )
+        };
+        let mut p = Project::new(&CalibrationConfig::default(), &OrientationConfig::default());
+        let mut out = VerticalAccel::default();
+        let dt = 0.005;
+        let (mut sum, mut sq, mut n) = (0.0, 0.0, 0.0);
+        for k in 0..(120 * 200) {
+            let t = k as f64 * dt;
+            let q = attitude(t);
+            let f = accel_world(t) + Vector3::new(0.0, 0.0, G);
+            let y = q.inverse_transform_vector(&f) + Vector3::from_fn(|_, _| an.sample(&mut rng));
+            let w = (attitude(t - dt).inverse() * q).scaled_axis() / dt
+                + gyro_bias
+                + Vector3::from_fn(|_, _| gn.sample(&mut rng));
+            let mut s = sample(t, y.into(), None);
+            s.gyro_rps = w.into();
+            p.process(&s, &mut out);
+            if t > 30.0 {
+                let e = out.accel_up_mps2 - accel_world(t).z;
+                sum += e;
+                sq += e * e;
+                n += 1.0;
+            }
+        }
+        let (mean, rms) = (sum / n, (sq / n).sqrt());
+        // A mean error integrates into height drift (the fuse's bias state
+        // absorbs what is left); the noise alone is 0.03 m/s².
+        assert!(mean.abs() < 0.003, "mean vertical error {mean} m/s²");
+        assert!(rms < 0.04, "rms vertical error {rms} m/s²");
+    }
+
     #[test]
     fn always_estimate_and_bad_quaternions_use_the_filter() {
         let ori = OrientationConfig {
