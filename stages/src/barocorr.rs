@@ -8,13 +8,14 @@
 //! corrected with the reference samples received before it, so the daemon
 //! and an offline replay compute the same bits.
 //!
-//! The reference is smoothed by an exponentially weighted straight-line fit
-//! (level and weather trend; weights exp(−age / `reference_smoothing_s`),
-//! updated recursively, no buffer): the reference's own noise would otherwise
-//! be added to every mobile sample, and a line, unlike a plain average, does
-//! not lag behind a steady weather drift. The line carries the reference to
-//! the mobile sample's time — between slow reference samples and past the
-//! last one. Past `reference_extrapolate_s` without a reference sample the
+//! The reference is smoothed on two time scales, recursively (no buffer):
+//! its trend (the weather's rate) is the slope of a straight line fitted with
+//! weights exp(−age / `reference_trend_s`), and its level is an exponential
+//! average with time constant `reference_smoothing_s` taken along that
+//! trend. The smoothing keeps the reference's own noise out of every mobile
+//! sample; following the trend keeps it from lagging a steady drift. The
+//! trend carries the reference to the mobile sample's time — between slow
+//! reference samples and past the last one. Past `reference_extrapolate_s` without a reference sample the
 //! drift is held, not extrapolated further, and `referenced` is 0.
 
 use altifuse_pipeline::config::BarometerConfig;
@@ -27,8 +28,9 @@ pub fn pressure_to_height_m(pressure_pa: f64, p0_pa: f64) -> f64 {
     44330.0 * (1.0 - (pressure_pa / p0_pa).powf(1.0 / 5.255))
 }
 
-/// Exponentially weighted sums for the line fit of the reference height
-/// (relative to its first sample) against u = t − t_last.
+/// The reference's height relative to its first sample: exponentially
+/// weighted sums for the trend's line fit against u = t − t_last, and the
+/// smoothed level.
 #[derive(Debug, Clone, Copy)]
 struct Reference {
     first_m: f64,
@@ -44,7 +46,7 @@ struct Reference {
 }
 
 /// Ridge on the slope, as a fraction of the memory: until the samples span
-/// about this fraction of `reference_smoothing_s`, the trend is pulled to 0,
+/// about this fraction of `reference_trend_s`, the trend is pulled to 0,
 /// so two noisy first samples do not make a steep line.
 const TREND_RIDGE_FRACTION: f64 = 0.1;
 
@@ -92,7 +94,8 @@ impl BaroCorrect {
     }
 
     fn update_reference(&mut self, t: f64, h: f64) {
-        let tau = self.cfg.reference_smoothing_s;
+        let tau_level = self.cfg.reference_smoothing_s;
+        let tau_trend = self.cfg.reference_trend_s;
         let Some(r) = self.reference.as_mut() else {
             self.reference = Some(Reference {
                 first_m: h,
@@ -114,29 +117,29 @@ impl BaroCorrect {
         }
         let y = h - r.first_m;
         r.t_s = t;
-        if tau <= 0.0 {
-            r.level_m = y;
-            r.trend_mps = 0.0;
-            return;
-        }
-        // Age every sum by dt and move the origin u = 0 to the new sample.
-        let d = (-dt / tau).exp();
+        // Trend: weighted straight-line fit over the long memory. Age every
+        // sum by dt and move the origin u = 0 to the new sample.
+        let d = (-dt / tau_trend).exp();
         r.s2 = d * (r.s2 - 2.0 * dt * r.s1 + dt * dt * r.s0);
         r.suy = d * (r.suy - dt * r.sy);
         r.s1 = d * (r.s1 - dt * r.s0);
         r.s0 = d * r.s0 + 1.0;
         r.sy = d * r.sy + y;
-        // Weighted least squares for y = level + trend·u, solved at u = 0.
-        let ridge = (TREND_RIDGE_FRACTION * tau).powi(2);
-        let s2 = r.s2 + ridge;
+        let s2 = r.s2 + (TREND_RIDGE_FRACTION * tau_trend).powi(2);
         let det = r.s0 * s2 - r.s1 * r.s1;
-        if det > 0.0 && det.is_finite() {
-            r.level_m = (s2 * r.sy - r.s1 * r.suy) / det;
-            r.trend_mps = (r.s0 * r.suy - r.s1 * r.sy) / det;
+        let trend = if det > 0.0 && det.is_finite() {
+            (r.s0 * r.suy - r.s1 * r.sy) / det
         } else {
-            r.level_m = r.sy / r.s0;
-            r.trend_mps = 0.0;
-        }
+            0.0
+        };
+        // Level: an exponential average along the trend (no lag on a steady drift).
+        let predicted = r.level_m + r.trend_mps * dt;
+        r.level_m = if tau_level > 0.0 {
+            predicted - (-dt / tau_level).exp_m1() * (y - predicted)
+        } else {
+            y
+        };
+        r.trend_mps = trend;
     }
 
     /// The reference's height change since its first sample at time `t`,
@@ -233,19 +236,37 @@ mod tests {
     }
 
     /// Result of one hour of a stationary mobile barometer under a weather
-    /// drift of +190 Pa/h, interleaved in time order with a reference.
+    /// drift of +190 Pa/h, interleaved in time order with a reference. The
+    /// figures are over 1 s means (so the mobile's own 0.1 m noise, 0.02 m
+    /// in 1 s, barely counts) after the first minute.
     struct HourRun {
-        /// Corrected height, mean of the first and last minute.
-        start_m: f64,
-        end_m: f64,
-        raw_start_m: f64,
-        raw_end_m: f64,
-        /// Largest |corrected − its first-minute mean| after the first minute.
-        worst_m: f64,
-        /// RMS of the same 1 s deviations.
+        /// Least-squares slope of the corrected height, m/h.
+        drift_m_per_h: f64,
+        /// The same for the raw height (eq. 5 alone).
+        raw_drift_m_per_h: f64,
+        /// RMS and largest deviation of the corrected height from its mean, m.
         rms_m: f64,
+        worst_m: f64,
         all_valid: bool,
         referenced_at_end: bool,
+        corrected_equals_raw: bool,
+    }
+
+    /// (slope per hour, rms about the mean, worst) of 1 s means of (t, h).
+    fn stats(points: &[(f64, f64)]) -> (f64, f64, f64) {
+        let n = points.len() as f64;
+        let (mt, mh) = points
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (t, h)| (a + t / n, b + h / n));
+        let (stt, sth) = points.iter().fold((0.0, 0.0), |(a, b), (t, h)| {
+            (a + (t - mt) * (t - mt), b + (t - mt) * (h - mh))
+        });
+        let rms = (points.iter().map(|(_, h)| (h - mh).powi(2)).sum::<f64>() / n).sqrt();
+        let worst = points
+            .iter()
+            .map(|(_, h)| (h - mh).abs())
+            .fold(0.0, f64::max);
+        (sth / stt * 3600.0, rms, worst)
     }
 
     /// `ref_period_s` = None: no reference barometer. `ref_gap` = a span
@@ -261,9 +282,11 @@ mod tests {
         let mut stage = BaroCorrect::new(&BarometerConfig::default());
         let mut out = BaroHeight::default();
         let (mut tm, mut tr) = (0.0, 0.3);
-        let mut heights = Vec::new();
-        let mut raws = Vec::new();
+        let mut corrected = Vec::new();
+        let mut raw = Vec::new();
+        let (mut sum_c, mut sum_r, mut n) = (0.0, 0.0, 0);
         let mut all_valid = true;
+        let mut corrected_equals_raw = true;
         while tm < 3600.0 {
             let ref_due = ref_period_s.is_some() && tr <= tm;
             if ref_due {
@@ -277,29 +300,29 @@ mod tests {
                 let p = mobile_p0 + drift_pa_per_s * tm + noise.sample(&mut rng);
                 assert!(stage.process(&baro(tm, p, BARO_MOBILE), &mut out));
                 all_valid &= out.valid == 1;
-                heights.push((tm, out.height_m));
-                raws.push(out.raw_height_m);
+                corrected_equals_raw &= out.height_m == out.raw_height_m;
+                if tm >= 60.0 {
+                    sum_c += out.height_m;
+                    sum_r += out.raw_height_m;
+                    n += 1;
+                    if n == 25 {
+                        corrected.push((tm, sum_c / 25.0));
+                        raw.push((tm, sum_r / 25.0));
+                        (sum_c, sum_r, n) = (0.0, 0.0, 0);
+                    }
+                }
                 tm += mobile_period;
             }
         }
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        let minute = (60.0 / mobile_period) as usize;
-        let h: Vec<f64> = heights.iter().map(|x| x.1).collect();
-        let start_m = mean(&h[..minute]);
-        // 1 s means (25 samples), so the mobile's own noise does not count as drift.
-        let devs: Vec<f64> = h[minute..].chunks(25).map(|c| mean(c) - start_m).collect();
-        let worst_m = devs.iter().map(|d| d.abs()).fold(0.0, f64::max);
-        let rms = (devs.iter().map(|d| d * d).sum::<f64>() / devs.len() as f64).sqrt();
-
+        let (drift_m_per_h, rms_m, worst_m) = stats(&corrected);
         HourRun {
-            start_m,
-            end_m: mean(&h[h.len() - minute..]),
-            raw_start_m: mean(&raws[..minute]),
-            raw_end_m: mean(&raws[raws.len() - minute..]),
+            drift_m_per_h,
+            raw_drift_m_per_h: stats(&raw).0,
+            rms_m,
             worst_m,
-            rms_m: rms,
             all_valid,
             referenced_at_end: out.referenced == 1,
+            corrected_equals_raw,
         }
     }
 
@@ -308,40 +331,52 @@ mod tests {
         let r = hour(Some(1.0), None, 1);
         assert!(r.all_valid && r.referenced_at_end);
         // Uncorrected: +190 Pa/h ≈ −16 m/h.
-        assert!((r.raw_end_m - r.raw_start_m + 16.0).abs() < 1.0);
-        let residual = r.end_m - r.start_m;
-        assert!(residual.abs() < 0.05, "residual drift {residual} m/h");
-        // The mobile's own 1 s noise alone is 0.02 m.
-        assert!(r.rms_m < 0.04, "rms 1 s deviation {} m", r.rms_m);
-        assert!(r.worst_m < 0.2, "worst 1 s deviation {} m", r.worst_m);
+        assert!(
+            (r.raw_drift_m_per_h + 16.0).abs() < 1.0,
+            "{}",
+            r.raw_drift_m_per_h
+        );
+        assert!(
+            r.drift_m_per_h.abs() < 0.05,
+            "residual drift {} m/h",
+            r.drift_m_per_h
+        );
+        assert!(r.rms_m < 0.04, "rms {} m", r.rms_m);
+        assert!(r.worst_m < 0.15, "worst {} m", r.worst_m);
     }
 
     #[test]
     fn reference_at_0_1_hz_cancels_weather_drift() {
         let r = hour(Some(10.0), None, 2);
         assert!(r.all_valid && r.referenced_at_end);
-        let residual = r.end_m - r.start_m;
-        assert!(residual.abs() < 0.1, "residual drift {residual} m/h");
-        assert!(r.rms_m < 0.1, "rms 1 s deviation {} m", r.rms_m);
-        assert!(r.worst_m < 0.3, "worst 1 s deviation {} m", r.worst_m);
+        assert!((r.raw_drift_m_per_h + 16.0).abs() < 1.0);
+        assert!(
+            r.drift_m_per_h.abs() < 0.1,
+            "residual drift {} m/h",
+            r.drift_m_per_h
+        );
+        assert!(r.rms_m < 0.1, "rms {} m", r.rms_m);
+        assert!(r.worst_m < 0.3, "worst {} m", r.worst_m);
     }
 
     #[test]
     fn reference_with_a_ten_minute_gap() {
         let r = hour(Some(1.0), Some((1500.0, 2100.0)), 3);
         assert!(r.referenced_at_end);
-        let residual = r.end_m - r.start_m;
-        assert!(residual.abs() < 0.1, "residual drift {residual} m/h");
-        assert!(r.rms_m < 0.05, "rms 1 s deviation {} m", r.rms_m);
-        assert!(r.worst_m < 0.3, "worst 1 s deviation {} m", r.worst_m);
+        assert!(
+            r.drift_m_per_h.abs() < 0.1,
+            "residual drift {} m/h",
+            r.drift_m_per_h
+        );
+        assert!(r.rms_m < 0.05, "rms {} m", r.rms_m);
+        assert!(r.worst_m < 0.2, "worst {} m", r.worst_m);
     }
 
     #[test]
     fn without_reference_nothing_is_subtracted() {
         let r = hour(None, None, 4);
-        assert!(!r.referenced_at_end && r.all_valid);
-        assert_eq!(r.start_m, r.raw_start_m);
-        assert!((r.end_m - r.start_m + 16.0).abs() < 1.0);
+        assert!(!r.referenced_at_end && r.all_valid && r.corrected_equals_raw);
+        assert!((r.drift_m_per_h + 16.0).abs() < 1.0, "{}", r.drift_m_per_h);
     }
 
     #[test]

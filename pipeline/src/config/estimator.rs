@@ -92,10 +92,12 @@ pub struct BarometerConfig {
     pub sea_level_pa: f64,
     /// Subtract the stationary reference barometer's height change when present.
     pub use_reference: bool,
-    /// Memory of the reference barometer's smoothing, s: a straight line
-    /// (level and weather trend) is fitted to its samples with weights
-    /// exp(−age / this). 0 = no smoothing (its last sample, held).
+    /// Time constant of the reference barometer's level smoothing, s
+    /// (0 = none: its last sample, moved along the trend).
     pub reference_smoothing_s: f64,
+    /// Memory of the reference's trend (weather rate) estimate, s: the slope
+    /// of a line fitted with weights exp(−age / this).
+    pub reference_trend_s: f64,
     /// How far past its last sample the reference is extrapolated with its
     /// trend, s; beyond, its drift is held and `referenced` drops to 0.
     pub reference_extrapolate_s: f64,
@@ -109,7 +111,8 @@ impl Default for BarometerConfig {
         Self {
             sea_level_pa: 101_325.0,
             use_reference: true,
-            reference_smoothing_s: 120.0,
+            reference_smoothing_s: 10.0,
+            reference_trend_s: 60.0,
             reference_extrapolate_s: 600.0,
             min_pa: 30_000.0,
             max_pa: 120_000.0,
@@ -124,6 +127,7 @@ impl BarometerConfig {
             "barometer.reference_smoothing_s",
             self.reference_smoothing_s,
         )?;
+        positive("barometer.reference_trend_s", self.reference_trend_s)?;
         non_negative(
             "barometer.reference_extrapolate_s",
             self.reference_extrapolate_s,
