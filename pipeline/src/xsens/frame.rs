@@ -127,22 +127,15 @@ fn probe(buf: &[u8]) -> Probe {
 }
 
 /// A cheap structural check on top of the 8-bit checksum, which alone
-/// passes one random header in 256: an MTData2 payload must be tiled
-/// exactly by its packets, and fixed-size replies must have their size.
+/// passes one random header in 256: an MTData2 payload must decode (its
+/// packets tile it, known outputs have their sizes, reserved ID bits are
+/// clear), and fixed-size replies must have their size.
 /// This keeps a false frame found inside damage from swallowing the start
 /// of the valid frame after it.
 fn plausible(mid: u8, data: &[u8]) -> bool {
     match mid {
-        mid::MTDATA2 => {
-            let mut at = 0;
-            while at < data.len() {
-                if at + 3 > data.len() {
-                    return false;
-                }
-                at += 3 + data[at + 2] as usize;
-            }
-            at == data.len()
-        }
+        // Packets must tile the payload with the sizes their IDs imply.
+        mid::MTDATA2 => super::mtdata2::decode(data).is_ok(),
         mid::GO_TO_CONFIG_ACK
         | mid::GO_TO_MEASUREMENT_ACK
         | mid::WAKE_UP
@@ -156,6 +149,48 @@ fn plausible(mid: u8, data: &[u8]) -> bool {
             data.len().is_multiple_of(4) && data.len() <= 4 * 32
         }
         _ => true,
+    }
+}
+
+/// [`probe`] with an overlap rule. The 8-bit checksum passes one false
+/// header in 256, and the likeliest false header is the preamble left by a
+/// cut frame, whose claimed length then swallows the start of the next
+/// valid frame. So when a candidate contains the start of another valid
+/// frame, the two are told apart by what follows the candidate: a real
+/// frame is followed by the next preamble (or the end of the stream), a
+/// false one ends in the middle of the frame it swallowed. Waiting for
+/// more bytes happens only in that rare overlap case.
+fn probe_checked(buf: &[u8], eof: bool) -> Probe {
+    let p = probe(buf);
+    let Probe::Frame(len) = p else {
+        return p;
+    };
+    let mut inner = false;
+    for q in 1..len {
+        if buf[q] != PREAMBLE {
+            continue;
+        }
+        match probe(&buf[q..]) {
+            Probe::Frame(_) => {
+                inner = true;
+                break;
+            }
+            Probe::NeedMore if !eof => return Probe::NeedMore,
+            _ => {}
+        }
+    }
+    if !inner {
+        return p;
+    }
+    match buf.get(len..len + 2) {
+        Some([PREAMBLE, BID_MASTER | BID_FIRST]) => p,
+        Some(_) => Probe::Bad,
+        None if !eof => Probe::NeedMore,
+        // At the end of the stream: a real frame's preamble may be all that is left.
+        None => match buf.get(len) {
+            None | Some(&PREAMBLE) => p,
+            Some(_) => Probe::Bad,
+        },
     }
 }
 
@@ -199,7 +234,7 @@ impl<'a> Iterator for Scanner<'a> {
                 });
             }
             let rest = &self.buf[self.pos..];
-            match probe(rest) {
+            match probe_checked(rest, true) {
                 Probe::Frame(len) => {
                     if let Some(s) = self.skip_start.take() {
                         return Some(Scanned::Skipped {
@@ -314,7 +349,7 @@ impl FrameDecoder {
             let probe = if rest.is_empty() {
                 Probe::NeedMore
             } else {
-                probe(rest)
+                probe_checked(rest, self.eof)
             };
             match probe {
                 Probe::Frame(len) => {

@@ -365,6 +365,8 @@ pub enum Mtdata2Error {
     },
     #[error("packet 0x{id:04X} at data byte {at} uses the reserved coordinate-system value")]
     BadFrame { id: u16, at: usize },
+    #[error("packet 0x{id:04X} at data byte {at} has reserved ID bits 10..8 set")]
+    ReservedBits { id: u16, at: usize },
 }
 
 fn be_u16(b: &[u8], at: usize) -> u16 {
@@ -433,6 +435,9 @@ pub fn decode(data: &[u8]) -> Result<Measurement, Mtdata2Error> {
         let body = at + 3;
         if body + size > data.len() {
             return Err(Mtdata2Error::Truncated { id, at });
+        }
+        if id & 0x0700 != 0 {
+            return Err(Mtdata2Error::ReservedBits { id, at });
         }
         let b = &data[body..body + size];
         let p = Precision::from_bits(id);
