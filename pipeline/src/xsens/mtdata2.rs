@@ -766,10 +766,14 @@ mod tests {
 
     #[test]
     fn unknown_ids_are_skipped_and_bad_sizes_rejected() {
-        let d = [0x12, 0x34, 0x03, 1, 2, 3, 0x10, 0x20, 0x02, 0x00, 0x07];
+        let d = [0x18, 0x80, 0x03, 1, 2, 3, 0x10, 0x20, 0x02, 0x00, 0x07];
         let m = decode(&d).unwrap();
         assert_eq!(m.unknown_packets, 1);
         assert_eq!(m.packet_counter, Some(7));
+        assert!(matches!(
+            decode(&[0x12, 0x34, 0x01, 0]),
+            Err(Mtdata2Error::ReservedBits { .. })
+        ));
         assert!(matches!(
             decode(&[0x10, 0x20, 0x03, 0, 0, 0]),
             Err(Mtdata2Error::BadSize { id: 0x1020, .. })
