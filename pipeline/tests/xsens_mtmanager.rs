@@ -1,0 +1,268 @@
+//! The MT Manager text-export importer on files laid out like real exports
+//! (MT Manager 4.x MTw export with TAB, zero-padded counters and empty
+//! fields; 2022-style with NaN, a coordinate-system line and other delimiters).
+
+use std::path::PathBuf;
+
+use altifuse_pipeline::import::mtmanager;
+use altifuse_pipeline::recording::Record;
+
+fn write(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
+    let p = dir.path().join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn imu(r: &[Record]) -> Vec<altifuse_pipeline::wire::ImuSample> {
+    r.iter()
+        .filter_map(|r| {
+            if let Record::Imu(s) = r {
+                Some(*s)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+fn baro(r: &[Record]) -> Vec<altifuse_pipeline::wire::BaroSample> {
+    r.iter()
+        .filter_map(|r| {
+            if let Record::Baro(s) = r {
+                Some(*s)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+/// Rotation by `deg` about z, row-major.
+fn rot_z(deg: f64) -> [f64; 9] {
+    let (s, c) = deg.to_radians().sin_cos();
+    [c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0]
+}
+
+#[test]
+fn mt_manager_4x_tab_export_with_matrix_and_empty_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = String::from(
+        "// Start Time: Unknown\n// Update Rate: 100.0Hz\n// Filter Profile: human (46.1)\n\
+         // Option Flags: AHS Disabled ICC Disabled \n// Firmware Version: 4.0.2\n",
+    );
+    let names = [
+        "PacketCounter",
+        "SampleTimeFine",
+        "Year",
+        "Month",
+        "Day",
+        "Second",
+        "UTC_Nano",
+        "UTC_Year",
+        "UTC_Month",
+        "UTC_Day",
+        "UTC_Hour",
+        "UTC_Minute",
+        "UTC_Second",
+        "UTC_Valid",
+        "Acc_X",
+        "Acc_Y",
+        "Acc_Z",
+        "Gyr_X",
+        "Gyr_Y",
+        "Gyr_Z",
+        "Mat[1][1]",
+        "Mat[2][1]",
+        "Mat[3][1]",
+        "Mat[1][2]",
+        "Mat[2][2]",
+        "Mat[3][2]",
+        "Mat[1][3]",
+        "Mat[2][3]",
+        "Mat[3][3]",
+    ];
+    t.push_str(&names.join("\t"));
+    t.push('\n');
+    let m = rot_z(90.0);
+    for k in 0..5 {
+        let mut row = vec![format!("{:05}", 472 + k)];
+        row.extend(std::iter::repeat_n(String::new(), 13));
+        row.extend(
+            ["0.102257", "4.888482", "-8.503300", "0.01", "-0.02", "0.03"].map(String::from),
+        );
+        // Column-major, as MT Manager writes it.
+        for c in 0..3 {
+            for r in 0..3 {
+                row.push(format!("{:.6}", m[3 * r + c]));
+            }
+        }
+        t.push_str(&row.join("\t"));
+        t.push('\n');
+    }
+    // A truncated last line, as in real exports cut off by a crash.
+    t.push_str("00477\t\t\t\t\n");
+    let p = write(&dir, "MT_012005D6_009-001_00B421E6.txt", &t);
+    let imp = mtmanager::import(&p).unwrap();
+    let s = imu(&imp.records);
+    assert_eq!(s.len(), 5);
+    assert!((s[0].header.sensor_time_s - 4.72).abs() < 1e-12);
+    assert!((s[4].header.sensor_time_s - 4.76).abs() < 1e-12);
+    assert_eq!(s[0].accel_mps2, [0.102257, 4.888482, -8.5033]);
+    assert_eq!(s[0].gyro_rps, [0.01, -0.02, 0.03]);
+    assert_eq!(s[0].has_orientation, 1);
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let q = s[0].orientation_wxyz;
+    for (a, b) in q.iter().zip([h, 0.0, 0.0, h]) {
+        assert!((a - b).abs() < 1e-6, "{q:?}");
+    }
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.contains("PacketCounter at 100 Hz on 6")),
+        "{:?}",
+        imp.notes
+    );
+    assert!(
+        imp.notes.iter().any(|n| n.contains("1 rows with neither")),
+        "{:?}",
+        imp.notes
+    );
+}
+
+#[test]
+fn mt_manager_2022_export_with_nan_ned_quaternion_pressure_and_wrap() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = String::from(
+        "// General information:\n//  MT Manager version: 2022.2.0\n// Device information:\n\
+         //  DeviceId: 0x03880001\n// Device settings:\n// Coordinate system: NED\n",
+    );
+    t.push_str(
+        "PacketCounter;SampleTimeFine;Quat_q0;Quat_q1;Quat_q2;Quat_q3;Acc_X;Acc_Y;Acc_Z;\
+         Gyr_X;Gyr_Y;Gyr_Z;Pressure;Temperature\n",
+    );
+    // SampleTimeFine wraps at one day (864,000,000 ticks); pressure every other row.
+    let ticks = [863_999_900u32, 863_999_950, 0, 50, 100];
+    for (k, tick) in ticks.iter().enumerate() {
+        let p = if k % 2 == 0 {
+            format!("{}", 101_325 + k)
+        } else {
+            "NaN".into()
+        };
+        t.push_str(&format!(
+            "{:05};{tick};1;0;0;0;0.1;0.2;-9.8;0;0;0.5;{p};25.5\n",
+            65_534 + k as u32 - if k >= 2 { 65_536 } else { 0 }
+        ));
+    }
+    let p = write(&dir, "export.txt", &t);
+    let imp = mtmanager::import(&p).unwrap();
+    let s = imu(&imp.records);
+    let b = baro(&imp.records);
+    assert_eq!((s.len(), b.len()), (5, 3));
+    let t_expect = [86_399.99, 86_399.995, 86_400.0, 86_400.005, 86_400.01];
+    for (x, e) in s.iter().zip(t_expect) {
+        assert!(
+            (x.header.sensor_time_s - e).abs() < 1e-9,
+            "{}",
+            x.header.sensor_time_s
+        );
+    }
+    // NED identity → ENU: 180° about (1,1,0)/√2.
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    for (a, e) in s[0].orientation_wxyz.iter().zip([0.0, h, h, 0.0]) {
+        assert!((a - e).abs() < 1e-12, "{:?}", s[0].orientation_wxyz);
+    }
+    assert_eq!(b[1].pressure_pa, 101_327.0);
+    assert_eq!(b[1].temperature_c, 25.5);
+    let ts: Vec<f64> = imp.records.iter().map(Record::t_s).collect();
+    assert!(ts.windows(2).all(|w| w[0] <= w[1]));
+    assert!(
+        imp.notes.iter().any(|n| n.contains("from Ned to ENU")),
+        "{:?}",
+        imp.notes
+    );
+}
+
+#[test]
+fn hpa_pressure_is_normalised_and_comma_delimiter_detected() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = "// Update Rate: 50Hz\nPacketCounter,Pressure\n1,1013.25\n2,1013.5\n";
+    let imp = mtmanager::import(&write(&dir, "p.csv", t)).unwrap();
+    let b = baro(&imp.records);
+    assert_eq!(b.len(), 2);
+    assert!((b[0].pressure_pa - 101_325.0).abs() < 1e-9);
+    assert!((b[1].header.sensor_time_s - 0.04).abs() < 1e-12);
+    assert!(b[0].temperature_c.is_nan());
+    assert!(
+        imp.notes.iter().any(|n| n.contains("hPa")),
+        "{:?}",
+        imp.notes
+    );
+}
+
+#[test]
+fn bad_rows_are_reported_by_line_and_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = "// Update Rate: 100.0Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n\
+             1\t0\t0\t9.8\t0\t0\t0\n\
+             2\t0\tzero\t9.8\t0\t0\t0\n\
+             3\t0\t0\t9.8\t0\t0\t0\t7\t8\n\
+             4\t0\t0\t9.8\t0\t0\t0\n";
+    let p = write(&dir, "bad.txt", t);
+    let imp = mtmanager::import(&p).unwrap();
+    assert_eq!(imu(&imp.records).len(), 2);
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.starts_with("line 4:") && n.contains("Acc_Y") && n.contains("zero")),
+        "{:?}",
+        imp.notes
+    );
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.starts_with("line 5:") && n.contains("9 fields")),
+        "{:?}",
+        imp.notes
+    );
+    // Every row bad: an error naming the file and the first bad line.
+    let p = write(&dir, "allbad.txt", "// Update Rate: 100.0Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n1\tx\t0\t0\t0\t0\t0\n");
+    let e = mtmanager::import(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("allbad.txt") && e.contains("line 3") && e.contains("Acc_X"),
+        "{e}"
+    );
+}
+
+#[test]
+fn unusable_files_fail_with_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("noheader.txt", "// Update Rate: 100Hz\n1\t2\t3\n", "line 2", "PacketCounter"),
+        ("untimed.txt", "PacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n1\t0\t0\t0\t0\t0\t0\n", "line 1", "Update Rate"),
+        (
+            // The layout of a real MTw export without gyroscope columns.
+            "nogyro.txt",
+            "// Update Rate: 100.0Hz\nPacketCounter\tSampleTimeFine\tAcc_X\tAcc_Y\tAcc_Z\tMat[1][1]\n00472\t\t0.1\t4.8\t-8.5\t1\n",
+            "line 2",
+            "Gyr_X/Y/Z",
+        ),
+        ("frame.txt", "// Coordinate system: XYZ\nPacketCounter\n", "line 1", "coordinate system"),
+    ];
+    for (name, text, line, what) in cases {
+        let e = mtmanager::import(&write(&dir, name, text))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(name) && e.contains(line) && e.contains(what),
+            "{name}: {e}"
+        );
+    }
+    let p = dir.path().join("binary.mtb");
+    std::fs::write(&p, [b'/', b'/', b'\n', 0xFF, 0xFE, 0x00]).unwrap();
+    let e = mtmanager::import(&p).unwrap_err().to_string();
+    assert!(e.contains("line 2") && e.contains("UTF-8"), "{e}");
+    let e = mtmanager::import(&dir.path().join("missing.txt"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing.txt"), "{e}");
+}
