@@ -96,6 +96,50 @@ pub fn output_configuration_data(entries: &[(u16, u16)]) -> Vec<u8> {
         .collect()
 }
 
+/// `struct serial_struct` of Linux `include/uapi/linux/serial.h`.
+#[repr(C)]
+struct SerialStruct {
+    kind: libc::c_int,
+    line: libc::c_int,
+    port: libc::c_uint,
+    irq: libc::c_int,
+    flags: libc::c_int,
+    xmit_fifo_size: libc::c_int,
+    custom_divisor: libc::c_int,
+    baud_base: libc::c_int,
+    close_delay: libc::c_ushort,
+    io_type: libc::c_char,
+    reserved_char: [libc::c_char; 1],
+    hub6: libc::c_int,
+    closing_wait: libc::c_ushort,
+    closing_wait2: libc::c_ushort,
+    iomem_base: *mut libc::c_uchar,
+    iomem_reg_shift: libc::c_ushort,
+    port_high: libc::c_uint,
+    iomap_base: libc::c_ulong,
+}
+
+/// `ASYNC_LOW_LATENCY` (`ASYNCB_LOW_LATENCY` = 13).
+const ASYNC_LOW_LATENCY: libc::c_int = 1 << 13;
+
+/// Asks a usb-serial/UART driver for low-latency mode, best effort: FTDI
+/// cables otherwise deliver in 16 ms bursts (SENSORS.md 1.8). Returns
+/// whether the flag is now set; ptys and many drivers refuse, harmlessly.
+fn set_low_latency(fd: std::os::fd::RawFd) -> bool {
+    // SAFETY: all-zero is a valid SerialStruct (integers and a null pointer).
+    let mut ss: SerialStruct = unsafe { std::mem::zeroed() };
+    // SAFETY: TIOCGSERIAL fills a serial_struct we own; the fd is the open port.
+    if unsafe { libc::ioctl(fd, libc::TIOCGSERIAL, &mut ss) } != 0 {
+        return false;
+    }
+    if ss.flags & ASYNC_LOW_LATENCY != 0 {
+        return true;
+    }
+    ss.flags |= ASYNC_LOW_LATENCY;
+    // SAFETY: TIOCSSERIAL reads the serial_struct we just obtained and modified.
+    unsafe { libc::ioctl(fd, libc::TIOCSSERIAL, &ss) == 0 }
+}
+
 /// Counters of a running source.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct XsensStats {
@@ -121,6 +165,7 @@ pub struct XsensSource {
     last_data: Instant,
     stats: XsensStats,
     applied: Vec<(u16, u16)>,
+    low_latency: bool,
 }
 
 impl XsensSource {
@@ -141,6 +186,7 @@ impl XsensSource {
             .open_native()
             .map_err(|e| err("open", format!("at {} baud: {e}", cfg.baud)))?;
         let _ = port.clear(serialport::ClearBuffer::Input);
+        let low_latency = set_low_latency(std::os::fd::AsRawFd::as_raw_fd(&port));
         let mut s = Self {
             port,
             device: device.clone(),
@@ -155,6 +201,7 @@ impl XsensSource {
             last_data: Instant::now(),
             stats: XsensStats::default(),
             applied: Vec::new(),
+            low_latency,
         };
         s.go_to_config(Duration::from_millis(cfg.config_timeout_ms))?;
         let entries = output_configuration(cfg);
@@ -191,6 +238,11 @@ impl XsensSource {
     /// The output configuration the device acknowledged.
     pub fn applied_configuration(&self) -> &[(u16, u16)] {
         &self.applied
+    }
+
+    /// Whether the driver accepted low-latency mode.
+    pub fn low_latency(&self) -> bool {
+        self.low_latency
     }
 
     pub fn stats(&self) -> XsensStats {
@@ -427,6 +479,15 @@ impl SampleSource for XsensSource {
     }
 
     fn describe(&self) -> String {
-        format!("xsens MTi on {}", self.device)
+        format!(
+            "xsens MTi on {} ({} outputs{})",
+            self.device,
+            self.applied.len(),
+            if self.low_latency {
+                ", low-latency"
+            } else {
+                ""
+            }
+        )
     }
 }
