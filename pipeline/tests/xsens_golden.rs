@@ -608,3 +608,59 @@ fn xbus_importer_reports_damage_by_byte_offset_and_keeps_the_rest() {
         "{e}"
     );
 }
+
+/// Angle between two orientations, degrees (q and −q are the same).
+fn angle_deg(a: [f64; 4], b: [f64; 4]) -> f64 {
+    let d: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+    2.0 * d.abs().min(1.0).acos().to_degrees()
+}
+
+#[test]
+fn orientation_outputs_agree_with_each_other_on_real_data() {
+    use altifuse_pipeline::xsens::mtdata2::{euler_deg_to_matrix, matrix_to_quat};
+    // Capture 5 carries the quaternion and the rotation matrix of the same
+    // instant: the matrix read column by column gives the same rotation.
+    let bin = read(5, "output.bin");
+    let mut pairs = 0;
+    let mut q5 = None;
+    let mut worst: f64 = 0.0;
+    for ev in Scanner::new(&bin) {
+        let Scanned::Frame { frame, .. } = ev else {
+            continue;
+        };
+        let m = mtdata2::decode(frame.data).unwrap();
+        if let (Some(q), Some(r)) = (m.quaternion, m.rotation_matrix) {
+            // The device rounds both to float32 and does not re-orthonormalise
+            // the matrix: a few hundredths of a degree apart.
+            let a = angle_deg(q, matrix_to_quat(r));
+            assert!(a < 0.1, "matrix and quaternion differ by {a}°");
+            worst = worst.max(a);
+            // Read row by row instead, it would be the inverse rotation; this
+            // one is close to 180° (q0 ≈ 0.004), so the inverse is only
+            // 4·q0 rad ≈ 0.9° away — still far beyond the rounding.
+            let t = [r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]];
+            let at = angle_deg(q, matrix_to_quat(t));
+            assert!(at > 0.5, "transposed matrix only {at}° away");
+            pairs += 1;
+            q5.get_or_insert(q);
+        }
+    }
+    assert_eq!(pairs, 92);
+    eprintln!("quaternion vs rotation matrix, capture 5: worst {worst:.4}°");
+    // Captures 1 and 5 were taken 4 s apart on the same device: the Euler
+    // angles of capture 1 read as aerospace Z-Y'-X'' give capture 5's
+    // quaternion to 1.5° (the X-Y-Z order would be 161° off). The device
+    // sits near a 180° rotation, so this cannot tell a rotation from its
+    // inverse; the NED/NWU unit tests pin the direction.
+    let bin = read(1, "output.bin");
+    let e = Scanner::new(&bin)
+        .filter_map(|ev| match ev {
+            Scanned::Frame { frame, .. } => mtdata2::decode(frame.data).unwrap().euler_deg,
+            _ => None,
+        })
+        .last()
+        .unwrap();
+    let a = angle_deg(matrix_to_quat(euler_deg_to_matrix(e)), q5.unwrap());
+    assert!(a < 3.0, "capture 1 Euler vs capture 5 quaternion: {a}°");
+    eprintln!("Euler (capture 1) vs quaternion (capture 5): {a:.3}°");
+}
