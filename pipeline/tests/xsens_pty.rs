@@ -181,6 +181,11 @@ fn spawn_fake(mut master: File, fake: Fake, stop: Arc<AtomicBool>) -> JoinHandle
                         }
                     }
                     mid::WAKE_UP_ACK => {}
+                    mid::REQ_DID => replies.push((mid::DEVICE_ID, vec![0x03, 0x88, 0x00, 0x01])),
+                    mid::REQ_PRODUCT_CODE => {
+                        replies.push((mid::PRODUCT_CODE, b"MTi-G-710-2A8G4\0".to_vec()))
+                    }
+                    // Firmware revision unsupported: answered with an Error.
                     mid::SET_OUTPUT_CONFIGURATION => match fake.output_config {
                         OutputConfigReply::Echo => {
                             replies.push((mid::SET_OUTPUT_CONFIGURATION_ACK, frame.data.to_vec()))
@@ -299,6 +304,11 @@ fn fake_mti_on_a_pty_streams_every_capture_through_the_source() {
         let mut src = XsensSource::open(&cfg).unwrap_or_else(|e| panic!("capture {n}: {e}"));
         assert!(!src.needs_pacing());
         assert!(src.describe().contains(&p.path));
+        assert_eq!(
+            src.identity().to_string(),
+            "MTi-G-710-2A8G4 id 03880001",
+            "firmware unsupported by this fake: left unknown"
+        );
         let mut got = Vec::new();
         let t0 = Instant::now();
         while got.len() < want.len() {
@@ -325,18 +335,22 @@ fn fake_mti_on_a_pty_streams_every_capture_through_the_source() {
         assert_eq!(stats.skipped_bytes, 0, "{stats:?}");
         // The handshake, as a device saw it.
         let mids: Vec<u8> = log.iter().map(|(m, _)| *m).collect();
-        let first_cfg = mids
-            .iter()
-            .position(|m| *m == mid::SET_OUTPUT_CONFIGURATION)
-            .unwrap();
+        let first_id = mids.iter().position(|m| *m == mid::REQ_DID).unwrap();
         assert!(
-            mids[..first_cfg].iter().all(|m| *m == mid::GO_TO_CONFIG),
+            mids[..first_id].iter().all(|m| *m == mid::GO_TO_CONFIG),
             "{mids:02X?}"
         );
-        assert!(first_cfg >= 3, "GoToConfig not resent: {mids:02X?}");
+        assert!(first_id >= 3, "GoToConfig not resent: {mids:02X?}");
+        let first_cfg = first_id + 3;
         assert_eq!(
-            &mids[first_cfg..],
-            &[mid::SET_OUTPUT_CONFIGURATION, mid::GO_TO_MEASUREMENT]
+            &mids[first_id..],
+            &[
+                mid::REQ_DID,
+                mid::REQ_PRODUCT_CODE,
+                mid::REQ_FW_REV,
+                mid::SET_OUTPUT_CONFIGURATION,
+                mid::GO_TO_MEASUREMENT
+            ]
         );
         let expected = output_configuration_data(&output_configuration(&cfg));
         assert_eq!(log[first_cfg].1, expected);
@@ -417,6 +431,9 @@ fn reset_fallback_when_go_to_config_is_not_acknowledged() {
         &[
             mid::RESET,
             mid::GO_TO_CONFIG,
+            mid::REQ_DID,
+            mid::REQ_PRODUCT_CODE,
+            mid::REQ_FW_REV,
             mid::SET_OUTPUT_CONFIGURATION,
             mid::GO_TO_MEASUREMENT
         ],

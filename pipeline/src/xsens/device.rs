@@ -152,6 +152,31 @@ pub struct XsensStats {
     pub baro: u64,
 }
 
+/// What the device said about itself.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct DeviceIdentity {
+    pub device_id: Option<u64>,
+    pub product_code: Option<String>,
+    /// Major, minor, revision.
+    pub firmware: Option<(u8, u8, u8)>,
+}
+
+impl std::fmt::Display for DeviceIdentity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.product_code {
+            Some(p) => write!(f, "{p}")?,
+            None => write!(f, "unknown MTi")?,
+        }
+        if let Some(id) = self.device_id {
+            write!(f, " id {id:08X}")?;
+        }
+        if let Some((a, b, c)) = self.firmware {
+            write!(f, " fw {a}.{b}.{c}")?;
+        }
+        Ok(())
+    }
+}
+
 /// An MTi streaming MTData2 over a serial port.
 pub struct XsensSource {
     port: TTYPort,
@@ -166,6 +191,7 @@ pub struct XsensSource {
     stats: XsensStats,
     applied: Vec<(u16, u16)>,
     low_latency: bool,
+    identity: DeviceIdentity,
 }
 
 impl XsensSource {
@@ -202,8 +228,10 @@ impl XsensSource {
             stats: XsensStats::default(),
             applied: Vec::new(),
             low_latency,
+            identity: DeviceIdentity::default(),
         };
         s.go_to_config(Duration::from_millis(cfg.config_timeout_ms))?;
+        s.identify(cfg)?;
         let entries = output_configuration(cfg);
         let data = output_configuration_data(&entries);
         let ack = s.command(
@@ -233,6 +261,50 @@ impl XsensSource {
         )?;
         s.last_data = Instant::now();
         Ok(s)
+    }
+
+    /// Device id, product code and firmware, as the device reported them
+    /// (SENSORS.md 1.8 step 3; worth keeping as a recording header).
+    pub fn identity(&self) -> &DeviceIdentity {
+        &self.identity
+    }
+
+    /// Asks for device id, product code and firmware revision. Optional
+    /// information: a device that answers with an Error or not at all is
+    /// still used, and the gap is visible in [`identity`](Self::identity).
+    fn identify(&mut self, cfg: &XsensConfig) -> Result<(), XsensError> {
+        let timeout = Duration::from_millis(cfg.ack_timeout_ms);
+        let mut ask = |s: &mut Self, step: &'static str, req: u8, ack: u8| {
+            s.send(step, req, &[])?;
+            match s.await_reply(step, ack, Instant::now() + timeout) {
+                Ok(r) => Ok(r),
+                // An Error reply: the device does not support the request.
+                Err(e) if e.message.contains("Error 0x") => Ok(None),
+                Err(e) => Err(e),
+            }
+        };
+        let did = ask(self, "ReqDID", mid::REQ_DID, mid::DEVICE_ID)?;
+        self.identity.device_id = did.and_then(|d| match d.len() {
+            4 => Some(u32::from_be_bytes([d[0], d[1], d[2], d[3]]) as u64),
+            8 => Some(u64::from_be_bytes([
+                d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7],
+            ])),
+            _ => None,
+        });
+        let pc = ask(
+            self,
+            "ReqProductCode",
+            mid::REQ_PRODUCT_CODE,
+            mid::PRODUCT_CODE,
+        )?;
+        self.identity.product_code = pc.map(|p| {
+            String::from_utf8_lossy(&p)
+                .trim_end_matches(['\0', ' '])
+                .to_string()
+        });
+        let fw = ask(self, "ReqFWRev", mid::REQ_FW_REV, mid::FW_REV)?;
+        self.identity.firmware = fw.and_then(|f| (f.len() >= 3).then(|| (f[0], f[1], f[2])));
+        Ok(())
     }
 
     /// The output configuration the device acknowledged.
@@ -480,7 +552,8 @@ impl SampleSource for XsensSource {
 
     fn describe(&self) -> String {
         format!(
-            "xsens MTi on {} ({} outputs{})",
+            "xsens {} on {} ({} outputs{})",
+            self.identity,
             self.device,
             self.applied.len(),
             if self.low_latency {
