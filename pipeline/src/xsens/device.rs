@@ -274,7 +274,7 @@ impl XsensSource {
     /// still used, and the gap is visible in [`identity`](Self::identity).
     fn identify(&mut self, cfg: &XsensConfig) -> Result<(), XsensError> {
         let timeout = Duration::from_millis(cfg.ack_timeout_ms);
-        let mut ask = |s: &mut Self, step: &'static str, req: u8, ack: u8| {
+        let ask = |s: &mut Self, step: &'static str, req: u8, ack: u8| {
             s.send(step, req, &[])?;
             match s.await_reply(step, ack, Instant::now() + timeout) {
                 Ok(r) => Ok(r),
