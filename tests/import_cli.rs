@@ -1,0 +1,192 @@
+//! `altifuse import` run as a binary on the real recordings in ../shared/data.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use altifuse_pipeline::recording::{Record, RecordingReader};
+
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
+
+fn data(rel: &str) -> PathBuf {
+    let p = Path::new(DATA).join(rel);
+    assert!(p.exists(), "real data missing: {}", p.display());
+    p
+}
+
+fn altifuse(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .args(args)
+        .output()
+        .expect("run altifuse")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// (imu, imu with quaternion, baro, landmark) counts of a written recording,
+/// failing on any line the reader rejects.
+fn counts(out: &Path) -> (usize, usize, usize, usize) {
+    let r = RecordingReader::open(out).unwrap();
+    let (mut imu, mut q, mut baro, mut lm) = (0, 0, 0, 0);
+    for rec in r {
+        match rec.unwrap_or_else(|e| panic!("{e}")) {
+            Record::Imu(x) => {
+                imu += 1;
+                q += usize::from(x.has_orientation != 0);
+            }
+            Record::Baro(_) => baro += 1,
+            Record::Landmark(_) => lm += 1,
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    (imu, q, baro, lm)
+}
+
+#[test]
+fn ipin_real_file() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("t51.csv");
+    let input = data("ipin2023/T51r2_stairs_mezzanine_S7.txt");
+    let o = altifuse(&["import", "--from", "ipin", s(&input), "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(counts(&out), (15078, 15078, 3016, 16));
+    assert!(err.contains("imu (with quaternion): 15078 rows"), "{err}");
+    assert!(err.contains("landmark: 16 rows"), "{err}");
+    assert!(err.contains("49.97 Hz"), "{err}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with("# altifuse recording v1\n# imported by altifuse"));
+    assert!(text.contains("# log header: Model: SM-G930F"));
+}
+
+#[test]
+fn phyphox_real_folder() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("p.csv");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "phyphox",
+        s(&data("phyphox-iphone")),
+        "--out",
+        s(&out),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(counts(&out), (20164, 0, 188, 0));
+    assert!(err.contains("imu (no quaternion): 20164 rows"), "{err}");
+}
+
+#[test]
+fn coremotion_real_episode_both_ways() {
+    let d = tempfile::tempdir().unwrap();
+    let folder = data("coremotion-iphone");
+    let a = d.path().join("a.csv");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "coremotion",
+        s(&folder),
+        "--episode",
+        "stairway_workout",
+        "--out",
+        s(&a),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (imu, q, baro, lm) = counts(&a);
+    assert_eq!((q, lm), (imu, 0));
+    assert!(imu > 1800, "{imu}");
+    let text = std::fs::read_to_string(&a).unwrap();
+    let alt = text
+        .lines()
+        .filter(|l| l.starts_with("# cmaltimeter,"))
+        .count();
+    assert_eq!(alt, baro);
+    assert_eq!(baro, 52);
+
+    let b = d.path().join("b.csv");
+    let prefix = folder.join("stairway_workout");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "coremotion",
+        s(&prefix),
+        "--out",
+        s(&b),
+        "--quiet",
+    ]);
+    assert!(o.status.success());
+    assert!(o.stderr.is_empty());
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+
+    // a folder without --episode is refused, listing the episodes
+    let o = altifuse(&["import", "--from", "coremotion", s(&folder), "--out", s(&b)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("--episode") && err.contains("escalator_fun"),
+        "{err}"
+    );
+}
+
+#[test]
+fn cli_errors_are_clear() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("x.csv");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "ipin",
+        "/no/such/log.txt",
+        "--out",
+        s(&out),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("/no/such/log.txt"), "{err}");
+
+    let o = altifuse(&["import", "--from", "gpx", "in", "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("unknown format") && err.contains("coremotion"),
+        "{err}"
+    );
+
+    let input = data("ipin2023/T21r1_flat_S7.txt");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "ipin",
+        s(&input),
+        "--episode",
+        "x",
+        "--out",
+        s(&out),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--episode applies to --from coremotion"));
+
+    let bad_out = d.path().join("no/such/dir/out.csv");
+    let o = altifuse(&["import", "--from", "ipin", s(&input), "--out", s(&bad_out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("no/such/dir/out.csv"), "{err}");
+
+    // a malformed line is reported with file and line, and the import goes on
+    let bad = d.path().join("bad.txt");
+    std::fs::write(
+        &bad,
+        "ACCE;0.01;5.00;0;0;9.8;3\nGYRO;0.01;5.00;0;0;0;3\nACCE;0.03;5.02;0;0\nACCE;0.05;5.04;0;0;9.8;3\nGYRO;0.05;5.04;0;0;0;3\n",
+    )
+    .unwrap();
+    let o = altifuse(&["import", "--from", "ipin", s(&bad), "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains(&format!("{}:3: ACCE line has 5 fields", bad.display())),
+        "{err}"
+    );
+    assert_eq!(counts(&out).0, 2);
+}
