@@ -338,3 +338,92 @@ fn clear_errors() {
     let e = IioSource::open(&c).err().unwrap().to_string();
     assert!(e.contains("source.iio.imu_rate_hz"), "{e}");
 }
+
+/// A device with its own buffer holding the x, y, z channels of `chan`
+/// (s16) and a timestamp: 6 bytes, padding to 8, timestamp at 8 → 16 bytes.
+fn buffered_dev(root: &Path, n: u32, name: &str, chan: &str, scale: f64) {
+    let d = root.join(format!("sys/iio:device{n}"));
+    put(&d, "name", &format!("{name}\n"));
+    put(&d, &format!("in_{chan}_scale"), &format!("{scale}\n"));
+    put(&d, "buffer/enable", "0\n");
+    for (i, a) in ["x", "y", "z"].iter().enumerate() {
+        put(&d, &format!("in_{chan}_{a}_raw"), "0\n");
+        put(&d, &format!("scan_elements/in_{chan}_{a}_en"), "0\n");
+        put(
+            &d,
+            &format!("scan_elements/in_{chan}_{a}_index"),
+            &format!("{i}\n"),
+        );
+        put(
+            &d,
+            &format!("scan_elements/in_{chan}_{a}_type"),
+            "be:s16/16>>0\n",
+        );
+    }
+    put(&d, "scan_elements/in_timestamp_en", "0\n");
+    put(&d, "scan_elements/in_timestamp_index", "3\n");
+    put(&d, "scan_elements/in_timestamp_type", "le:s64/64>>0\n");
+}
+
+fn scan16(v: [i16; 3], t_ns: i64) -> Vec<u8> {
+    let mut out = Vec::with_capacity(16);
+    for x in v {
+        out.extend_from_slice(&x.to_be_bytes());
+    }
+    out.extend_from_slice(&[0, 0]);
+    out.extend_from_slice(&t_ns.to_le_bytes());
+    out
+}
+
+#[test]
+fn separate_accel_and_gyro_devices_are_paired_by_time() {
+    // st_lsm6dsx exposes accel and gyro as two IIO devices with their own buffers.
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path();
+    buffered_dev(root, 0, "lsm6dsx_accel", "accel", ACC_SCALE);
+    buffered_dev(root, 1, "lsm6dsx_gyro", "anglvel", GYR_SCALE);
+    std::fs::create_dir_all(root.join("dev")).unwrap();
+    // accel at 100 Hz from t = 0; gyro at 200 Hz from t = 2.5 ms, its x
+    // channel counting up, so the interpolated value is known exactly
+    let (na, ng) = (150, 290);
+    let acc: Vec<u8> = (0..na)
+        .flat_map(|i| scan16([i as i16, 0, 16384], i as i64 * 10_000_000))
+        .collect();
+    let gyr: Vec<u8> = (0..ng)
+        .flat_map(|i| scan16([i as i16, 7, 0], 2_500_000 + i as i64 * 5_000_000))
+        .collect();
+    std::fs::write(root.join("dev/iio:device0"), acc).unwrap();
+    std::fs::write(root.join("dev/iio:device1"), gyr).unwrap();
+    let mut c = cfg(root);
+    c.pressure_device = "none".into();
+    c.accel_device = "lsm6dsx_accel".into();
+    c.gyro_device = "lsm6dsx_gyro".into();
+    let mut src = IioSource::open(&c).unwrap();
+    assert!(
+        src.describe().contains("gyro lsm6dsx_gyro"),
+        "{}",
+        src.describe()
+    );
+    let mut imu = Vec::new();
+    while let Some(r) = src.next_record().unwrap() {
+        let Record::Imu(s) = r else { panic!("{r:?}") };
+        imu.push(s);
+    }
+    // accel t = 0 is before the first gyro scan; the last gyro is at
+    // 1.4475 s, so accel 1.45 … 1.49 have no gyro after them
+    assert_eq!(src.dropped_without_gyro, 1 + 5);
+    assert_eq!(imu.len(), na - 6);
+    for s in &imu {
+        let t = s.header.sensor_time_s;
+        let want_raw = (t - 0.0025) / 0.005;
+        assert!(
+            (s.gyro_rps[0] / GYR_SCALE - want_raw).abs() < 1e-6,
+            "t {t}: {}",
+            s.gyro_rps[0] / GYR_SCALE
+        );
+        assert!((s.gyro_rps[1] / GYR_SCALE - 7.0).abs() < 1e-9);
+        assert!((s.accel_mps2[0] / ACC_SCALE - (t / 0.01).round()).abs() < 1e-6);
+    }
+    let ts: Vec<f64> = imu.iter().map(|s| s.header.sensor_time_s).collect();
+    assert!(ts.windows(2).all(|w| w[1] > w[0]));
+}

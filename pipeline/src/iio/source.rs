@@ -22,6 +22,8 @@ use crate::source::{SampleSource, SourceError};
 const AXES: [&str; 3] = ["x", "y", "z"];
 /// Scans read per read(2).
 const SCANS_PER_READ: usize = 64;
+/// Accel scans held while waiting for the gyro (separate devices).
+const MAX_ACCEL_WAIT: usize = 4 * SCANS_PER_READ;
 
 /// (element index in the layout, scale, offset) of one channel in a scan.
 type Slot = (usize, f64, f64);
@@ -63,8 +65,12 @@ pub struct IioSource {
     imu: Imu,
     baro: Option<Baro>,
     pending: VecDeque<Record>,
-    latest_gyro: Option<[f64; 3]>,
-    /// IMU scans dropped because no gyro sample had arrived yet (separate devices).
+    /// Separate accel and gyro devices: accel scans waiting for a gyro scan
+    /// at or after them, and the recent gyro scans (time, rad/s).
+    accel_wait: VecDeque<(f64, [f64; 3])>,
+    gyro_hist: VecDeque<(f64, [f64; 3])>,
+    /// Accel scans dropped for want of gyro data around them (separate
+    /// devices: before the first gyro scan, after the last, or overflow).
     pub dropped_without_gyro: u64,
     /// Bytes of an incomplete scan left at the end of a buffer file.
     pub trailing_bytes: usize,
@@ -311,8 +317,9 @@ impl IioSource {
             clock,
             imu,
             baro,
-            pending: VecDeque::with_capacity(2 * SCANS_PER_READ),
-            latest_gyro: None,
+            pending: VecDeque::with_capacity(MAX_ACCEL_WAIT + SCANS_PER_READ),
+            accel_wait: VecDeque::with_capacity(MAX_ACCEL_WAIT),
+            gyro_hist: VecDeque::with_capacity(MAX_ACCEL_WAIT),
             dropped_without_gyro: 0,
             trailing_bytes: 0,
         })
@@ -396,28 +403,77 @@ impl IioSource {
                     }
                     None => now_ns(clock) as f64 * 1e-9,
                 };
-                let gyro = match d.gyro {
-                    Some(g) => d.vec3(scan, &g),
-                    None => None,
-                };
-                if let Some(g) = gyro {
-                    self.latest_gyro = Some(g);
-                }
-                if let Some(a) = d.accel {
-                    let Some(accel) = d.vec3(scan, &a) else {
-                        continue;
-                    };
-                    match gyro.or(self.latest_gyro) {
-                        Some(g) => self.pending.push_back(imu_record(t_s, accel, g, None)),
-                        None => self.dropped_without_gyro += 1,
+                let accel = d.accel.and_then(|a| d.vec3(scan, &a));
+                let gyro = d.gyro.and_then(|g| d.vec3(scan, &g));
+                match (accel, gyro) {
+                    // one device: accel and gyro of the same instant
+                    (Some(a), Some(g)) => self.pending.push_back(imu_record(t_s, a, g, None)),
+                    (Some(a), None) => {
+                        if self.accel_wait.len() == MAX_ACCEL_WAIT {
+                            self.accel_wait.pop_front();
+                            self.dropped_without_gyro += 1;
+                        }
+                        self.accel_wait.push_back((t_s, a));
                     }
+                    (None, Some(g)) => {
+                        if self.gyro_hist.len() == MAX_ACCEL_WAIT {
+                            self.gyro_hist.pop_front();
+                        }
+                        self.gyro_hist.push_back((t_s, g));
+                    }
+                    (None, None) => {}
                 }
+            }
+            if d.accel.is_none() || d.gyro.is_none() {
+                Self::pair_separate(
+                    &mut self.accel_wait,
+                    &mut self.gyro_hist,
+                    &mut self.pending,
+                    &mut self.dropped_without_gyro,
+                );
             }
             let used = whole * sb;
             d.buf.copy_within(used..d.filled, 0);
             d.filled -= used;
         }
         Ok(true)
+    }
+
+    /// Separate devices: every waiting accel scan with a gyro scan at or
+    /// after it gets the gyro linearly interpolated at its time (latency of
+    /// at most one gyro period); accel scans older than the kept gyro history
+    /// (before the first gyro scan) are dropped and counted.
+    fn pair_separate(
+        wait: &mut VecDeque<(f64, [f64; 3])>,
+        hist: &mut VecDeque<(f64, [f64; 3])>,
+        pending: &mut VecDeque<Record>,
+        dropped: &mut u64,
+    ) {
+        while let Some(&(t, a)) = wait.front() {
+            let Some(&(newest, _)) = hist.back() else {
+                break;
+            };
+            if t > newest {
+                break;
+            }
+            wait.pop_front();
+            // accel times increase: older gyro scans are not needed again
+            while hist.len() >= 2 && hist[1].0 <= t {
+                hist.pop_front();
+            }
+            let (t0, g0) = hist[0];
+            let g = if t < t0 {
+                *dropped += 1;
+                continue;
+            } else if hist.len() == 1 || t == t0 {
+                g0
+            } else {
+                let (t1, g1) = hist[1];
+                let w = (t - t0) / (t1 - t0);
+                [0, 1, 2].map(|k| g0[k] + w * (g1[k] - g0[k]))
+            };
+            pending.push_back(imu_record(t, a, g, None));
+        }
     }
 
     fn next(&mut self) -> Result<Option<Record>, IioError> {
@@ -435,6 +491,9 @@ impl IioSource {
                     let timeout_ms =
                         baro_wait_ns.map_or(1000, |w| (w / 1_000_000).clamp(0, 1000) as i32);
                     if !self.read_buffers(timeout_ms)? {
+                        // every buffer ended (a file): what still waits has no gyro after it
+                        self.dropped_without_gyro += self.accel_wait.len() as u64;
+                        self.accel_wait.clear();
                         return Ok(None);
                     }
                 }
