@@ -4,7 +4,9 @@
 //! the daemon's stage processes, the in-process runner (`altifuse run`) and
 //! offline replay all drive these same values through [`Stage::process`].
 
+pub mod attitude;
 pub mod barocorr;
+pub mod calibrate;
 pub mod estimator;
 pub mod eval;
 pub mod fuse;
@@ -14,7 +16,7 @@ pub mod sequencer;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;
-pub use fuse::{Fuse, FuseInput};
+pub use fuse::{Fuse, FuseCounters, FuseInput};
 pub use merge::InOrder;
 pub use project::Project;
 pub use sequencer::Sequencer;
