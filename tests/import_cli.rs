@@ -190,3 +190,18 @@ fn cli_errors_are_clear() {
     );
     assert_eq!(counts(&out).0, 2);
 }
+
+#[test]
+fn xbus_real_capture() {
+    // The xbus importer is the xsens helper's; this checks the CLI path to it.
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("x.csv");
+    let input = data("xsens-xbus/1/output.bin");
+    let o = altifuse(&["import", "--from", "xbus", s(&input), "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let (imu, q, baro, lm) = counts(&out);
+    assert_eq!((imu, baro, lm), (96, 0, 0));
+    assert!(q >= 95, "{q}");
+    assert!(err.contains("wrote") && err.contains("100.00 Hz"), "{err}");
+}
