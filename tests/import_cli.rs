@@ -205,3 +205,31 @@ fn xbus_real_capture() {
     assert!(q >= 95, "{q}");
     assert!(err.contains("wrote") && err.contains("100.00 Hz"), "{err}");
 }
+
+#[test]
+fn cmaltimeter_comments_read_back() {
+    use altifuse_pipeline::import::coremotion;
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("e.csv");
+    let prefix = data("coremotion-iphone").join("escalator_fun");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "coremotion",
+        s(&prefix),
+        "--out",
+        s(&out),
+        "--quiet",
+    ]);
+    assert!(o.status.success());
+    let from_file = coremotion::altimeter_from_recording(&out).unwrap();
+    let direct = coremotion::altimeter(&prefix).unwrap();
+    assert_eq!(from_file, direct);
+    assert_eq!(direct.len(), 27);
+    let bad = d.path().join("bad.csv");
+    std::fs::write(&bad, "# altifuse recording v1\n# cmaltimeter,12.5\n").unwrap();
+    let e = coremotion::altimeter_from_recording(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.csv: line 2"), "{e}");
+}

@@ -427,3 +427,60 @@ fn separate_accel_and_gyro_devices_are_paired_by_time() {
     let ts: Vec<f64> = imu.iter().map(|s| s.header.sensor_time_s).collect();
     assert!(ts.windows(2).all(|w| w[1] > w[0]));
 }
+
+#[test]
+fn processed_pressure_input_in_kpa_and_milli_celsius() {
+    // dps310 / bmp280 style: already processed `_input` files
+    let d = tempfile::tempdir().unwrap();
+    fake_tree(d.path(), false);
+    let d1 = d.path().join("sys/iio:device1");
+    for f in [
+        "in_pressure_raw",
+        "in_pressure_scale",
+        "in_temp_raw",
+        "in_temp_scale",
+    ] {
+        std::fs::remove_file(d1.join(f)).unwrap();
+    }
+    put(&d1, "name", "dps310\n");
+    put(&d1, "in_pressure_input", "98.765432\n");
+    put(&d1, "in_temp_input", "23456\n");
+    let mut c = cfg(d.path());
+    c.imu_rate_hz = 1000.0;
+    let mut src = IioSource::open(&c).unwrap();
+    let mut got = None;
+    for _ in 0..20 {
+        if let Some(Record::Baro(b)) = src.next_record().unwrap() {
+            got = Some(b);
+            break;
+        }
+    }
+    let b = got.expect("a pressure sample");
+    assert!(
+        (b.pressure_pa - 98_765.432).abs() < 1e-6,
+        "{}",
+        b.pressure_pa
+    );
+    assert!((b.temperature_c - 23.456).abs() < 1e-9);
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(32))]
+    /// Any bytes in the buffer file decode to whole scans without a panic.
+    #[test]
+    fn random_buffer_bytes_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..2000)) {
+        let d = tempfile::tempdir().unwrap();
+        fake_tree(d.path(), true);
+        std::fs::write(d.path().join("dev/iio:device0"), &bytes).unwrap();
+        let mut c = cfg(d.path());
+        c.pressure_device = "none".into();
+        let mut src = IioSource::open(&c).unwrap();
+        let mut n = 0;
+        while let Some(r) = src.next_record().unwrap() {
+            proptest::prop_assert!(matches!(r, Record::Imu(_)));
+            n += 1;
+        }
+        proptest::prop_assert_eq!(n, bytes.len() / 24);
+        proptest::prop_assert_eq!(src.trailing_bytes, bytes.len() % 24);
+    }
+}

@@ -218,6 +218,33 @@ pub fn altimeter(input: &Path) -> Result<Vec<(f64, f64)>, ImportError> {
     Ok(t.t.iter().zip(&t.v).map(|(t, v)| (*t, v[1])).collect())
 }
 
+/// Apple's relative altitude from the `# cmaltimeter,t,relative_altitude_m`
+/// comment lines of a recording written by `altifuse import --from coremotion`.
+/// Malformed comment lines are errors naming their line.
+pub fn altimeter_from_recording(recording: &Path) -> Result<Vec<(f64, f64)>, ImportError> {
+    let text = read_text(recording)?;
+    let mut out = Vec::new();
+    let prefix = format!("# {ALTIMETER_NOTE}");
+    for (i, line) in text.lines().enumerate() {
+        let Some(rest) = line.strip_prefix(&prefix) else {
+            continue;
+        };
+        let bad = |what: String| ImportError::Bad {
+            path: recording.to_path_buf(),
+            at: format!("line {}", i + 1),
+            what,
+        };
+        let (t, alt) = rest
+            .split_once(',')
+            .ok_or_else(|| bad("expected # cmaltimeter,t,relative_altitude_m".into()))?;
+        out.push((
+            number(t, "t").map_err(bad)?,
+            number(alt, "relative_altitude_m").map_err(bad)?,
+        ));
+    }
+    Ok(out)
+}
+
 /// The rows of an `episodes.csv`.
 pub fn episodes(path: &Path) -> Result<Vec<Episode>, ImportError> {
     let text = read_text(path)?;
