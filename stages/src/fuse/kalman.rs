@@ -132,6 +132,81 @@ impl<const N: usize> Kalman<N> {
     }
 }
 
+impl Kalman<2> {
+    /// [`Kalman::predict`] with [`paper_model`], written out (the per-IMU-sample
+    /// path): the same numbers with a third of the work.
+    #[inline]
+    pub fn predict_paper(&mut self, t: f64, a: f64, var_a: f64) -> Result<(), KalmanError> {
+        let (h, v) = (self.x[0], self.x[1]);
+        let c = 0.5 * t * t;
+        let x = SVector::<f64, 2>::new(h + t * v + c * a, v + t * a);
+        let (p00, p01, p11) = (self.p[(0, 0)], self.p[(0, 1)], self.p[(1, 1)]);
+        // A = F P, P⁺ = A Fᵀ + G Gᵀ σ²
+        let (a00, a01) = (p00 + t * p01, p01 + t * p11);
+        let n00 = a00 + t * a01 + c * c * var_a;
+        let n01 = a01 + c * t * var_a;
+        let n11 = p11 + t * t * var_a;
+        if !(x[0].is_finite() && x[1].is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        if !(n00 > 0.0 && n11 > 0.0 && n00.is_finite() && n11.is_finite() && n01.is_finite()) {
+            return Err(KalmanError::Covariance);
+        }
+        self.x = x;
+        self.p = SMatrix::<f64, 2, 2>::new(n00, n01, n01, n11);
+        Ok(())
+    }
+}
+
+impl Kalman<3> {
+    /// [`Kalman::predict`] with [`bias_model`], written out (the per-IMU-sample
+    /// path); symmetric by construction (only the upper triangle is computed).
+    #[inline]
+    pub fn predict_bias(
+        &mut self,
+        t: f64,
+        a_m: f64,
+        var_a: f64,
+        bias_rw_var_per_s: f64,
+    ) -> Result<(), KalmanError> {
+        let (h, v, b) = (self.x[0], self.x[1], self.x[2]);
+        let c = 0.5 * t * t;
+        let net = a_m - b;
+        let x = SVector::<f64, 3>::new(h + t * v + c * net, v + t * net, b);
+        let p = &self.p;
+        let (p00, p01, p02) = (p[(0, 0)], p[(0, 1)], p[(0, 2)]);
+        let (p11, p12, p22) = (p[(1, 1)], p[(1, 2)], p[(2, 2)]);
+        // A = F P (rows 0 and 1; row 2 is P's), P⁺ = A Fᵀ + Q
+        let a00 = p00 + t * p01 - c * p02;
+        let a01 = p01 + t * p11 - c * p12;
+        let a02 = p02 + t * p12 - c * p22;
+        let a11 = p11 - t * p12;
+        let a12 = p12 - t * p22;
+        let n00 = a00 + t * a01 - c * a02 + c * c * var_a;
+        let n01 = a01 - t * a02 + c * t * var_a;
+        let n02 = a02;
+        let n11 = a11 - t * a12 + t * t * var_a;
+        let n12 = a12;
+        let n22 = p22 + bias_rw_var_per_s * t;
+        if !(x[0].is_finite() && x[1].is_finite() && x[2].is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        let diag_ok = n00 > 0.0 && n11 > 0.0 && n22 > 0.0;
+        if !(diag_ok && (n00 + n11 + n22 + n01 + n02 + n12).is_finite()) {
+            return Err(KalmanError::Covariance);
+        }
+        self.x = x;
+        #[rustfmt::skip]
+        let p = SMatrix::<f64, 3, 3>::new(
+            n00, n01, n02,
+            n01, n11, n12,
+            n02, n12, n22,
+        );
+        self.p = p;
+        Ok(())
+    }
+}
+
 /// The row `H` that measures state `i`.
 pub fn measure<const N: usize>(i: usize) -> RowSVector<f64, N> {
     let mut h = RowSVector::<f64, N>::zeros();

@@ -22,7 +22,7 @@ use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::Stage;
 use gate::{GateDecision, InnovationGate};
-use kalman::{bias_model, measure, paper_model, Innovation, Kalman, KalmanError};
+use kalman::{measure, Innovation, Kalman, KalmanError};
 use noise::{AccelNoiseEstimator, BaroNoiseEstimator, NoiseLevels};
 use rest::{BaroRate, ImuStillness};
 
@@ -122,14 +122,8 @@ impl Core {
     #[inline]
     fn predict(&mut self, dt: f64, a_m: f64, var_a: f64, bias_rw: f64) -> Result<(), KalmanError> {
         match self {
-            Core::Paper(k) => {
-                let (f, u, q) = paper_model(dt, a_m, var_a);
-                k.predict(&f, &u, &q)
-            }
-            Core::Bias(k) => {
-                let (f, u, q) = bias_model(dt, a_m, var_a, bias_rw);
-                k.predict(&f, &u, &q)
-            }
+            Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
+            Core::Bias(k) => k.predict_bias(dt, a_m, var_a, bias_rw),
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {

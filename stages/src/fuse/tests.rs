@@ -1,3 +1,4 @@
+use super::kalman::{bias_model, paper_model};
 use super::*;
 use altifuse_pipeline::config::SensorProfile;
 use altifuse_pipeline::wire::Header;
@@ -95,6 +96,36 @@ fn bias_model_matches_hand_computation() {
     let (f, u, q) = bias_model(t, 1.0, 0.0, 0.0);
     k.predict(&f, &u, &q).unwrap();
     assert!(close(k.x[1], 0.009, 1e-12) && close(k.x[0], 0.5 * 1e-4 * 0.9, 1e-12));
+}
+
+#[test]
+fn written_out_predicts_equal_the_generic_one() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let u = Normal::<f64>::new(0.0, 1.0).unwrap();
+    for _ in 0..1000 {
+        let (t, a, var_a, qb) = (
+            0.001 + 0.01 * u.sample(&mut rng).abs(),
+            u.sample(&mut rng),
+            0.01 * u.sample(&mut rng).abs(),
+            1e-6 * u.sample(&mut rng).abs(),
+        );
+        let m = Matrix3::<f64>::from_fn(|_, _| u.sample(&mut rng));
+        let p = m * m.transpose() + Matrix3::identity() * 0.01;
+        let x = Vector3::from_fn(|_, _| u.sample(&mut rng));
+        let (mut g, mut w) = (Kalman::<3>::new(x, p), Kalman::<3>::new(x, p));
+        let (f, uu, q) = bias_model(t, a, var_a, qb);
+        g.predict(&f, &uu, &q).unwrap();
+        w.predict_bias(t, a, var_a, qb).unwrap();
+        assert!((g.x - w.x).norm() < 1e-12 && (g.p - w.p).norm() < 1e-12 * p.norm());
+        assert_eq!(w.p, w.p.transpose());
+        let p2 = p.fixed_view::<2, 2>(0, 0).into_owned();
+        let x2 = x.fixed_rows::<2>(0).into_owned();
+        let (mut g, mut w) = (Kalman::<2>::new(x2, p2), Kalman::<2>::new(x2, p2));
+        let (f, uu, q) = paper_model(t, a, var_a);
+        g.predict(&f, &uu, &q).unwrap();
+        w.predict_paper(t, a, var_a).unwrap();
+        assert!((g.x - w.x).norm() < 1e-12 && (g.p - w.p).norm() < 1e-12 * p.norm());
+    }
 }
 
 #[test]
