@@ -4,12 +4,16 @@
 //! the daemon's stage processes, the in-process runner (`altifuse run`) and
 //! offline replay all drive these same values through [`Stage::process`].
 
+pub mod attitude;
 pub mod barocorr;
+pub mod calibrate;
 pub mod estimator;
+pub mod eval;
 pub mod fuse;
 pub mod merge;
 pub mod project;
 pub mod sequencer;
+pub mod sim;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;
