@@ -1,11 +1,13 @@
 //! altifuse pipeline: the fixed-size wire types, the configuration schema,
-//! the recording and estimate formats, and (later) the transport.
+//! the recording and estimate formats, the sources and the iceoryx2 transport.
 
 pub mod config;
 pub mod estimate;
 pub mod import;
 pub mod recording;
 pub mod source;
+pub mod sources;
+pub mod transport;
 pub mod wire;
 
 pub use config::Config;

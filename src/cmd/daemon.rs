@@ -1,8 +1,49 @@
 //! `altifuse daemon`.
 
-#[derive(Debug, clap::Args)]
-pub struct Args {}
+use std::path::PathBuf;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse daemon` is not built yet")
+use altifuse_pipeline::transport::install_stop_handlers;
+
+use crate::pipeline::daemon::{run_daemon, DaemonOptions};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Config file (default: $ALTIFUSE_CONFIG, ./config.toml, built-in).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Replay this recording instead of the configured source.
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
+    /// Replay speed factor (1 = real time).
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// Stop once the recording is exhausted and every estimate is written.
+    #[arg(long)]
+    pub exit_at_end: bool,
+    /// Record raw streams and estimates into DIR from the first sample.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    crate::pipeline::init_tracing();
+    install_stop_handlers();
+    let cfg = crate::pipeline::load_config(args.config.as_deref())?;
+    let cfg = crate::pipeline::with_replay(cfg, args.replay.as_ref(), args.speed)?;
+    let opts = DaemonOptions {
+        record: args.record,
+        exit_at_end: args.exit_at_end,
+    };
+    let s = run_daemon(&cfg, &opts)?;
+    if let Some(r) = s.recorded {
+        tracing::info!(
+            raw_rows = r.raw_rows,
+            estimates = r.estimates,
+            raw_lost = r.raw_lost,
+            estimates_lost = r.estimates_lost,
+            "recorded"
+        );
+    }
+    tracing::info!(restarts = ?s.restarts, reached_end = s.reached_end, "daemon stopped");
+    Ok(())
 }

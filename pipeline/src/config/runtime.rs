@@ -14,6 +14,15 @@ pub struct IpcConfig {
     pub subscriber_buffer: usize,
     /// Samples a late subscriber receives on attach.
     pub history: usize,
+    /// Replay flow control: samples acquire may have in flight ahead of the
+    /// slowest lossless consumer (fuse, and the recorder when recording).
+    /// Must be below `subscriber_buffer` so no chain buffer can overflow.
+    pub replay_window: usize,
+    /// iceoryx2 file prefix (empty = iceoryx2's own config); a separate
+    /// value gives a separate namespace (tests, a second installation).
+    pub iceoryx2_prefix: String,
+    /// iceoryx2 root folder (empty = iceoryx2's own config).
+    pub iceoryx2_root: String,
 }
 
 impl Default for IpcConfig {
@@ -23,6 +32,9 @@ impl Default for IpcConfig {
             max_subscribers: 8,
             subscriber_buffer: 256,
             history: 0,
+            replay_window: 64,
+            iceoryx2_prefix: String::new(),
+            iceoryx2_root: String::new(),
         }
     }
 }
@@ -38,6 +50,21 @@ impl IpcConfig {
         if self.subscriber_buffer == 0 {
             return Err(Invalid::new("ipc.subscriber_buffer", "must be at least 1"));
         }
+        if self.replay_window == 0 || self.replay_window >= self.subscriber_buffer {
+            return Err(Invalid::new(
+                "ipc.replay_window",
+                format!(
+                    "must be at least 1 and below ipc.subscriber_buffer ({}), got {}",
+                    self.subscriber_buffer, self.replay_window
+                ),
+            ));
+        }
+        if self.prefix.contains(char::is_whitespace) {
+            return Err(Invalid::new("ipc.prefix", "must not contain whitespace"));
+        }
+        if self.iceoryx2_prefix.contains('/') {
+            return Err(Invalid::new("ipc.iceoryx2_prefix", "must not contain '/'"));
+        }
         Ok(())
     }
 }
@@ -49,6 +76,14 @@ pub struct DaemonConfig {
     /// First restart delay after a stage dies, ms; doubles up to `restart_backoff_max_ms`.
     pub restart_backoff_ms: u64,
     pub restart_backoff_max_ms: u64,
+    /// A stage that ran this long is considered healthy again: its backoff resets.
+    pub restart_reset_after_ms: u64,
+    /// Live sources only: fuse stops waiting for a silent input after this
+    /// long (a restarting stage) and merges what it has by sequence number.
+    /// Replay never skips (that would break determinism); it waits.
+    pub merge_timeout_ms: u64,
+    /// Grace period for a stage to exit after SIGTERM before SIGKILL, ms.
+    pub stop_timeout_ms: u64,
 }
 
 impl Default for DaemonConfig {
@@ -56,6 +91,9 @@ impl Default for DaemonConfig {
         Self {
             restart_backoff_ms: 100,
             restart_backoff_max_ms: 5000,
+            restart_reset_after_ms: 10000,
+            merge_timeout_ms: 200,
+            stop_timeout_ms: 2000,
         }
     }
 }
@@ -67,6 +105,21 @@ impl DaemonConfig {
                 "daemon.restart_backoff_ms",
                 "must be at least 1",
             ));
+        }
+        if self.restart_backoff_max_ms < self.restart_backoff_ms {
+            return Err(Invalid::new(
+                "daemon.restart_backoff_max_ms",
+                "must be at least daemon.restart_backoff_ms",
+            ));
+        }
+        if self.merge_timeout_ms == 0 {
+            return Err(Invalid::new(
+                "daemon.merge_timeout_ms",
+                "must be at least 1",
+            ));
+        }
+        if self.stop_timeout_ms == 0 {
+            return Err(Invalid::new("daemon.stop_timeout_ms", "must be at least 1"));
         }
         Ok(())
     }
@@ -83,6 +136,13 @@ pub struct RealtimeConfig {
     pub mlockall: bool,
     /// Hold /dev/cpu_dma_latency at 0 while running.
     pub cpu_dma_latency_zero: bool,
+}
+
+impl RealtimeConfig {
+    /// Anything to apply at all?
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 impl RealtimeConfig {

@@ -1,0 +1,355 @@
+//! The transport of the daemon: iceoryx2 services, their names and
+//! capacities, typed publisher/subscriber wrappers with companion event
+//! services, and an event-driven wait over any number of inputs.
+//!
+//! Every data service `<prefix>/<topic>` is a publish-subscribe service of
+//! one wire type plus an event service of the same name: a publisher sends
+//! the sample, then notifies; a subscriber sleeps on the event listener (no
+//! busy loop), drains the events, then receives every queued sample. All
+//! capacities come from [`IpcConfig`] and every service is opened with the
+//! same settings by whoever comes first (normally the daemon), so a late
+//! consumer can always attach while subscriber slots remain.
+//!
+//! Safe overflow is on everywhere: a slow subscriber loses its own oldest
+//! samples and never blocks a publisher. The chain itself stays lossless in
+//! replay by flow control (see [`Progress`] and `docs/PIPELINE.md`).
+
+mod signals;
+mod topics;
+mod wait;
+
+pub use signals::{install_stop_handlers, request_stop, stop_requested};
+pub use topics::*;
+pub use wait::{ms_until, WaitOutcome, Waiter};
+
+use core::fmt::Debug;
+
+use iceoryx2::node::NodeState;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+use crate::config::IpcConfig;
+
+/// A transport failure, naming what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2: {what}: {detail}")]
+pub struct TransportError {
+    pub what: String,
+    pub detail: String,
+}
+
+impl TransportError {
+    fn new(what: impl Into<String>, detail: impl Debug) -> Self {
+        Self {
+            what: what.into(),
+            detail: format!("{detail:?}"),
+        }
+    }
+}
+
+/// The iceoryx2 configuration for `ipc`: iceoryx2's own (its search order)
+/// with `iceoryx2_prefix` / `iceoryx2_root` applied when set, so a test or a
+/// second installation gets a namespace of its own.
+pub fn iceoryx2_config(ipc: &IpcConfig) -> Result<iceoryx2::config::Config, TransportError> {
+    // iceoryx2 warns on stderr that it found no config file; only errors
+    // are worth showing (IOX2_LOG_LEVEL overrides).
+    set_log_level_from_env_or(LogLevel::Error);
+    let mut cfg = iceoryx2::config::Config::global_config().clone();
+    if !ipc.iceoryx2_prefix.is_empty() {
+        cfg.global.prefix = FileName::new(ipc.iceoryx2_prefix.as_bytes())
+            .map_err(|e| TransportError::new("ipc.iceoryx2_prefix", e))?;
+    }
+    if !ipc.iceoryx2_root.is_empty() {
+        let mut root = ipc.iceoryx2_root.clone();
+        if !root.ends_with('/') {
+            root.push('/');
+        }
+        let p = iceoryx2::prelude::Path::new(root.as_bytes())
+            .map_err(|e| TransportError::new("ipc.iceoryx2_root", e))?;
+        cfg.global.set_root_path(&p);
+    }
+    Ok(cfg)
+}
+
+/// Removes the namespace's 16-byte node-counter segment
+/// (`<prefix>…node….global_mgmt` in /dev/shm) when no node, alive or dead,
+/// is left in it, so a stopped daemon leaves nothing behind. iceoryx2 keeps
+/// that segment on purpose; it is recreated by the next node.
+pub fn remove_namespace_if_unused(ipc: &IpcConfig) -> Result<bool, TransportError> {
+    let cfg = iceoryx2_config(ipc)?;
+    let mut nodes = 0;
+    Node::<ipc::Service>::list(&cfg, |_| {
+        nodes += 1;
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::new("list nodes", e))?;
+    if nodes > 0 {
+        return Ok(false);
+    }
+    // SAFETY: no node of this namespace exists (checked just above); a node
+    // created concurrently would recreate the segment on open_or_create.
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&cfg) }
+        .map_err(|e| TransportError::new("remove the node counter segment", e))
+}
+
+/// One process's (or thread's) connection: an iceoryx2 node and the capacities.
+pub struct Transport {
+    node: Node<ipc::Service>,
+    ipc: IpcConfig,
+}
+
+impl Transport {
+    /// A node named `name`. iceoryx2's own signal handling is disabled: the
+    /// process installs [`install_stop_handlers`] so that a SIGTERM at any
+    /// moment (even before the first wait) ends in an orderly shutdown.
+    pub fn new(name: &str, ipc: &IpcConfig) -> Result<Self, TransportError> {
+        let cfg = iceoryx2_config(ipc)?;
+        let node_name: NodeName = name
+            .try_into()
+            .map_err(|e| TransportError::new(format!("node name {name:?}"), e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| TransportError::new(format!("create node {name}"), e))?;
+        Ok(Self {
+            node,
+            ipc: ipc.clone(),
+        })
+    }
+
+    pub fn ipc(&self) -> &IpcConfig {
+        &self.ipc
+    }
+
+    fn service_name(&self, suffix: &str) -> Result<ServiceName, TransportError> {
+        let s = service_name(&self.ipc.prefix, suffix);
+        s.as_str()
+            .try_into()
+            .map_err(|e| TransportError::new(format!("service name {s:?}"), e))
+    }
+
+    fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<PubSubFactory<ipc::Service, T, ()>, TransportError> {
+        let name = self.service_name(topic.suffix)?;
+        let c = topic.capacities(&self.ipc);
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(c.max_publishers)
+            .max_subscribers(c.max_subscribers)
+            .max_nodes(c.max_nodes)
+            .subscriber_max_buffer_size(c.buffer)
+            .history_size(c.history)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| {
+                TransportError::new(
+                    format!(
+                        "open service {}",
+                        service_name(&self.ipc.prefix, topic.suffix)
+                    ),
+                    e,
+                )
+            })
+    }
+
+    fn open_event<T>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
+    {
+        let name = self.service_name(topic.suffix)?;
+        let c = topic.capacities(&self.ipc);
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(c.max_publishers)
+            .max_listeners(c.max_subscribers)
+            .max_nodes(c.max_nodes)
+            .open_or_create()
+            .map_err(|e| {
+                TransportError::new(
+                    format!(
+                        "open event service {}",
+                        service_name(&self.ipc.prefix, topic.suffix)
+                    ),
+                    e,
+                )
+            })
+    }
+
+    /// Creates (or opens) the data and event services of `topic` and keeps
+    /// them open for as long as the returned value lives (the daemon holds all).
+    pub fn hold<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Held, TransportError> {
+        let ps = self.open_pubsub(topic)?;
+        let ev = self.open_event(topic)?;
+        Ok(Held {
+            _keep: Box::new((ps, ev)),
+        })
+    }
+
+    pub fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Outlet<T>, TransportError> {
+        let service = self.open_pubsub(topic)?;
+        let events = self.open_event(topic)?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| TransportError::new(format!("publisher on {}", topic.suffix), e))?;
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::new(format!("notifier on {}", topic.suffix), e))?;
+        Ok(Outlet {
+            publisher,
+            notifier,
+            service,
+            sent: 0,
+            failed: 0,
+        })
+    }
+
+    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Inlet<T>, TransportError> {
+        let service = self.open_pubsub(topic)?;
+        let events = self.open_event(topic)?;
+        // the listener first: a sample sent after the subscriber exists
+        // then always has a pending notification
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::new(format!("listener on {}", topic.suffix), e))?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| TransportError::new(format!("subscriber on {}", topic.suffix), e))?;
+        Ok(Inlet {
+            subscriber,
+            listener,
+            service,
+        })
+    }
+
+    /// Number of (publishers, subscribers) currently on `topic`'s data service.
+    pub fn participants<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<(usize, usize), TransportError> {
+        let s = self.open_pubsub(topic)?;
+        let d = s.dynamic_config();
+        Ok((d.number_of_publishers(), d.number_of_subscribers()))
+    }
+
+    /// Removes what dead nodes (e.g. a stage killed with SIGKILL) left
+    /// behind in this namespace; returns how many dead nodes were cleaned.
+    pub fn remove_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+}
+
+/// Keeps a service alive.
+pub struct Held {
+    _keep: Box<dyn core::any::Any>,
+}
+
+/// Removes the stale resources of every dead node in `ipc`'s namespace
+/// without creating a node of our own; returns how many were removed.
+pub fn remove_dead_nodes(ipc: &IpcConfig) -> Result<usize, TransportError> {
+    let cfg = iceoryx2_config(ipc)?;
+    let mut removed = 0;
+    Node::<ipc::Service>::list(&cfg, |n| {
+        if let NodeState::Dead(v) = n {
+            if v.try_remove_stale_resources().is_ok() {
+                removed += 1;
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::new("list nodes", e))?;
+    Ok(removed)
+}
+
+/// A publisher and its notifier. `send` is the per-sample path: a loan, a
+/// copy into shared memory, a send and a notify; no allocation, no lock of
+/// ours, no log.
+pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    service: PubSubFactory<ipc::Service, T, ()>,
+    /// Samples handed to iceoryx2.
+    pub sent: u64,
+    /// Samples that could not be loaned or sent (counted, never logged here).
+    pub failed: u64,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
+    /// Sends one sample and wakes the subscribers.
+    pub fn send(&mut self, value: &T) -> bool {
+        let ok = match self.publisher.loan_uninit() {
+            Ok(s) => s.write_payload(*value).send().is_ok(),
+            Err(_) => false,
+        };
+        if ok {
+            self.sent += 1;
+            let _ = self.notifier.notify();
+        } else {
+            self.failed += 1;
+        }
+        ok
+    }
+
+    /// Subscribers currently connected to this service.
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// A subscriber and the listener it sleeps on.
+pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    service: PubSubFactory<ipc::Service, T, ()>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+    /// Consumes the pending wake-ups (call before draining with [`Inlet::receive`]).
+    pub fn clear_events(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+
+    /// The next queued sample, copied out of shared memory.
+    pub fn receive(&self) -> Option<T> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Some(*s.payload()),
+            _ => None,
+        }
+    }
+
+    /// The file descriptor a [`Waiter`] sleeps on.
+    pub fn fd(&self) -> i32 {
+        // SAFETY: the listener outlives every Waiter registration made from
+        // it (the Waiter only stores the number and never closes it).
+        unsafe { self.listener.file_descriptor().native_handle() }
+    }
+
+    /// Publishers currently connected to this service.
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+}

@@ -1,0 +1,1 @@
+//! `altifuse run`: the same stages as threads joined by crossbeam channels.

@@ -1,0 +1,55 @@
+//! The real-time pipeline: the four stage processes over iceoryx2, the
+//! daemon that supervises them, the consumers (tap, record, status) and
+//! the single-process mode (`run`). See `docs/PIPELINE.md`.
+
+pub mod daemon;
+pub mod inproc;
+pub mod realtime;
+pub mod recorder;
+pub mod sim;
+pub mod source;
+pub mod stages;
+pub mod stats;
+
+use std::path::{Path, PathBuf};
+
+use altifuse_pipeline::config::{Config, SourceKind};
+use anyhow::Context;
+
+/// Logs to stderr; `RUST_LOG` overrides the default `info`.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// Loads the config (`--config FILE` or the search order).
+pub fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
+    let (cfg, _) = Config::load(path)?;
+    Ok(cfg)
+}
+
+/// `--replay FILE [--speed X]` over the config, validated again.
+pub fn with_replay(
+    mut cfg: Config,
+    replay: Option<&PathBuf>,
+    speed: Option<f64>,
+) -> anyhow::Result<Config> {
+    if let Some(f) = replay {
+        cfg.source.kind = SourceKind::Replay;
+        cfg.source.file = f.to_string_lossy().into_owned();
+    }
+    if let Some(s) = speed {
+        cfg.source.speed = s;
+    }
+    cfg.validate()
+        .map_err(|i| anyhow::anyhow!("`{}` {}", i.key, i.problem))
+        .context("invalid options")?;
+    if cfg.source.kind == SourceKind::Replay && !Path::new(&cfg.source.file).exists() {
+        anyhow::bail!("recording to replay not found: {}", cfg.source.file);
+    }
+    Ok(cfg)
+}
