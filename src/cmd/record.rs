@@ -1,8 +1,36 @@
-//! `altifuse record`.
+//! `altifuse record --out DIR`: attach to the running daemon and write
+//! `DIR/recording.csv` (recording v1) and `DIR/estimates.csv` (estimate v1)
+//! until Ctrl-C or the end of a replay.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use altifuse_pipeline::transport::install_stop_handlers;
+
+use crate::pipeline::recorder::record_ipc;
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Folder to write recording.csv and estimates.csv into.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse record` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    install_stop_handlers();
+    let cfg = crate::pipeline::load_config(args.config.as_deref())?;
+    let (stop, ready) = (AtomicBool::new(false), AtomicBool::new(false));
+    let s = record_ipc(&cfg, &args.out, &stop, &ready, false)?;
+    eprintln!(
+        "altifuse record: {} raw rows, {} estimates into {} ({} raw and {} estimates lost by the recorder{})",
+        s.raw_rows,
+        s.estimates,
+        args.out.display(),
+        s.raw_lost,
+        s.estimates_lost,
+        if s.end_of_stream { "; end of stream" } else { "" }
+    );
+    Ok(())
 }

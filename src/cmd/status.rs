@@ -1,8 +1,82 @@
-//! `altifuse status`.
+//! `altifuse status`: each stage's pid, rate, drops and latency, from the
+//! once-a-second reports the stages publish on `<prefix>/status`.
+
+use std::path::PathBuf;
+
+use altifuse_pipeline::transport::{
+    install_stop_handlers, stop_requested, Transport, Waiter, STAGE_NAMES, STATUS,
+};
+use altifuse_pipeline::wire::monotonic_ns;
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// How long to listen for reports, seconds.
+    #[arg(long, default_value_t = 1.5)]
+    pub wait: f64,
+    /// One JSON object per stage instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`altifuse status` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    install_stop_handlers();
+    let cfg = crate::pipeline::load_config(args.config.as_deref())?;
+    let t = Transport::new("altifuse.status", &cfg.ipc)?;
+    let input = t.subscriber(&STATUS)?;
+    let waiter = Waiter::new(&[input.fd()])?;
+    let mut latest = [None; STAGE_NAMES.len()];
+    let end = monotonic_ns() + (args.wait.max(0.1) * 1e9) as u64;
+    while !stop_requested() && monotonic_ns() < end {
+        waiter.wait(100);
+        input.clear_events();
+        while let Some(s) = input.receive() {
+            if let Some(slot) = latest.get_mut(s.stage as usize) {
+                *slot = Some(s);
+            }
+        }
+    }
+    if latest.iter().all(Option::is_none) {
+        anyhow::bail!(
+            "no stage reported within {:.1} s: is the daemon running (ipc.prefix = {:?})?",
+            args.wait,
+            cfg.ipc.prefix
+        );
+    }
+    if !args.json {
+        println!(
+            "{:<9} {:>7} {:>9} {:>10} {:>8} {:>11} {:>11} {:>9}",
+            "stage", "pid", "rate_hz", "out", "dropped", "lat_mean_us", "lat_max_us", "uptime_s"
+        );
+    }
+    for (i, s) in latest.iter().enumerate() {
+        let name = STAGE_NAMES[i];
+        match s {
+            Some(s) if args.json => println!(
+                "{}",
+                serde_json::json!({
+                    "stage": name, "pid": s.pid, "rate_hz": s.rate_hz,
+                    "samples_in": s.samples_in, "samples_out": s.samples_out,
+                    "dropped": s.dropped, "latency_mean_us": s.latency_mean_us,
+                    "latency_max_us": s.latency_max_us, "jitter_max_us": s.jitter_max_us,
+                    "flow_waits": s.flow_waits, "uptime_s": s.uptime_s,
+                })
+            ),
+            Some(s) => println!(
+                "{:<9} {:>7} {:>9.1} {:>10} {:>8} {:>11.1} {:>11.1} {:>9.1}",
+                name,
+                s.pid,
+                s.rate_hz,
+                s.samples_out,
+                s.dropped,
+                s.latency_mean_us,
+                s.latency_max_us,
+                s.uptime_s
+            ),
+            None if i < 4 && !args.json => println!("{name:<9} {:>7}", "-"),
+            None => {}
+        }
+    }
+    Ok(())
 }

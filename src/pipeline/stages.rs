@@ -184,7 +184,7 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
 }
 
 /// fuse's two inputs, merged in acquisition order (see `altifuse_stages::merge`).
-struct FuseMerge {
+pub(crate) struct FuseMerge {
     merge: InOrder<VerticalAccel, BaroHeight>,
     len_a: usize,
     len_b: usize,
@@ -200,7 +200,7 @@ fn hb(b: &BaroHeight) -> altifuse_pipeline::wire::Header {
 }
 
 impl FuseMerge {
-    fn new(capacity: usize) -> Self {
+    pub(crate) fn new(capacity: usize) -> Self {
         Self {
             merge: InOrder::new(capacity),
 
@@ -213,19 +213,19 @@ impl FuseMerge {
 
     /// A stream's own counter going backwards means acquire restarted:
     /// start a fresh merge (allocates, but only on that rare event).
-    fn restarted_a(&mut self, imu_count: u64) -> bool {
+    pub(crate) fn restarted_a(&mut self, imu_count: u64) -> bool {
         let r = imu_count < self.last_imu;
         self.last_imu = imu_count;
         r
     }
 
-    fn restarted_b(&mut self, baro_count: u64) -> bool {
+    pub(crate) fn restarted_b(&mut self, baro_count: u64) -> bool {
         let r = baro_count < self.last_baro;
         self.last_baro = baro_count;
         r
     }
 
-    fn push_a(&mut self, v: VerticalAccel) {
+    pub(crate) fn push_a(&mut self, v: VerticalAccel) {
         let before = self.merge.overflows;
         self.merge.push_a(v);
         if self.merge.overflows == before {
@@ -233,7 +233,7 @@ impl FuseMerge {
         }
     }
 
-    fn push_b(&mut self, b: BaroHeight) {
+    pub(crate) fn push_b(&mut self, b: BaroHeight) {
         let before = self.merge.overflows;
         self.merge.push_b(b);
         if self.merge.overflows == before {
@@ -244,7 +244,7 @@ impl FuseMerge {
     /// The next input in acquisition order. With both queues non-empty one
     /// front is always releasable in a lossless stream; when neither is, a
     /// sample was lost (or a stage restarted), and the lower `seq` goes first.
-    fn pop(&mut self, force: bool) -> Option<Merged<VerticalAccel, BaroHeight>> {
+    pub(crate) fn pop(&mut self, force: bool) -> Option<Merged<VerticalAccel, BaroHeight>> {
         let m = match self.merge.pop(ha, hb) {
             Some(m) => Some(m),
             None if force || (self.len_a > 0 && self.len_b > 0) => self.merge.pop_any(ha, hb),
@@ -258,7 +258,7 @@ impl FuseMerge {
         m
     }
 
-    fn pending(&self) -> usize {
+    pub(crate) fn pending(&self) -> usize {
         self.len_a + self.len_b
     }
 }
