@@ -1,0 +1,81 @@
+//! Config errors reach the user as clear messages naming the key or path.
+
+mod pipeline_support;
+
+use pipeline_support::*;
+
+fn fails_naming(args: &[&str], config: Option<&str>, needle: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = std::process::Command::new(EXE);
+    c.arg("daemon");
+    if let Some(text) = config {
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, text).unwrap();
+        c.arg("--config").arg(&p);
+    }
+    let o = c.args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "should fail: {args:?}");
+    assert!(
+        err.contains(needle),
+        "stderr does not name {needle:?}:\n{err}"
+    );
+}
+
+#[test]
+fn unknown_key_is_named() {
+    fails_naming(
+        &[],
+        Some("[ipc]\nprefix = \"x\"\nbogus_capacity = 3\n"),
+        "bogus_capacity",
+    );
+}
+
+#[test]
+fn zero_rate_is_named() {
+    fails_naming(
+        &[],
+        Some("[source]\nimu_rate_hz = 0\n"),
+        "source.imu_rate_hz",
+    );
+}
+
+#[test]
+fn window_not_below_buffer_is_named() {
+    fails_naming(
+        &[],
+        Some("[ipc]\nsubscriber_buffer = 32\nreplay_window = 32\n"),
+        "ipc.replay_window",
+    );
+}
+
+#[test]
+fn missing_config_file_is_named() {
+    let o = std::process::Command::new(EXE)
+        .args(["daemon", "--config", "/no/such/altifuse-test.toml"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/no/such/altifuse-test.toml"));
+}
+
+#[test]
+fn missing_recording_is_named() {
+    fails_naming(
+        &["--replay", "/no/such/recording.csv", "--exit-at-end"],
+        Some(""),
+        "/no/such/recording.csv",
+    );
+}
+
+#[test]
+fn zero_speed_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.csv");
+    write_recording(&rec, 0.1);
+    fails_naming(
+        &["--replay", rec.to_str().unwrap(), "--speed", "0"],
+        Some(""),
+        "source.speed",
+    );
+}

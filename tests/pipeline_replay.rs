@@ -1,0 +1,145 @@
+//! Determinism: a recording replayed through the daemon's four processes,
+//! and through the in-process `run`, gives estimates bit-identical to the
+//! offline chain (`Estimator`) over the same file.
+
+mod pipeline_support;
+
+use std::time::Duration;
+
+use altifuse_pipeline::recording::{Record, RecordingReader};
+use pipeline_support::*;
+
+fn records(path: &std::path::Path) -> Vec<Record> {
+    let mut r = RecordingReader::open(path).unwrap();
+    let mut v = Vec::new();
+    while let Some(x) = r.next_checked() {
+        v.push(x.unwrap());
+    }
+    v
+}
+
+/// Imu/Baro fields compared bit for bit (the header is the daemon's own).
+fn same_raw(a: &Record, b: &Record) -> bool {
+    match (a, b) {
+        (Record::Imu(x), Record::Imu(y)) => {
+            x.header.sensor_time_s.to_bits() == y.header.sensor_time_s.to_bits()
+                && x.accel_mps2.map(f64::to_bits) == y.accel_mps2.map(f64::to_bits)
+                && x.gyro_rps.map(f64::to_bits) == y.gyro_rps.map(f64::to_bits)
+                && x.orientation_wxyz.map(f64::to_bits) == y.orientation_wxyz.map(f64::to_bits)
+        }
+        (Record::Baro(x), Record::Baro(y)) => {
+            x.header.sensor_time_s.to_bits() == y.header.sensor_time_s.to_bits()
+                && x.pressure_pa.to_bits() == y.pressure_pa.to_bits()
+                && x.source == y.source
+        }
+        _ => false,
+    }
+}
+
+#[test]
+fn daemon_replay_is_bit_identical_to_offline_and_records_everything() {
+    let ns = Namespace::new("par", "");
+    let rec = ns.path("input.csv");
+    write_recording(&rec, 30.0);
+    let out = ns.path("out");
+    let offline = offline_estimates(&rec, &altifuse_pipeline::Config::default());
+
+    // far faster than real time: the flow control must keep it lossless
+    let start = std::time::Instant::now();
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "1000000",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    let ok = d.wait(Duration::from_secs(90));
+    let took = start.elapsed();
+    assert!(ok, "daemon failed:\n{}", d.log());
+    eprintln!("30 s recording through the daemon at --speed 1e6: {took:?}");
+
+    let daemon = std::fs::read(out.join("estimates.csv")).unwrap();
+    let rows = daemon.iter().filter(|&&c| c == b'\n').count() - 1;
+    assert_eq!(rows, 6000, "one estimate per IMU sample");
+    assert!(
+        daemon == offline,
+        "daemon estimates differ from offline (first differing line {:?})\n{}",
+        String::from_utf8_lossy(&daemon)
+            .lines()
+            .zip(String::from_utf8_lossy(&offline).lines())
+            .position(|(a, b)| a != b),
+        d.log()
+    );
+
+    // the recorder saw every raw sample, in acquisition order
+    let input = records(&rec);
+    let recorded = records(&out.join("recording.csv"));
+    assert_eq!(recorded.len(), input.len());
+    assert!(input.iter().zip(&recorded).all(|(a, b)| same_raw(a, b)));
+
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+    assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
+}
+
+#[test]
+fn daemon_replay_at_real_time_pace_is_identical_too() {
+    let ns = Namespace::new("rt", "");
+    let rec = ns.path("input.csv");
+    write_recording(&rec, 2.0);
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    let start = std::time::Instant::now();
+    assert!(d.wait(Duration::from_secs(60)), "{}", d.log());
+    // paced at 1× real time: a 2 s recording cannot take much less
+    assert!(start.elapsed() >= Duration::from_millis(1900));
+    let offline = offline_estimates(&rec, &altifuse_pipeline::Config::default());
+    assert!(std::fs::read(out.join("estimates.csv")).unwrap() == offline);
+}
+
+#[test]
+fn in_process_run_gives_the_same_estimates() {
+    let ns = Namespace::new("run", "");
+    let rec = ns.path("input.csv");
+    write_recording(&rec, 30.0);
+    let out = ns.path("out");
+    let o = ns
+        .cmd("run")
+        .args([
+            "--replay",
+            rec.to_str().unwrap(),
+            "--speed",
+            "1000000",
+            "--record",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let offline = offline_estimates(&rec, &altifuse_pipeline::Config::default());
+    assert!(std::fs::read(out.join("estimates.csv")).unwrap() == offline);
+    let input = records(&rec);
+    let recorded = records(&out.join("recording.csv"));
+    assert_eq!(recorded.len(), input.len());
+    assert!(input.iter().zip(&recorded).all(|(a, b)| same_raw(a, b)));
+
+    // without --record the estimates go to stdout, the same bytes
+    let o = ns
+        .cmd("run")
+        .args(["--replay", rec.to_str().unwrap(), "--speed", "1000000"])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(o.stdout == offline);
+}
