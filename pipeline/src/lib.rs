@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod estimate;
+pub mod events;
 pub mod import;
 pub mod recording;
 pub mod source;

@@ -10,6 +10,7 @@ pub mod fuse;
 pub mod merge;
 pub mod project;
 pub mod sequencer;
+pub mod steps;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;

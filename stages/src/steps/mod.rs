@@ -1,0 +1,204 @@
+//! The step classifier (issue 6): an extra consumer of the fused estimate
+//! that reports what a person did vertically.
+//!
+//! - Steps: footfall peaks of the band-limited acceleration (1–3.3 Hz, with
+//!   hysteresis and a minimum interval) that come in a rhythmic bout; each is
+//!   classified up / down / level by the fused height change between two
+//!   footfalls (same gait phase), which is also its rise (a stair: ~0.15–0.20 m).
+//! - Transits: a contiguous change of height between two plateaus, as
+//!   stairs (steps present), elevator (no steps, smooth acceleration, a
+//!   constant-speed cruise) or other (nothing of either, or an excursion that
+//!   came back: squats, lifting the device). With a floor height set, a
+//!   floor counter.
+//!
+//! Pure: a value fed one sample at a time; nothing allocated, locked or
+//! logged per sample (the two histories are allocated in [`StepClassifier::new`]).
+
+pub mod config;
+pub mod detector;
+pub mod transit;
+
+use altifuse_pipeline::events::{EventMode, StepEvent};
+use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel};
+
+pub use config::{StepConfig, StepConfigError, StepSignal};
+pub use detector::{Step, StepDetector};
+pub use transit::TransitDetector;
+
+use crate::Stage;
+
+/// Steps and transits from the fused estimate and the vertical acceleration.
+#[derive(Debug, Clone)]
+pub struct StepClassifier {
+    step_rise_min: f64,
+    gap_s: f64,
+    counting_floors: bool,
+    detector: StepDetector,
+    transits: TransitDetector,
+    last_t: Option<f64>,
+    steps: u64,
+    skipped: u64,
+}
+
+impl StepClassifier {
+    pub fn new(cfg: &StepConfig) -> Result<Self, StepConfigError> {
+        cfg.validate()?;
+        Ok(Self {
+            step_rise_min: cfg.step_rise_min_m,
+            gap_s: cfg.gap_s,
+            counting_floors: cfg.floor_height_m.is_some(),
+            detector: StepDetector::new(cfg),
+            transits: TransitDetector::new(cfg),
+            last_t: None,
+            steps: 0,
+            skipped: 0,
+        })
+    }
+
+    /// One IMU sample: the fused estimate and the vertical acceleration of
+    /// the same sample. Calls `emit` for every event decided by it (a few at
+    /// most; a transit is decided `settle_s` after the height settles).
+    pub fn push(
+        &mut self,
+        est: &HeightEstimate,
+        vertical: &VerticalAccel,
+        emit: &mut impl FnMut(&StepEvent),
+    ) {
+        let t = est.header.sensor_time_s;
+        let accel = self
+            .detector
+            .pick(vertical.accel_up_mps2, vertical.specific_force_norm_mps2);
+        if !(t.is_finite()
+            && est.height_m.is_finite()
+            && est.velocity_mps.is_finite()
+            && accel.is_finite())
+        {
+            self.skipped += 1;
+            return;
+        }
+        let mut dt = match self.last_t {
+            Some(l) if t < l => {
+                self.skipped += 1;
+                return;
+            }
+            Some(l) => t - l,
+            None => 0.0,
+        };
+        self.last_t = Some(t);
+        if dt > self.gap_s {
+            self.detector.reset();
+            dt = 0.0;
+        }
+        let header = est.header;
+        let floor = self.floor_now();
+        let (rise_min, steps, transits) = (self.step_rise_min, &mut self.steps, &mut self.transits);
+        self.detector
+            .push(t, dt, accel, est.height_m, &mut |s: Step| {
+                let mode = if s.rise_m > rise_min {
+                    EventMode::Up
+                } else if s.rise_m < -rise_min {
+                    EventMode::Down
+                } else {
+                    EventMode::Level
+                };
+                let mut ev = StepEvent::new(mode, s.t_start_s, s.t_end_s, s.rise_m);
+                ev.header = header;
+                ev.floor = floor;
+                *steps += 1;
+                transits.record_step(s.t_end_s);
+                emit(&ev);
+            });
+        let signal = self.detector.signal();
+        self.transits.push(
+            t,
+            dt,
+            est.height_m,
+            est.velocity_mps,
+            signal,
+            &mut |mut ev: StepEvent| {
+                ev.header = header;
+                emit(&ev);
+            },
+        );
+    }
+
+    /// End of the data: decides a transit that has arrived but not yet settled.
+    pub fn finish(&mut self, emit: &mut impl FnMut(&StepEvent)) {
+        self.transits.finish(&mut |ev: StepEvent| emit(&ev));
+    }
+
+    /// The floor counted from 0 at the start, when a floor height is set.
+    pub fn floor(&self) -> Option<i32> {
+        self.counting_floors.then(|| self.transits.floor())
+    }
+
+    fn floor_now(&self) -> i32 {
+        self.transits.floor()
+    }
+
+    /// Steps reported so far.
+    pub fn step_count(&self) -> u64 {
+        self.steps
+    }
+
+    /// Samples ignored (non-finite values, time going backwards).
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+}
+
+/// Input of the classifier as a [`Stage`]: the two values of one IMU sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepInput {
+    pub estimate: HeightEstimate,
+    pub vertical: VerticalAccel,
+}
+
+/// Most events one sample can decide: a bout's first steps at once, plus a
+/// transit with an excursion before and after it.
+pub const MAX_EVENTS_PER_SAMPLE: usize = 16;
+
+/// The events decided by one sample, in a fixed-size buffer.
+#[derive(Debug, Clone, Copy)]
+pub struct EventBatch {
+    len: usize,
+    events: [StepEvent; MAX_EVENTS_PER_SAMPLE],
+}
+
+impl Default for EventBatch {
+    fn default() -> Self {
+        Self {
+            len: 0,
+            events: [StepEvent::default(); MAX_EVENTS_PER_SAMPLE],
+        }
+    }
+}
+
+impl EventBatch {
+    pub fn as_slice(&self) -> &[StepEvent] {
+        &self.events[..self.len]
+    }
+
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    fn push(&mut self, e: &StepEvent) {
+        // Bounded by construction (≤ bout_min_peaks − 1 + 1 steps, ≤ 3 transits).
+        if self.len < MAX_EVENTS_PER_SAMPLE {
+            self.events[self.len] = *e;
+            self.len += 1;
+        }
+    }
+}
+
+impl Stage for StepClassifier {
+    type Input = StepInput;
+    type Output = EventBatch;
+
+    fn process(&mut self, input: &StepInput, out: &mut EventBatch) -> bool {
+        out.clear();
+        self.push(&input.estimate, &input.vertical, &mut |e| out.push(e));
+        out.len > 0
+    }
+}

@@ -1,0 +1,392 @@
+//! The step classifier on synthetic motion with known steps and transits.
+
+mod steps_common;
+
+use altifuse_pipeline::events::EventMode;
+use altifuse_stages::steps::{StepClassifier, StepConfig, StepInput};
+use altifuse_stages::Stage;
+use steps_common::*;
+
+const SEEDS: [u64; 3] = [1, 2, 3];
+
+/// What a step's rise can be held to, given the fused height's quality: with a
+/// phone-grade estimate every step is classified right; with an MTi-G-grade
+/// one (0.1 m slow error, ~0.04 m over one step) a few level steps read as
+/// stairs.
+struct Grade {
+    noise: Noise,
+    /// Steps whose up/down/level is allowed to be wrong.
+    wrong_max: usize,
+    rise_tol_m: f64,
+    /// A transit's height is the difference of two plateau levels averaged
+    /// over seconds: measured over 40 seeds, RMS error 0.03 m (phone grade)
+    /// and 0.12 m (MTi-G grade, max 0.30 m).
+    transit_tol_m: f64,
+}
+
+const GRADES: [Grade; 2] = [
+    Grade {
+        noise: PHONE,
+        wrong_max: 0,
+        rise_tol_m: 0.05,
+        transit_tol_m: 0.15,
+    },
+    Grade {
+        noise: MTIG,
+        wrong_max: 6,
+        rise_tol_m: 0.15,
+        transit_tol_m: 0.35,
+    },
+];
+
+fn cfg() -> StepConfig {
+    StepConfig::default()
+}
+
+#[test]
+fn level_walk_gives_level_steps_and_no_transit() {
+    for g in GRADES {
+        for seed in SEEDS {
+            let m = motion(&[Seg::Stand(8.0), Seg::Walk(40, 1.8, 0.0), Seg::Stand(8.0)]);
+            let evs = classify(&cfg(), &inputs(&m, g.noise, seed));
+            let steps = steps_of(&evs);
+            let truth = m.steps.len() as i64;
+            assert!(
+                (steps.len() as i64 - truth).abs() <= 1,
+                "seed {seed}: {} steps found, truth {truth}",
+                steps.len()
+            );
+            let wrong = steps.len() - count_mode(&steps, EventMode::Level);
+            assert!(
+                wrong <= g.wrong_max,
+                "seed {seed}: {wrong} level steps read as stairs"
+            );
+            assert!(
+                transits_of(&evs).is_empty(),
+                "seed {seed}: {}",
+                describe(&evs)
+            );
+        }
+    }
+}
+
+#[test]
+fn staircase_up_and_down_every_step_and_two_transits() {
+    // 3.42 m in 20 stairs, a landing of 3 level steps halfway, as the paper's experiment 2.
+    let rise = 3.42 / 20.0;
+    let segs = [
+        Seg::Stand(8.0),
+        Seg::Walk(10, 1.6, rise),
+        Seg::Walk(3, 1.6, 0.0),
+        Seg::Walk(10, 1.6, rise),
+        Seg::Stand(10.0),
+        Seg::Walk(10, 1.8, -rise),
+        Seg::Walk(3, 1.8, 0.0),
+        Seg::Walk(10, 1.8, -rise),
+        Seg::Stand(10.0),
+    ];
+    for g in GRADES {
+        for seed in SEEDS {
+            let m = motion(&segs);
+            let evs = classify(&cfg(), &inputs(&m, g.noise, seed));
+            let steps = steps_of(&evs);
+            let truth = m.steps.len() as i64;
+            assert!(
+                (steps.len() as i64 - truth).abs() <= 1,
+                "seed {seed}: {} steps, truth {truth}",
+                steps.len()
+            );
+            let up = count_mode(&steps, EventMode::Up) as i64;
+            let down = count_mode(&steps, EventMode::Down) as i64;
+            let tol = 1 + g.wrong_max as i64;
+            assert!(
+                (up - 20).abs() <= tol,
+                "seed {seed}: {up} steps up, truth 20"
+            );
+            assert!(
+                (down - 20).abs() <= tol,
+                "seed {seed}: {down} steps down, truth 20"
+            );
+            // A step straddling the start or end of a flight rises by part of a stair.
+            let whole = |s: &&altifuse_pipeline::events::StepEvent| {
+                !m.boundaries
+                    .iter()
+                    .any(|&b| s.t_start_s - 0.1 < b && b < s.t_end_s + 0.1)
+            };
+            for s in steps
+                .iter()
+                .filter(|s| s.mode() != Some(EventMode::Level))
+                .filter(whole)
+            {
+                assert!(
+                    (s.rise_m.abs() - rise).abs() < g.rise_tol_m,
+                    "seed {seed}: a stair of {:.3} m, truth {rise:.3}",
+                    s.rise_m
+                );
+            }
+            let tr = transits_of(&evs);
+            assert_eq!(tr.len(), 2, "seed {seed}: {}", describe(&evs));
+            assert_eq!(count_mode(&tr, EventMode::Stairs), 2, "{}", describe(&evs));
+            let tol = g.transit_tol_m;
+            assert!((tr[0].rise_m - 3.42).abs() < tol, "{}", describe(&evs));
+            assert!((tr[1].rise_m + 3.42).abs() < tol, "{}", describe(&evs));
+            assert!(tr[0].steps >= 19, "{}", describe(&evs));
+        }
+    }
+}
+
+#[test]
+fn elevator_rides_are_elevator_transits_without_steps() {
+    let segs = [
+        Seg::Stand(8.0),
+        Seg::Elevator(7.0, 1.5, 1.5),
+        Seg::Stand(10.0),
+        Seg::Elevator(-10.5, 2.0, 2.0),
+        Seg::Stand(10.0),
+        Seg::Elevator(3.5, 1.0, 1.0),
+        Seg::Stand(10.0),
+    ];
+    for g in GRADES {
+        for seed in SEEDS {
+            let m = motion(&segs);
+            let evs = classify(&cfg(), &inputs(&m, g.noise, seed));
+            assert!(steps_of(&evs).is_empty(), "seed {seed}: steps in a lift");
+            let tr = transits_of(&evs);
+            assert_eq!(tr.len(), 3, "seed {seed}: {}", describe(&evs));
+            for (e, want) in tr.iter().zip([7.0, -10.5, 3.5]) {
+                assert_eq!(e.mode(), Some(EventMode::Elevator), "{}", describe(&evs));
+                assert!(
+                    (e.rise_m - want).abs() < g.transit_tol_m,
+                    "{}",
+                    describe(&evs)
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn squats_are_neither_steps_nor_floor_changes() {
+    let c = StepConfig {
+        floor_height_m: Some(3.42),
+        ..cfg()
+    };
+    for noise in [PHONE, MTIG] {
+        for seed in SEEDS {
+            let m = motion(&[Seg::Stand(8.0), Seg::Squats(5, 0.45, 2.5), Seg::Stand(8.0)]);
+            let evs = classify(&c, &inputs(&m, noise, seed));
+            assert!(
+                steps_of(&evs).is_empty(),
+                "seed {seed}: squats counted as steps"
+            );
+            for e in transits_of(&evs) {
+                assert_eq!(e.mode(), Some(EventMode::Other), "{}", describe(&evs));
+                assert_eq!(e.floor_change, 0);
+                assert!(e.rise_m.abs() < 0.2, "{}", describe(&evs));
+            }
+            assert!(
+                count_mode(&evs, EventMode::Other) == 1,
+                "seed {seed}: the squats should be one `other` excursion: {}",
+                describe(&evs)
+            );
+        }
+    }
+}
+
+#[test]
+fn lifting_the_device_is_other() {
+    let segs = [
+        Seg::Stand(8.0),
+        Seg::Lift(0.5, 0.8),
+        Seg::Stand(2.0),
+        Seg::Lift(-0.5, 0.8),
+        Seg::Stand(8.0),
+        Seg::Lift(2.0, 1.5),
+        Seg::Stand(8.0),
+        Seg::Lift(-2.0, 1.5),
+        Seg::Stand(8.0),
+    ];
+    for seed in SEEDS {
+        let m = motion(&segs);
+        let evs = classify(&cfg(), &inputs(&m, PHONE, seed));
+        let tr = transits_of(&evs);
+        assert!(!tr.is_empty(), "seed {seed}: the lifts went unseen");
+        assert_eq!(
+            count_mode(&tr, EventMode::Other),
+            tr.len(),
+            "seed {seed}: {}",
+            describe(&evs)
+        );
+        assert!(steps_of(&evs).is_empty());
+    }
+}
+
+#[test]
+fn floor_counter_follows_stairs_and_lift() {
+    let c = StepConfig {
+        floor_height_m: Some(3.5),
+        ..cfg()
+    };
+    let segs = [
+        Seg::Stand(8.0),
+        Seg::Walk(20, 1.7, 3.5 / 20.0),
+        Seg::Walk(14, 1.7, 0.0),
+        Seg::Walk(20, 1.7, 3.5 / 20.0),
+        Seg::Stand(10.0),
+        Seg::Elevator(-10.5, 1.5, 1.5),
+        Seg::Stand(10.0),
+        Seg::Squats(3, 0.45, 2.5),
+        Seg::Stand(10.0),
+    ];
+    for seed in SEEDS {
+        let m = motion(&segs);
+        let inp = inputs(&m, PHONE, seed);
+        let mut k = StepClassifier::new(&c).unwrap();
+        let mut evs = Vec::new();
+        for (e, v) in &inp {
+            k.push(e, v, &mut |ev| evs.push(*ev));
+        }
+        k.finish(&mut |ev| evs.push(*ev));
+        let floors: Vec<i32> = transits_of(&evs)
+            .iter()
+            .filter(|e| e.floor_change != 0)
+            .map(|e| e.floor)
+            .collect();
+        // 14 level steps between the flights: 8 s on the floor between, so two transits.
+        assert_eq!(floors, [1, 2, -1], "seed {seed}: {}", describe(&evs));
+        assert_eq!(k.floor(), Some(-1));
+    }
+    assert_eq!(StepClassifier::new(&cfg()).unwrap().floor(), None);
+}
+
+#[test]
+fn long_noisy_rest_invents_nothing() {
+    let noisy = Noise {
+        height_m: 0.12,
+        accel_mps2: 0.3,
+        velocity_mps: 0.1,
+    };
+    for seed in SEEDS {
+        let m = motion(&[Seg::Stand(600.0)]);
+        let evs = classify(&cfg(), &inputs(&m, noisy, seed));
+        assert!(
+            evs.is_empty(),
+            "seed {seed}: {} events: {}",
+            evs.len(),
+            describe(&evs)
+        );
+    }
+}
+
+#[test]
+fn transit_still_settling_at_the_end_is_decided_by_finish() {
+    let m = motion(&[
+        Seg::Stand(8.0),
+        Seg::Elevator(6.0, 1.5, 1.5),
+        Seg::Stand(2.0),
+    ]);
+    let inp = inputs(&m, PHONE, 7);
+    let mut k = StepClassifier::new(&cfg()).unwrap();
+    let mut evs = Vec::new();
+    for (e, v) in &inp {
+        k.push(e, v, &mut |ev| evs.push(*ev));
+    }
+    assert!(transits_of(&evs).is_empty(), "not settled yet");
+    k.finish(&mut |ev| evs.push(*ev));
+    let tr = transits_of(&evs);
+    assert_eq!(tr.len(), 1, "{}", describe(&evs));
+    assert_eq!(tr[0].mode(), Some(EventMode::Elevator));
+    assert!((tr[0].rise_m - 6.0).abs() < 0.2, "{}", describe(&evs));
+}
+
+#[test]
+fn bad_samples_are_skipped_not_fatal() {
+    let m = motion(&[Seg::Stand(8.0), Seg::Walk(30, 1.8, 0.0), Seg::Stand(8.0)]);
+    let inp = inputs(&m, PHONE, 4);
+    let clean = classify(&cfg(), &inp);
+    let mut k = StepClassifier::new(&cfg()).unwrap();
+    let mut evs = Vec::new();
+    for (i, (e, v)) in inp.iter().enumerate() {
+        if i % 997 == 5 {
+            let mut bad = *e;
+            bad.height_m = f64::NAN;
+            k.push(&bad, v, &mut |ev| evs.push(*ev));
+            let mut back = *e;
+            back.header.sensor_time_s -= 3.0;
+            k.push(&back, v, &mut |ev| evs.push(*ev));
+        }
+        k.push(e, v, &mut |ev| evs.push(*ev));
+    }
+    k.finish(&mut |ev| evs.push(*ev));
+    assert_eq!(
+        k.skipped(),
+        2 * inp.iter().enumerate().filter(|(i, _)| i % 997 == 5).count() as u64
+    );
+    assert_eq!(steps_of(&evs).len(), steps_of(&clean).len());
+}
+
+#[test]
+fn stage_contract_gives_the_same_events() {
+    let rise = 3.42 / 20.0;
+    let m = motion(&[Seg::Stand(8.0), Seg::Walk(20, 1.7, rise), Seg::Stand(8.0)]);
+    let inp = inputs(&m, PHONE, 5);
+    let direct: Vec<_> = {
+        let mut k = StepClassifier::new(&cfg()).unwrap();
+        let mut v = Vec::new();
+        for (e, va) in &inp {
+            k.push(e, va, &mut |ev| v.push(*ev));
+        }
+        v
+    };
+    let mut k = StepClassifier::new(&cfg()).unwrap();
+    let mut batch = Default::default();
+    let mut staged = Vec::new();
+    for (e, va) in &inp {
+        let input = StepInput {
+            estimate: *e,
+            vertical: *va,
+        };
+        if k.process(&input, &mut batch) {
+            staged.extend_from_slice(batch.as_slice());
+        }
+    }
+    assert!(!direct.is_empty());
+    assert_eq!(direct, staged);
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    let bad = StepConfig {
+        settle_s: 0.0,
+        ..cfg()
+    };
+    let e = StepClassifier::new(&bad).unwrap_err();
+    assert_eq!(e.key, "settle_s");
+    assert!(e.to_string().contains("settle_s"));
+    let bad = StepConfig {
+        step_interval_max_s: 0.2,
+        ..cfg()
+    };
+    assert_eq!(
+        StepClassifier::new(&bad).unwrap_err().key,
+        "step_interval_max_s"
+    );
+    let bad = StepConfig {
+        bout_min_peaks: 20,
+        ..cfg()
+    };
+    assert_eq!(StepClassifier::new(&bad).unwrap_err().key, "bout_min_peaks");
+    let bad = StepConfig {
+        floor_height_m: Some(-3.0),
+        ..cfg()
+    };
+    assert_eq!(StepClassifier::new(&bad).unwrap_err().key, "floor_height_m");
+    assert_eq!(
+        StepConfig {
+            floor_height_m: Some(3.0),
+            ..cfg()
+        }
+        .min_rise_m(),
+        1.5
+    );
+}
