@@ -13,6 +13,7 @@ pub mod fuse;
 pub mod merge;
 pub mod project;
 pub mod sequencer;
+pub mod sim;
 pub mod steps;
 
 pub use barocorr::BaroCorrect;
