@@ -16,13 +16,15 @@
 
 pub mod config;
 pub mod detector;
+pub mod smooth;
 pub mod transit;
 
 use altifuse_pipeline::events::{EventMode, StepEvent};
-use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel};
+use altifuse_pipeline::wire::{Header, HeightEstimate, VerticalAccel};
 
 pub use config::{StepConfig, StepConfigError, StepSignal};
 pub use detector::{Step, StepDetector};
+pub use smooth::{SmoothedStep, StepSmoother};
 pub use transit::TransitDetector;
 
 use crate::Stage;
@@ -34,6 +36,7 @@ pub struct StepClassifier {
     gap_s: f64,
     counting_floors: bool,
     detector: StepDetector,
+    smoother: StepSmoother,
     transits: TransitDetector,
     last_t: Option<f64>,
     steps: u64,
@@ -48,6 +51,7 @@ impl StepClassifier {
             gap_s: cfg.gap_s,
             counting_floors: cfg.floor_height_m.is_some(),
             detector: StepDetector::new(cfg),
+            smoother: StepSmoother::new(cfg.step_interval_max_s),
             transits: TransitDetector::new(cfg),
             last_t: None,
             steps: 0,
@@ -92,22 +96,18 @@ impl StepClassifier {
         let header = est.header;
         let floor = self.floor_now();
         let (rise_min, steps, transits) = (self.step_rise_min, &mut self.steps, &mut self.transits);
+        let mut release = |s: SmoothedStep| {
+            let ev = step_event(&s, rise_min, header, floor);
+            *steps += 1;
+            transits.record_step(s.step.t_end_s);
+            emit(&ev);
+        };
+        let smoother = &mut self.smoother;
         self.detector
             .push(t, dt, accel, est.height_m, &mut |s: Step| {
-                let mode = if s.rise_m > rise_min {
-                    EventMode::Up
-                } else if s.rise_m < -rise_min {
-                    EventMode::Down
-                } else {
-                    EventMode::Level
-                };
-                let mut ev = StepEvent::new(mode, s.t_start_s, s.t_end_s, s.rise_m);
-                ev.header = header;
-                ev.floor = floor;
-                *steps += 1;
-                transits.record_step(s.t_end_s);
-                emit(&ev);
+                smoother.push(s, &mut release)
             });
+        self.smoother.tick(t, &mut release);
         let signal = self.detector.signal();
         self.transits.push(
             t,
@@ -124,6 +124,19 @@ impl StepClassifier {
 
     /// End of the data: decides a transit that has arrived but not yet settled.
     pub fn finish(&mut self, emit: &mut impl FnMut(&StepEvent)) {
+        let floor = self.floor_now();
+        let (steps, transits) = (&mut self.steps, &mut self.transits);
+        let header = Header {
+            sensor_time_s: self.last_t.unwrap_or(0.0),
+            ..Default::default()
+        };
+        let rise_min = self.step_rise_min;
+        self.smoother.flush(&mut |s: SmoothedStep| {
+            let ev = step_event(&s, rise_min, header, floor);
+            *steps += 1;
+            transits.record_step(s.step.t_end_s);
+            emit(&ev);
+        });
         self.transits.finish(&mut |ev: StepEvent| emit(&ev));
     }
 
@@ -145,6 +158,21 @@ impl StepClassifier {
     pub fn skipped(&self) -> u64 {
         self.skipped
     }
+}
+
+/// A released step as an event: up / down / level by its median rise.
+fn step_event(s: &SmoothedStep, rise_min: f64, header: Header, floor: i32) -> StepEvent {
+    let mode = if s.rise_m > rise_min {
+        EventMode::Up
+    } else if s.rise_m < -rise_min {
+        EventMode::Down
+    } else {
+        EventMode::Level
+    };
+    let mut ev = StepEvent::new(mode, s.step.t_start_s, s.step.t_end_s, s.rise_m);
+    ev.header = header;
+    ev.floor = floor;
+    ev
 }
 
 /// Input of the classifier as a [`Stage`]: the two values of one IMU sample.

@@ -268,3 +268,46 @@ pub fn describe(evs: &[StepEvent]) -> String {
         .collect::<Vec<_>>()
         .join("; ")
 }
+
+/// Runs records through the chain (`Estimator`) and the classifier. The
+/// estimator does not expose its vertical acceleration, so a second
+/// `Project` with the same configuration computes it from the same stamped
+/// samples (the stage is deterministic: the same values as inside).
+pub fn run_chain(
+    records: &[altifuse_pipeline::recording::Record],
+    cfg: &altifuse_pipeline::Config,
+    step_cfg: &StepConfig,
+) -> Vec<StepEvent> {
+    use altifuse_pipeline::recording::Record;
+    use altifuse_stages::{Estimator, Project, Sequencer, Stage};
+    let mut est = Estimator::new(cfg);
+    let mut project = Project::new(&cfg.calibration, &cfg.orientation);
+    let mut seq = Sequencer::new();
+    let mut k = StepClassifier::new(step_cfg).expect("valid step config");
+    let mut out = HeightEstimate::default();
+    let mut vertical = VerticalAccel::default();
+    let mut events = Vec::new();
+    for r in records {
+        match r {
+            Record::Imu(s) => {
+                let mut s = *s;
+                seq.stamp_imu(&mut s);
+                project.process(&s, &mut vertical);
+            }
+            Record::Baro(s) => {
+                let mut s = *s;
+                seq.stamp_baro(&mut s);
+            }
+            _ => {}
+        }
+        if est.push(r, &mut out) {
+            assert_eq!(
+                out.header.seq, vertical.header.seq,
+                "estimate and projection out of step"
+            );
+            k.push(&out, &vertical, &mut |e| events.push(*e));
+        }
+    }
+    k.finish(&mut |e| events.push(*e));
+    events
+}
