@@ -270,7 +270,7 @@ pub fn iox_slice(
     meas.finish();
     let notes = kids.wait_all(Duration::from_secs(3));
     drop((rx, wake, node));
-    let _ = std::fs::remove_dir_all(&ns.root);
+    ns.remove_leftovers();
     Ok(notes)
 }
 

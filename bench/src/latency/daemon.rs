@@ -2,15 +2,23 @@
 //! and the variant's placement, measured as one more consumer of its
 //! fused-estimate service; and `--attach` to a daemon already running.
 
-#![allow(dead_code)] // until the daemon (branch ipc) is merged
-
 use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 
+use altifuse_pipeline::transport::{is_eos, Inlet, Transport, ESTIMATE, STAGE_NAMES, STATUS};
+use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate};
+use altifuse_pipeline::Config;
+
+use super::chains::{Children, Role};
 use super::cpu::{CpuAccount, Target};
-use super::measure::Slice;
+use super::iox::Namespace;
+use super::measure::{Measure, Slice};
+use super::report::{Kind, Summary, VariantReport};
 use super::stats::Recorder;
+use super::work::pin_current;
 use super::{Args, Spec};
 
 /// The `altifuse` binary: the one given, or the one built next to this bench.
@@ -71,19 +79,180 @@ pub fn parent_of_stat(stat: &str) -> Option<u32> {
     rest.split_ascii_whitespace().nth(1)?.parse().ok()
 }
 
-pub fn daemon_slice(
-    _bin: &Path,
-    _spec: &Spec,
-    _rate_hz: f64,
-    _slice: Slice,
-    _rec: &mut Recorder,
-    _cpu: &mut CpuAccount,
-) -> Result<Vec<String>> {
-    bail!("the daemon is not merged yet")
+/// Sleeps on the estimate service's event (at most `timeout_ms`), then
+/// hands every queued estimate to `on`, stamped with its arrival time.
+fn drain_estimates(inlet: &Inlet<HeightEstimate>, timeout_ms: i32, mut on: impl FnMut(&HeightEstimate, u64)) {
+    let mut pfd = libc::pollfd {
+        fd: inlet.fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: one pollfd we own; the listener's fd outlives the call.
+    unsafe { libc::poll(&mut pfd, 1, timeout_ms) };
+    inlet.clear_events();
+    while let Some(e) = inlet.receive() {
+        let t = monotonic_ns();
+        if !is_eos(&e.header) {
+            on(&e, t);
+        }
+    }
 }
 
-pub fn attach(_args: &Args) -> Result<()> {
-    bail!("the daemon is not merged yet")
+/// Time the daemon gets to start its four stages before measuring begins.
+const DAEMON_STARTUP_NS: u64 = 1_500_000_000;
+
+/// One slice of the real pipeline: `altifuse daemon` in a private
+/// namespace, the variant's placement in its config, the simulator at
+/// `rate_hz`; we are one more subscriber of its estimate service.
+pub fn daemon_slice(
+    bin: &Path,
+    spec: &Spec,
+    rate_hz: f64,
+    slice: Slice,
+    rec: &mut Recorder,
+    cpu: &mut CpuAccount,
+) -> Result<Vec<String>> {
+    let ns = Namespace::unique("d");
+    let mut cfg = Config::default();
+    cfg.ipc.iceoryx2_prefix = ns.prefix.trim_end_matches('_').to_string() + "_";
+    cfg.ipc.iceoryx2_root = ns.root.clone();
+    cfg.source.imu_rate_hz = rate_hz;
+    let p = spec.placement;
+    cfg.stages.acquire.core = p.core(Role::Acquire);
+    cfg.stages.project.core = p.core(Role::Project);
+    cfg.stages.barocorr.core = p.core(Role::Barocorr);
+    cfg.stages.fuse.core = p.core(Role::Fuse);
+    std::fs::create_dir_all(&ns.root).with_context(|| format!("creating {}", ns.root))?;
+    let cfg_path = PathBuf::from(&ns.root).join("daemon.toml");
+    std::fs::write(&cfg_path, toml::to_string(&cfg).context("config to TOML")?)
+        .with_context(|| format!("writing {}", cfg_path.display()))?;
+    let log_path = PathBuf::from(&ns.root).join("daemon.log");
+    let log = std::fs::File::create(&log_path).context("daemon log")?;
+
+    // subscribe first, so the first estimates are not missed
+    let t = Transport::new("bench-consumer", &cfg.ipc)?;
+    let inlet = t.subscriber(&ESTIMATE)?;
+    let mut kids = Children::default();
+    let child = Command::new(bin)
+        .arg("daemon")
+        .arg("--config")
+        .arg(&cfg_path)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().context("daemon log")?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("starting {} daemon", bin.display()))?;
+    let daemon_pid = child.id();
+    kids.list.push(("daemon".into(), child));
+
+    // the daemon sets its own schedule: measure from when it had time to start
+    let now = monotonic_ns();
+    let slice = Slice {
+        start_ns: now,
+        measure_from_ns: now + DAEMON_STARTUP_NS + (slice.measure_from_ns - slice.start_ns),
+        end_ns: now + DAEMON_STARTUP_NS + (slice.end_ns - slice.start_ns),
+    };
+    let mut notes = Vec::new();
+    let mut stages = Vec::new();
+    while monotonic_ns() < slice.measure_from_ns {
+        drain_estimates(&inlet, 20, |e, _| rec.observe_counter_only(e.header.imu_count));
+        if stages.len() < 4 {
+            stages = stage_processes(Some(daemon_pid));
+        }
+    }
+    if stages.len() < 4 {
+        notes.push(format!("found {} of 4 stage processes for CPU accounting", stages.len()));
+    }
+    let first_pids: Vec<(String, Target)> = stages.clone();
+    pin_current(p.core(Role::Consumer));
+    let mut meas = Measure::new(rec, cpu, slice, stages);
+    while !meas.over(monotonic_ns(), 300_000_000) {
+        drain_estimates(&inlet, 50, |e, t| meas.sample(&e.header, e.header.imu_count, t));
+        meas.tick(monotonic_ns());
+    }
+    meas.finish();
+    pin_current(None);
+    if stage_processes(Some(daemon_pid)) != first_pids {
+        notes.push("a stage process was restarted during the slice".into());
+    }
+    // SAFETY: plain kill(2) of the daemon we started; it stops its stages in order.
+    unsafe { libc::kill(daemon_pid as i32, libc::SIGTERM) };
+    notes.extend(kids.wait_all(Duration::from_secs(5)));
+    drop((inlet, t));
+    if notes.iter().any(|n| n.contains("exited") || n.contains("killed")) {
+        let tail = std::fs::read_to_string(&log_path).unwrap_or_default();
+        let tail: String = tail.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+        notes.push(format!("daemon log: {tail}"));
+    }
+    ns.remove_leftovers();
+    Ok(notes)
+}
+
+/// `--attach`: one more consumer of a running daemon (its config names the
+/// services), for `--seconds`; nothing is started or changed.
+pub fn attach(args: &Args) -> Result<()> {
+    let (cfg, path) = Config::load(args.config.as_deref())?;
+    let rate = cfg.source.imu_rate_hz;
+    let t = Transport::new("bench-attach", &cfg.ipc)
+        .context("attaching to the daemon's iceoryx2 namespace")?;
+    let inlet = t.subscriber(&ESTIMATE)?;
+    let status = t.subscriber(&STATUS)?;
+    if inlet.publishers() == 0 {
+        bail!(
+            "no daemon is publishing {}/{} (config {}): start one with `altifuse daemon`",
+            cfg.ipc.prefix,
+            ESTIMATE.suffix,
+            path.map_or("built-in defaults".into(), |p| p.display().to_string())
+        );
+    }
+    let cap = ((args.seconds + 3.0) * rate) as usize + 1024;
+    let mut rec = Recorder::new(rate, cap);
+    let mut cpu = CpuAccount::default();
+    // the stages' pids, from their once-a-second status reports
+    let mut stages: Vec<(String, Target)> = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(2200) && stages.len() < 4 {
+        drain_estimates(&inlet, 50, |e, _| rec.observe_counter_only(e.header.imu_count));
+        while let Some(s) = status.receive() {
+            let name = STAGE_NAMES.get(s.stage as usize).copied().unwrap_or("stage");
+            if s.stage < 4 && !stages.iter().any(|(n, _)| n == name) {
+                stages.push((name.to_string(), Target::Process(s.pid)));
+            }
+        }
+    }
+    if stages.len() < 4 {
+        stages = stage_processes(None);
+    }
+    let now = monotonic_ns();
+    let slice = Slice {
+        start_ns: now,
+        measure_from_ns: now,
+        end_ns: now + (args.seconds * 1e9) as u64,
+    };
+    let mut meas = Measure::new(&mut rec, &mut cpu, slice, stages);
+    while !meas.over(monotonic_ns(), 100_000_000) {
+        drain_estimates(&inlet, 50, |e, t| meas.sample(&e.header, e.header.imu_count, t));
+        meas.tick(monotonic_ns());
+    }
+    meas.finish();
+    let v = VariantReport::from_recorder(
+        "attached", Kind::Attached, "event", "as running", false, rate, 1,
+        slice.measured_s(), &rec, &cpu, vec![],
+    );
+    let summary = Summary::build(
+        vec![v],
+        (f64::NAN, "not measured (--attach)".into(), Vec::new()),
+        rate,
+        args.seconds,
+        1,
+    );
+    print!("{}", summary.table());
+    if let Some(p) = &args.json {
+        std::fs::write(p, serde_json::to_string_pretty(&summary.to_json())?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -35,6 +35,20 @@ impl Namespace {
         }
     }
 
+    /// Removes what a finished run leaves: iceoryx2 keeps a per-prefix
+    /// node counter in /dev/shm forever. Only call once every node of this
+    /// (private) namespace is gone.
+    pub fn remove_leftovers(&self) {
+        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+            for e in dir.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+
     pub fn config(&self) -> Result<Config> {
         let mut c = Config::default();
         c.global.prefix = FileName::new(self.prefix.as_bytes())

@@ -13,7 +13,6 @@ pub enum Kind {
     /// The real pipeline: `altifuse daemon` and its four stage processes.
     Daemon,
     /// A daemon that was already running (`--attach`).
-    #[allow(dead_code)]
     Attached,
     /// The four stages as processes over iceoryx2, built by the bench.
     IoxChain,
