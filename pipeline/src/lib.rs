@@ -9,5 +9,6 @@ pub mod source;
 pub mod sources;
 pub mod transport;
 pub mod wire;
+pub mod xsens;
 
 pub use config::Config;
