@@ -29,6 +29,11 @@ impl Estimator {
         }
     }
 
+    /// The vertical acceleration of the last IMU sample (what drove the last estimate).
+    pub fn last_vertical(&self) -> &VerticalAccel {
+        &self.vertical
+    }
+
     /// Feeds one record; returns `true` when `out` holds a new estimate
     /// (once per IMU sample). Truth and landmark rows are ignored.
     pub fn push(&mut self, rec: &Record, out: &mut HeightEstimate) -> bool {
