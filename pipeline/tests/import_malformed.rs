@@ -331,3 +331,32 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn ipin_gyro_on_another_clock_gets_its_own_offset() {
+    // Some phones stamp each sensor on its own clock: move GYRO's SensorTs by 5000 s.
+    let d = tempfile::tempdir().unwrap();
+    let text: String = IPIN_GOOD
+        .lines()
+        .map(|l| {
+            if let Some(rest) = l.strip_prefix("GYRO;") {
+                let mut f: Vec<String> = rest.split(';').map(String::from).collect();
+                let st: f64 = f[1].parse().unwrap();
+                f[1] = format!("{:.3}", st + 5000.0);
+                format!("GYRO;{}\n", f.join(";"))
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect();
+    let p = write(d.path(), "clocks.txt", &text);
+    let i = import::import(Format::Ipin, &p).unwrap();
+    assert!(
+        notes(&i).contains("GYRO: SensorTimestamp on another clock"),
+        "{}",
+        notes(&i)
+    );
+    // gyro starts 1 ms after the accelerometer on the app clock: the first
+    // accelerometer sample has no gyro before it
+    assert_eq!(count_imu(&i), 2);
+}
