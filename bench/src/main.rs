@@ -1,5 +1,8 @@
 //! `altifuse-bench`: accuracy, throughput, latency and real-recording benchmarks.
 
+mod accuracy;
+mod real;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
@@ -12,16 +15,18 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Accuracy table: scenarios × sensors × estimators, and replay throughput.
-    Accuracy,
+    Accuracy(accuracy::Args),
     /// End-to-end latency of the real pipeline, against baselines.
     Latency,
     /// Estimator on the real recordings in ../shared/data.
-    Real,
+    Real(real::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Accuracy | Command::Latency | Command::Real => {
+        Command::Real(a) => real::run(a),
+        Command::Accuracy(a) => accuracy::run(a),
+        Command::Latency => {
             anyhow::bail!("this benchmark is not built yet")
         }
     }
