@@ -484,3 +484,29 @@ proptest::proptest! {
         proptest::prop_assert_eq!(src.trailing_bytes, bytes.len() % 24);
     }
 }
+
+#[test]
+fn buffer_node_named_by_uevent() {
+    let d = tempfile::tempdir().unwrap();
+    fake_tree(d.path(), true);
+    put(
+        &d.path().join("sys/iio:device0"),
+        "uevent",
+        "MAJOR=241\nMINOR=0\nDEVNAME=iio/imu0\nDEVTYPE=iio_device\n",
+    );
+    std::fs::create_dir_all(d.path().join("dev/iio")).unwrap();
+    std::fs::write(d.path().join("dev/iio/imu0"), scan([1, 2, 3], [4, 5, 6], 7)).unwrap();
+    let mut c = cfg(d.path());
+    c.pressure_device = "none".into();
+    let mut src = IioSource::open(&c).unwrap();
+    assert!(
+        src.describe().contains("dev/iio/imu0"),
+        "{}",
+        src.describe()
+    );
+    let Some(Record::Imu(s)) = src.next_record().unwrap() else {
+        panic!()
+    };
+    assert_eq!(s.header.sensor_time_s, 7e-9);
+    assert!(src.next_record().unwrap().is_none());
+}

@@ -342,7 +342,7 @@ impl IioSource {
             Some(t) => t.read()? / 1000.0,
             None => f64::NAN,
         };
-        Ok(Some(baro_record(now as f64 * 1e-9, pa, c)))
+        Ok(Some(baro_record(now as f64 / 1e9, pa, c)))
     }
 
     /// Waits for and decodes buffered scans; false when every buffer ended.
@@ -399,9 +399,9 @@ impl IioSource {
                 let scan = &d.buf[s * sb..(s + 1) * sb];
                 let t_s = match d.timestamp {
                     Some(i) => {
-                        d.layout.raw(&d.layout.elements[i], scan, 0).unwrap_or(0) as f64 * 1e-9
+                        d.layout.raw(&d.layout.elements[i], scan, 0).unwrap_or(0) as f64 / 1e9
                     }
-                    None => now_ns(clock) as f64 * 1e-9,
+                    None => now_ns(clock) as f64 / 1e9,
                 };
                 let accel = d.accel.and_then(|a| d.vec3(scan, &a));
                 let gyro = d.gyro.and_then(|g| d.vec3(scan, &g));
@@ -514,7 +514,7 @@ impl IioSource {
                             a[k] = accel[k].read()?;
                             g[k] = gyro[k].read()?;
                         }
-                        return Ok(Some(imu_record(now as f64 * 1e-9, a, g, None)));
+                        return Ok(Some(imu_record(now as f64 / 1e9, a, g, None)));
                     }
                     let wait = baro_wait_ns.map_or(*next_ns - now, |w| w.min(*next_ns - now));
                     std::thread::sleep(std::time::Duration::from_nanos(wait.max(0) as u64));

@@ -118,9 +118,21 @@ impl Device {
         candidates.iter().any(|f| self.dir.join(f).exists())
     }
 
-    /// The character device, `dev_dir/iio:deviceN`.
+    /// The character device: `dev_dir/DEVNAME` with DEVNAME from the
+    /// device's `uevent` (what udev names the node), else `dev_dir/iio:deviceN`.
     pub fn dev_path(&self, dev_dir: &Path) -> PathBuf {
-        dev_dir.join(format!("iio:device{}", self.number))
+        let devname = std::fs::read_to_string(self.dir.join("uevent"))
+            .ok()
+            .and_then(|u| {
+                u.lines()
+                    .find_map(|l| l.strip_prefix("DEVNAME="))
+                    .map(|n| n.trim().to_string())
+                    .filter(|n| !n.is_empty() && !n.contains(".."))
+            });
+        match devname {
+            Some(n) => dev_dir.join(n),
+            None => dev_dir.join(format!("iio:device{}", self.number)),
+        }
     }
 
     /// `name (label) at dir`.
