@@ -116,3 +116,45 @@ impl XsensConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::Config;
+
+    #[test]
+    fn xsens_keys_are_validated_by_name() {
+        for (toml, key) in [
+            (
+                "[source.xsens]\nbaro_rate_hz = 60\n",
+                "source.xsens.baro_rate_hz",
+            ),
+            (
+                "[source.xsens]\nimu_rate_hz = 0\n",
+                "source.xsens.imu_rate_hz",
+            ),
+            ("[source.xsens]\nretries = 0\n", "source.xsens.retries"),
+            ("[source.xsens]\ndevice = \"\"\n", "source.xsens.device"),
+            (
+                "[source.xsens]\nack_timeout_ms = 0\n",
+                "source.xsens.ack_timeout_ms",
+            ),
+        ] {
+            let e = Config::from_toml(toml, None).unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        let e = Config::from_toml("[source.xsens]\nnumber_format = \"float16\"\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("number_format") || e.contains("float16"), "{e}");
+        let c = Config::from_toml(
+            "[source.xsens]\nnumber_format = \"fp1632\"\ntick_wrap = \"u32\"\nbaro_rate_hz = 0\n",
+            None,
+        )
+        .unwrap();
+        assert_eq!(
+            c.source.xsens.number_format,
+            super::XsensNumberFormat::Fp1632
+        );
+        assert_eq!(c.source.xsens.tick_wrap, super::XsensTickWrap::U32);
+    }
+}
