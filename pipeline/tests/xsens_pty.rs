@@ -77,6 +77,7 @@ enum GoToConfig {
     Ack,
     /// Ignore GoToConfig until a Reset, then send WakeUp and ack.
     OnlyAfterReset,
+    /// Never ack; answer GoToConfig with Error 0x1E (timer overflow).
     Never,
 }
 
@@ -167,6 +168,10 @@ fn spawn_fake(mut master: File, fake: Fake, stop: Arc<AtomicBool>) -> JoinHandle
                                 GoToConfig::OnlyAfterReset => was_reset,
                                 GoToConfig::Never => false,
                             };
+                        if fake.goto_config == GoToConfig::Never {
+                            // Streaming too fast for the link, it only complains.
+                            replies.push((mid::ERROR, vec![0x1E]));
+                        }
                         if ok {
                             measuring_out = None;
                             pre_streaming = false;
@@ -442,7 +447,7 @@ fn reset_fallback_when_go_to_config_is_not_acknowledged() {
 }
 
 #[test]
-fn a_silent_device_fails_naming_device_and_step() {
+fn a_device_that_never_acknowledges_fails_naming_device_and_step() {
     let (p, run) = start(Fake {
         goto_config: GoToConfig::Never,
         output_config: OutputConfigReply::Echo,

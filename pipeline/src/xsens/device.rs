@@ -406,6 +406,9 @@ impl XsensSource {
 
     fn go_to_config(&mut self, timeout: Duration) -> Result<(), XsensError> {
         const STEP: &str = "GoToConfig";
+        // Error frames are not fatal here: a device streaming too fast for
+        // the baud rate reports Error 0x1E until it hears us.
+        let mut last_error: Option<String> = None;
         for attempt in 0..2 {
             if attempt == 1 {
                 // No ack: the device may be wedged or streaming too fast to hear us.
@@ -415,11 +418,13 @@ impl XsensSource {
             while Instant::now() < end {
                 self.send(STEP, mid::GO_TO_CONFIG, &[])?;
                 let next = (Instant::now() + RESEND).min(end);
-                if self
-                    .await_reply(STEP, mid::GO_TO_CONFIG_ACK, next)?
-                    .is_some()
-                {
-                    return Ok(());
+                match self.await_reply(STEP, mid::GO_TO_CONFIG_ACK, next) {
+                    Ok(Some(_)) => return Ok(()),
+                    Ok(None) => {}
+                    Err(e) if e.message.starts_with("device answered Error") => {
+                        last_error = Some(e.message)
+                    }
+                    Err(e) => return Err(e),
                 }
             }
         }
@@ -427,9 +432,12 @@ impl XsensSource {
             STEP,
             format!(
                 "no acknowledgement within {} ms, nor within {} ms after a Reset \
-                 (wrong baud rate? not an MTi?)",
+                 (wrong baud rate? not an MTi?){}",
                 timeout.as_millis(),
-                timeout.as_millis()
+                timeout.as_millis(),
+                last_error
+                    .map(|e| format!("; last reply: {e}"))
+                    .unwrap_or_default()
             ),
         ))
     }
