@@ -464,6 +464,10 @@ fn a_device_that_never_acknowledges_fails_naming_device_and_step() {
         e.contains(&p.path) && e.contains("GoToConfig") && e.contains("Reset"),
         "{e}"
     );
+    assert!(
+        e.contains("last reply: device answered Error 0x1E (timer overflow"),
+        "{e}"
+    );
     // 400 ms before the Reset and 400 ms after it.
     assert!(
         t0.elapsed() >= Duration::from_millis(800),
