@@ -335,6 +335,9 @@ impl XsensSource {
     }
 
     fn send(&mut self, step: &'static str, msg_id: u8, data: &[u8]) -> Result<(), XsensError> {
+        if data.len() > frame::MAX_DATA_LEN {
+            return Err(self.error(step, format!("{} data bytes cannot be framed", data.len())));
+        }
         let f = frame::frame(msg_id, data);
         self.port
             .write_all(&f)

@@ -418,15 +418,11 @@ pub fn write_frame(bid: u8, mid: u8, data: &[u8], out: &mut [u8]) -> Option<usiz
 }
 
 /// A frame as a new vector (configuration messages; not the sample path).
+/// `data` longer than [`MAX_DATA_LEN`] cannot be framed: the result is
+/// empty, never a partial frame.
 pub fn frame(mid: u8, data: &[u8]) -> Vec<u8> {
     let mut out = vec![0; MAX_FRAME_LEN];
-    let n = write_frame(
-        BID_MASTER,
-        mid,
-        &data[..data.len().min(MAX_DATA_LEN)],
-        &mut out,
-    )
-    .unwrap_or(0);
+    let n = write_frame(BID_MASTER, mid, data, &mut out).unwrap_or(0);
     out.truncate(n);
     out
 }
