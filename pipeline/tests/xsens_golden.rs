@@ -505,7 +505,11 @@ fn xbus_importer_turns_captures_into_records_matching_golden() {
                     t,
                     [a.num("X"), a.num("Y"), a.num("Z")],
                     [r.num("X"), r.num("Y"), r.num("Z")],
-                    get("EulerAngles").is_some() || get("Quaternion").is_some(),
+                    (get("EulerAngles").is_some() || get("Quaternion").is_some())
+                        // StatusWord / StatusByte bit 1: filter valid.
+                        && get("StatusWord")
+                            .or(get("StatusByte"))
+                            .is_none_or(|f| f.scalar().as_bytes()[f.scalar().len() - 2] == b'1'),
                 ));
             }
             if let Some(p) = get("BaroPressure") {

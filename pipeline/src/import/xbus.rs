@@ -153,6 +153,12 @@ pub fn import_bytes(bytes: &[u8], path: &Path) -> Result<Imported, ImportError> 
             conv.untimed
         ));
     }
+    if conv.orientation_not_valid > 0 {
+        notes.push(format!(
+            "{} IMU samples without orientation: the device flagged its filter output as not valid",
+            conv.orientation_not_valid
+        ));
+    }
     if legacy_default_used {
         notes.push(
             "legacy MTData decoded with the factory-default layout (no Configuration message \

@@ -134,6 +134,9 @@ pub struct Converter {
     legacy_last_age: Option<u8>,
     /// Messages without any usable timestamp (skipped).
     pub untimed: u64,
+    /// IMU samples whose orientation was dropped because the device flagged
+    /// its filter output as not valid (StatusWord/StatusByte bit 1).
+    pub orientation_not_valid: u64,
 }
 
 /// What one message gave.
@@ -195,6 +198,20 @@ impl Converter {
                 .quaternion
                 .or_else(|| m.rotation_matrix.map(matrix_to_quat))
                 .or_else(|| m.euler_deg.map(|e| matrix_to_quat(euler_deg_to_matrix(e))));
+            // Bit 1 of the status is "filter valid": without it the device
+            // itself says the orientation is not reliable, so the attitude
+            // filter downstream estimates it instead.
+            let filter_valid = m
+                .status_word
+                .or(m.status_byte.map(u32::from))
+                .is_none_or(|s| s & 0x2 != 0);
+            let q = match q {
+                Some(_) if !filter_valid => {
+                    self.orientation_not_valid += 1;
+                    None
+                }
+                q => q,
+            };
             out.imu = Some(ImuSample {
                 header,
                 accel_mps2: acc,
