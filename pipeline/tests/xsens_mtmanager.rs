@@ -257,6 +257,18 @@ fn unusable_files_fail_with_file_and_line() {
             "{name}: {e}"
         );
     }
+    // A long non-ASCII field is quoted, cut on a character boundary.
+    let long = "é".repeat(50);
+    let p = write(
+        &dir,
+        "utf8.txt",
+        &format!("// Update Rate: 100.0Hz\nPacketCounter\tPressure\n1\t{long}\n"),
+    );
+    let e = mtmanager::import(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("line 3") && e.contains("Pressure") && e.contains(&"é".repeat(40)),
+        "{e}"
+    );
     let p = dir.path().join("binary.mtb");
     std::fs::write(&p, [b'/', b'/', b'\n', 0xFF, 0xFE, 0x00]).unwrap();
     let e = mtmanager::import(&p).unwrap_err().to_string();

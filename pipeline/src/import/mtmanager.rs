@@ -101,7 +101,7 @@ fn field(fields: &[&str], i: usize, name: &str) -> Result<Option<f64>, String> {
         Ok(_) => Err(format!("non-finite {name} {t:?}")),
         Err(_) => Err(format!(
             "{name}: {:?} is not a number",
-            &t[..t.len().min(40)]
+            t.chars().take(40).collect::<String>()
         )),
     }
 }
