@@ -278,3 +278,63 @@ fn unusable_files_fail_with_file_and_line() {
         .to_string();
     assert!(e.contains("missing.txt"), "{e}");
 }
+
+mod never_panics {
+    use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngSeed};
+
+    fn token() -> impl Strategy<Value = String> {
+        prop_oneof![
+            Just("PacketCounter".to_string()),
+            Just("SampleTimeFine".to_string()),
+            Just("Acc_X".to_string()),
+            Just("Acc_Y".to_string()),
+            Just("Acc_Z".to_string()),
+            Just("Gyr_X".to_string()),
+            Just("Gyr_Y".to_string()),
+            Just("Gyr_Z".to_string()),
+            Just("Quat_q0".to_string()),
+            Just("Mat[1][1]".to_string()),
+            Just("Pressure".to_string()),
+            Just("NaN".to_string()),
+            Just(String::new()),
+            Just("// Update Rate: 100.0Hz".to_string()),
+            Just("// Coordinate system: NWU".to_string()),
+            any::<i64>().prop_map(|v| v.to_string()),
+            any::<u64>().prop_map(|v| v.to_string()),
+            Just("1e300".to_string()),
+            any::<f64>().prop_map(|v| v.to_string()),
+            "[ -~é]{0,12}",
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(Config {
+            cases: 256,
+            rng_seed: RngSeed::Fixed(0x5EED_3D7),
+            failure_persistence: None,
+            ..Config::default()
+        })]
+
+        #[test]
+        fn random_exports_never_panic(
+            lines in prop::collection::vec(
+                (prop::collection::vec(token(), 0..10), prop_oneof![Just('\t'), Just(','), Just(';')]),
+                0..20
+            )
+        ) {
+            let text: String = lines
+                .iter()
+                .map(|(t, d)| t.join(&d.to_string()) + "\n")
+                .collect();
+            let dir = tempfile::tempdir().unwrap();
+            let p = write(&dir, "fuzz.txt", &text);
+            if let Ok(imp) = mtmanager::import(&p) {
+                let ts: Vec<f64> = imp.records.iter().map(Record::t_s).collect();
+                prop_assert!(ts.windows(2).all(|w| w[0] <= w[1]));
+                prop_assert!(ts.iter().all(|t| t.is_finite()));
+            }
+        }
+    }
+}

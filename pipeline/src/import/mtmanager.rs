@@ -297,7 +297,7 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
                     else {
                         return Ok(None);
                     };
-                    if c < 0.0 || c.fract() != 0.0 {
+                    if c < 0.0 || c.fract() != 0.0 || c > u32::MAX as f64 {
                         return Err(format!("PacketCounter {c} is not a counter"));
                     }
                     let c = c as u64;
