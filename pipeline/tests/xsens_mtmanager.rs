@@ -312,7 +312,7 @@ mod never_panics {
     proptest! {
         #![proptest_config(Config {
             cases: 256,
-            rng_seed: RngSeed::Fixed(0x5EED_3D7),
+            rng_seed: RngSeed::Fixed(0x05EE_D3D7),
             failure_persistence: None,
             ..Config::default()
         })]
