@@ -13,6 +13,8 @@ pub mod fuse;
 pub mod merge;
 pub mod project;
 pub mod sequencer;
+pub mod sim;
+pub mod steps;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;
