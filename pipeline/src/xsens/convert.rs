@@ -276,6 +276,47 @@ mod tests {
     }
 
     #[test]
+    fn records_from_a_message() {
+        let mut c = Converter::new(TickWrap::Day);
+        let mut m = Measurement {
+            packet_counter: Some(7),
+            sample_time_fine: Some(123_456),
+            acceleration: Some([0.0, 0.0, 9.8]),
+            rate_of_turn: Some([0.1, 0.0, 0.0]),
+            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
+            baro_pressure_pa: Some(101_325),
+            status_word: Some(0x3),
+            ..Default::default()
+        };
+        let r = c.convert(&m, None, 5);
+        let imu = r.imu.unwrap();
+        assert_eq!(imu.header.sensor_time_s, 12.3456);
+        assert_eq!(imu.header.acquired_ns, 5);
+        assert_eq!(imu.has_orientation, 1);
+        let b = r.baro.unwrap();
+        assert_eq!((b.pressure_pa, b.source), (101_325.0, BARO_MOBILE));
+        assert!(b.temperature_c.is_nan());
+        // Filter not valid (bit 1 clear): the orientation is not passed on.
+        m.status_word = Some(0x1);
+        m.packet_counter = Some(9);
+        let r = c.convert(&m, None, 0);
+        assert_eq!(r.imu.unwrap().has_orientation, 0);
+        assert_eq!(r.lost_before, 1);
+        assert_eq!(c.orientation_not_valid, 1);
+        // No timestamp at all: nothing, counted.
+        let r = c.convert(
+            &Measurement {
+                acceleration: m.acceleration,
+                rate_of_turn: m.rate_of_turn,
+                ..Default::default()
+            },
+            None,
+            0,
+        );
+        assert!(r.imu.is_none() && c.untimed == 1);
+    }
+
+    #[test]
     fn drops_are_counted_across_the_u16_wrap() {
         let mut t = CounterTracker::default();
         assert_eq!(t.observe(65_534), 0);
