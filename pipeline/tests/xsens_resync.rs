@@ -263,3 +263,53 @@ proptest! {
         let _ = mtdata2::decode(&data);
     }
 }
+
+#[test]
+fn a_live_stream_delivers_each_frame_without_waiting_for_the_next() {
+    // A device read usually ends where a frame ends. A frame must then come
+    // out at once, unless it holds an inner preamble (FA FF / FA 01) — then
+    // it may wait for the two bytes that follow it, and no longer.
+    // (Reads are split after the next frame's first two bytes here.)
+    let (mut immediate, mut waited, mut total) = (0, 0, 0);
+    for n in 1..=5 {
+        let b = capture(n);
+        let ranges = frame_ranges(&b);
+        let mut d = FrameDecoder::new();
+        let mut pending: Option<usize> = None;
+        for (i, r) in ranges.iter().enumerate() {
+            // First the two bytes that start this frame, then the rest.
+            let split = (r.start + 2).min(r.end);
+            assert_eq!(d.push(&b[r.start..split]), split - r.start);
+            if let Some(prev) = pending.take() {
+                match d.next_event() {
+                    Some(Scanned::Frame { offset, .. }) => {
+                        assert_eq!(offset as usize, ranges[prev].start)
+                    }
+                    other => panic!("capture {n} frame {prev} still held: {other:?}"),
+                }
+            }
+            assert_eq!(d.push(&b[split..r.end]), r.end - split);
+            total += 1;
+            // (A checksum byte of 0xFA counts: what follows it is not known yet.)
+            let inner = (r.start + 1..r.end)
+                .any(|q| b[q] == 0xFA && (q + 1 == r.end || b[q + 1] == 0xFF || b[q + 1] == 0x01));
+            match d.next_event() {
+                Some(Scanned::Frame { offset, .. }) => {
+                    assert_eq!(offset as usize, r.start);
+                    immediate += 1;
+                }
+                None => {
+                    assert!(
+                        inner,
+                        "capture {n} frame {i} held without an inner preamble"
+                    );
+                    waited += 1;
+                    pending = Some(i);
+                }
+                Some(other) => panic!("capture {n} frame {i}: {other:?}"),
+            }
+        }
+    }
+    eprintln!("{total} frames: {immediate} delivered at once, {waited} after the next 2 bytes");
+    assert_eq!(immediate + waited, total);
+}

@@ -155,36 +155,41 @@ fn plausible(mid: u8, data: &[u8]) -> bool {
 /// [`probe`] with an overlap rule. The 8-bit checksum passes one false
 /// header in 256, and the likeliest false header is the preamble left by a
 /// cut frame, whose claimed length then swallows the start of the next
-/// valid frame. So when a candidate contains the start of another valid
-/// frame, the two are told apart by what follows the candidate: a real
-/// frame is followed by the next preamble (or the end of the stream), a
-/// false one ends in the middle of the frame it swallowed. Waiting for
-/// more bytes happens only in that rare overlap case.
+/// valid frame. So when a candidate contains the start of another frame
+/// (valid, or not yet decidable), the two are told apart by what follows
+/// the candidate: a real frame is followed by the next preamble (or the end
+/// of the stream), a false one ends in the middle of the frame it
+/// swallowed. A live stream waits only when a candidate with such an inner
+/// preamble is the last thing received, until the next two bytes arrive.
 fn probe_checked(buf: &[u8], eof: bool) -> Probe {
     let p = probe(buf);
     let Probe::Frame(len) = p else {
         return p;
     };
-    let mut inner = false;
+    let (mut valid_inner, mut pending_inner) = (false, false);
     for q in 1..len {
         if buf[q] != PREAMBLE {
             continue;
         }
         match probe(&buf[q..]) {
             Probe::Frame(_) => {
-                inner = true;
+                valid_inner = true;
                 break;
             }
-            Probe::NeedMore if !eof => return Probe::NeedMore,
+            // At the end of the stream an undecided inner frame is no frame.
+            Probe::NeedMore if !eof => pending_inner = true,
             _ => {}
         }
     }
-    if !inner {
+    if !valid_inner && !pending_inner {
         return p;
     }
     match buf.get(len..len + 2) {
         Some([PREAMBLE, BID_MASTER | BID_FIRST]) => p,
-        Some(_) => Probe::Bad,
+        // Not followed by a frame: a false candidate if the inner frame is
+        // real; wait for the inner one to be decided.
+        Some(_) if valid_inner => Probe::Bad,
+        Some(_) => Probe::NeedMore,
         None if !eof => Probe::NeedMore,
         // At the end of the stream: a real frame's preamble may be all that is left.
         None => match buf.get(len) {
