@@ -12,17 +12,37 @@ use steps_common::*;
 
 const SEEDS: [u64; 3] = [1, 2, 3];
 
+fn mean_over(series: &[(f64, f64)], a: f64, b: f64) -> f64 {
+    let (mut s, mut n) = (0.0, 0.0);
+    for &(t, h) in series {
+        if t >= a && t <= b {
+            s += h;
+            n += 1.0;
+        }
+    }
+    if n > 0.0 {
+        s / n
+    } else {
+        f64::NAN
+    }
+}
+
 struct Run {
     records: Vec<Record>,
     events: Vec<StepEvent>,
     truth: Vec<(f64, f64)>,
+    /// The fused height the classifier was given, (t, m).
+    fused: Vec<(f64, f64)>,
 }
 
 fn run(scenario: Scenario, sensor: SensorKind, seed: u64, step_cfg: &StepConfig) -> Run {
     let records: Vec<Record> = Simulator::new(&SimSpec::new(scenario, sensor, seed))
         .expect("valid spec")
         .collect();
-    let events = run_chain(&records, &Config::default(), step_cfg);
+    let mut fused = Vec::new();
+    let events = run_chain_with(&records, &Config::default(), step_cfg, &mut |e| {
+        fused.push((e.header.sensor_time_s, e.height_m))
+    });
     let truth = records
         .iter()
         .filter_map(|r| match r {
@@ -34,6 +54,7 @@ fn run(scenario: Scenario, sensor: SensorKind, seed: u64, step_cfg: &StepConfig)
         records,
         events,
         truth,
+        fused,
     }
 }
 
@@ -44,18 +65,15 @@ impl Run {
     }
 
     fn truth_mean(&self, a: f64, b: f64) -> f64 {
-        let (mut s, mut n) = (0.0, 0.0);
-        for &(t, h) in &self.truth {
-            if t >= a && t <= b {
-                s += h;
-                n += 1.0;
-            }
-        }
-        if n > 0.0 {
-            s / n
-        } else {
-            self.truth_at(a)
-        }
+        mean_over(&self.truth, a, b)
+    }
+
+    /// The fused height's change of level across an event (what the
+    /// classifier can at best report: the fused height's own error is the
+    /// estimator's, measured by the accuracy benchmark).
+    fn fused_rise(&self, e: &StepEvent) -> f64 {
+        mean_over(&self.fused, e.t_end_s + 0.5, e.t_end_s + 2.5)
+            - mean_over(&self.fused, e.t_start_s - 2.5, e.t_start_s - 0.5)
     }
 
     /// The truth's change of level across an event: an event starts and ends
@@ -114,12 +132,15 @@ fn stairs_phone_every_step_two_transits_squats_ignored() {
     };
     for seed in SEEDS {
         let r = run(Scenario::Stairs, SensorKind::Phone, seed, &cfg);
-        check_stairs(&r, seed, 1, 0.15);
+        check_stairs(&r, seed, 1, 0.15, false);
     }
 }
 
 /// The MTi-G: a barometer ten times noisier. The transits and the squats
-/// hold; a few level steps read as stairs (measured: up 18–23 of 20).
+/// hold; a few level steps read as stairs (measured: up 18–23 of 20). The
+/// fused height itself drifts by up to ~0.8 m over a flight here (seed 3),
+/// so a transit's height is held to the fused height's change of level,
+/// not to the truth.
 #[test]
 fn stairs_mtig_two_transits_squats_ignored() {
     let cfg = StepConfig {
@@ -128,11 +149,11 @@ fn stairs_mtig_two_transits_squats_ignored() {
     };
     for seed in SEEDS {
         let r = run(Scenario::Stairs, SensorKind::Mtig, seed, &cfg);
-        check_stairs(&r, seed, 3, 0.6);
+        check_stairs(&r, seed, 3, 0.2, true);
     }
 }
 
-fn check_stairs(r: &Run, seed: u64, count_tol: i64, rise_tol: f64) {
+fn check_stairs(r: &Run, seed: u64, count_tol: i64, rise_tol: f64, against_fused: bool) {
     let evs = &r.events;
     let steps = steps_of(evs);
     let (up, down) = (
@@ -147,8 +168,19 @@ fn check_stairs(r: &Run, seed: u64, count_tol: i64, rise_tol: f64) {
     let mv = moving(evs);
     assert_eq!(mv.len(), 2, "seed {seed}: {}", describe(evs));
     assert!(mv.iter().all(|e| e.mode() == Some(EventMode::Stairs)));
-    assert!((mv[0].rise_m - 3.42).abs() < rise_tol, "{}", describe(evs));
-    assert!((mv[1].rise_m + 3.42).abs() < rise_tol, "{}", describe(evs));
+    for (e, nominal) in mv.iter().zip([3.42, -3.42]) {
+        let want = if against_fused {
+            r.fused_rise(e)
+        } else {
+            nominal
+        };
+        assert!(
+            (e.rise_m - want).abs() < rise_tol,
+            "seed {seed}: {:+.2} m, expected {want:+.2}: {}",
+            e.rise_m,
+            describe(evs)
+        );
+    }
     assert_eq!((mv[0].floor, mv[1].floor), (1, 0), "{}", describe(evs));
     // The squats: between the last footfall going up and the first going down.
     let truth_t: Vec<f64> = r

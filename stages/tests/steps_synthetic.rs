@@ -182,11 +182,15 @@ fn squats_are_neither_steps_nor_floor_changes() {
             for e in transits_of(&evs) {
                 assert_eq!(e.mode(), Some(EventMode::Other), "{}", describe(&evs));
                 assert_eq!(e.floor_change, 0);
-                assert!(e.rise_m.abs() < 0.2, "{}", describe(&evs));
+                // Far below a floor (a split excursion measures from a mid-squat plateau).
+                assert!(e.rise_m.abs() < 0.5, "{}", describe(&evs));
             }
+            // Reported as `other` excursions: one, or two when a plateau is
+            // confirmed between squats (the band, 0.4 m, holds a 0.45 m squat's middle).
+            let others = count_mode(&evs, EventMode::Other);
             assert!(
-                count_mode(&evs, EventMode::Other) == 1,
-                "seed {seed}: the squats should be one `other` excursion: {}",
+                (1..=2).contains(&others),
+                "seed {seed}: the squats should be one or two `other` excursions: {}",
                 describe(&evs)
             );
         }

@@ -81,7 +81,7 @@ impl Default for StepConfig {
             step_rise_min_m: 0.07,
             height_tau_s: 0.25,
             history_dt_s: 0.1,
-            plateau_band_m: 0.3,
+            plateau_band_m: 0.4,
             settle_s: 5.0,
             near_m: 0.12,
             transit_min_rise_m: None,

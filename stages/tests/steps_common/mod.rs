@@ -278,6 +278,16 @@ pub fn run_chain(
     cfg: &altifuse_pipeline::Config,
     step_cfg: &StepConfig,
 ) -> Vec<StepEvent> {
+    run_chain_with(records, cfg, step_cfg, &mut |_| {})
+}
+
+/// [`run_chain`], showing every fused estimate to `seen`.
+pub fn run_chain_with(
+    records: &[altifuse_pipeline::recording::Record],
+    cfg: &altifuse_pipeline::Config,
+    step_cfg: &StepConfig,
+    seen: &mut impl FnMut(&HeightEstimate),
+) -> Vec<StepEvent> {
     use altifuse_pipeline::recording::Record;
     use altifuse_stages::{Estimator, Project, Sequencer, Stage};
     let mut est = Estimator::new(cfg);
@@ -305,6 +315,7 @@ pub fn run_chain(
                 out.header.seq, vertical.header.seq,
                 "estimate and projection out of step"
             );
+            seen(&out);
             k.push(&out, &vertical, &mut |e| events.push(*e));
         }
     }
