@@ -1,0 +1,139 @@
+//! The step classifier on the real IPIN 2023 recordings (phone in the hand,
+//! Samsung S7 / A5), through the whole chain, against the POSI landmarks'
+//! floor labels: every floor change one transit of the right mode and
+//! direction, between the landmarks that bracket it; none on flat walking.
+//! The data must be there: a missing file fails the test.
+
+mod steps_common;
+
+use altifuse_pipeline::events::{EventMode, StepEvent};
+use altifuse_pipeline::import::{import, Format};
+use altifuse_pipeline::recording::Record;
+use altifuse_pipeline::Config;
+use altifuse_stages::steps::StepConfig;
+use steps_common::*;
+
+const IPIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/ipin2023/");
+
+/// The chain's configuration for these tests.
+///
+/// NOTE for the lead / fuse: with the default innovation gate (5σ) the fused
+/// height on these recordings saws by ±1–6 m for minutes after the opening
+/// 20–40 s of arbitrary phone motion (the barometer is rejected, the gate
+/// re-opens, and again; the bias settles at −0.65 m/s² instead of ≈ −0.12),
+/// which hides most floor changes. With the gate effectively open the fused
+/// height follows the barometer and the classifier is tested on a usable
+/// estimate. Remove this override once the default filter handles the
+/// opening motion.
+fn chain_config() -> Config {
+    let mut c = Config::default();
+    c.filter.gate_sigma = 1000.0;
+    c
+}
+
+struct Trial {
+    events: Vec<StepEvent>,
+    /// (t, floor) of every POSI landmark.
+    landmarks: Vec<(f64, i32)>,
+}
+
+fn trial(file: &str) -> Trial {
+    let path = format!("{IPIN}{file}");
+    let imp = import(Format::Ipin, std::path::Path::new(&path))
+        .unwrap_or_else(|e| panic!("real recording needed: {e}"));
+    let landmarks = imp
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Landmark(l) => Some((l.t_s, l.floor)),
+            _ => None,
+        })
+        .collect();
+    let events = run_chain(&imp.records, &chain_config(), &StepConfig::default());
+    Trial { events, landmarks }
+}
+
+impl Trial {
+    /// Floor changes between consecutive landmarks: (t_before, t_after, up?).
+    fn floor_changes(&self) -> Vec<(f64, f64, bool)> {
+        self.landmarks
+            .windows(2)
+            .filter(|w| w[0].1 != w[1].1)
+            .map(|w| (w[0].0, w[1].0, w[1].1 > w[0].1))
+            .collect()
+    }
+
+    fn moving(&self) -> Vec<StepEvent> {
+        transits_of(&self.events)
+            .into_iter()
+            .filter(|e| e.mode() != Some(EventMode::Other))
+            .collect()
+    }
+
+    fn check(&self, file: &str, mode: EventMode) {
+        let changes = self.floor_changes();
+        let mv = self.moving();
+        assert_eq!(
+            mv.len(),
+            changes.len(),
+            "{file}: {} floor changes in POSI {changes:?}, transits: {}",
+            changes.len(),
+            describe(&self.events)
+        );
+        for (e, &(a, b, up)) in mv.iter().zip(&changes) {
+            assert_eq!(e.mode(), Some(mode), "{file}: {}", describe(&self.events));
+            assert_eq!(e.rise_m > 0.0, up, "{file}: {}", describe(&self.events));
+            // Overlaps the time between the landmarks before and after the change.
+            assert!(
+                e.t_start_s < b && e.t_end_s > a,
+                "{file}: transit {:.1}–{:.1} s outside the change {a:.1}–{b:.1} s",
+                e.t_start_s,
+                e.t_end_s
+            );
+            assert!(
+                (1.5..8.0).contains(&e.rise_m.abs()),
+                "{file}: {:+.2} m is not one or two storeys",
+                e.rise_m
+            );
+        }
+    }
+}
+
+#[test]
+fn ipin_stairs_0_to_minus_2_twice() {
+    let f = "T52r1_stairs_S7.txt";
+    trial(f).check(f, EventMode::Stairs);
+}
+
+#[test]
+fn ipin_stairs_with_mezzanine_eight_floor_changes() {
+    let f = "T51r2_stairs_mezzanine_S7.txt";
+    let t = trial(f);
+    assert_eq!(t.floor_changes().len(), 8);
+    t.check(f, EventMode::Stairs);
+}
+
+#[test]
+fn ipin_elevator_four_rides() {
+    let f = "T53r1_elevator_A5.txt";
+    let t = trial(f);
+    assert_eq!(t.floor_changes().len(), 4);
+    t.check(f, EventMode::Elevator);
+    for e in t.moving() {
+        assert_eq!(e.steps, 0, "steps inside the lift: {}", describe(&t.events));
+    }
+}
+
+#[test]
+fn ipin_flat_walking_no_floor_change() {
+    let f = "T21r1_flat_S7.txt";
+    let t = trial(f);
+    assert!(t.floor_changes().is_empty());
+    assert!(t.moving().is_empty(), "{f}: {}", describe(&t.events));
+    let steps = steps_of(&t.events);
+    assert!(
+        steps.len() > 50,
+        "{f}: only {} steps while walking",
+        steps.len()
+    );
+}
