@@ -59,11 +59,6 @@ fn run(scenario: Scenario, sensor: SensorKind, seed: u64, step_cfg: &StepConfig)
 }
 
 impl Run {
-    fn truth_at(&self, t: f64) -> f64 {
-        let i = self.truth.partition_point(|&(ts, _)| ts < t);
-        self.truth[i.min(self.truth.len() - 1)].1
-    }
-
     fn truth_mean(&self, a: f64, b: f64) -> f64 {
         mean_over(&self.truth, a, b)
     }
