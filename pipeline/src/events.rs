@@ -5,7 +5,9 @@
 //! `kind` is `step` (mode `up`, `down` or `level`) or `transit` (mode
 //! `stairs`, `elevator` or `other`). Rows come in the order the classifier
 //! decided them: a transit is decided a few seconds after it ended, so a
-//! transit row may follow the rows of steps taken after it.
+//! transit row may follow the rows of steps taken after it. `rise_m` is
+//! `NaN` for a step taken while the estimate had no barometer (its height
+//! change is unknown; such steps are reported `level`).
 
 use std::fmt;
 use std::io::{self, BufRead, Write};
@@ -328,7 +330,11 @@ pub fn read_events_from<R: BufRead>(
         };
         let t_start_s = num(0, "t_start")?;
         let t_end_s = num(1, "t_end")?;
-        let rise_m = num(4, "rise_m")?;
+        // NaN: a step whose rise is unknown (the estimate had no barometer).
+        let rise_m = match f[4] {
+            "NaN" => f64::NAN,
+            _ => num(4, "rise_m")?,
+        };
         let kind = EventKind::from_name(f[2])
             .ok_or_else(|| bad(n, format!("field kind: {:?} is not step or transit", f[2])))?;
         let mode = EventMode::from_name(f[3])
@@ -396,6 +402,19 @@ mod tests {
     }
 
     #[test]
+    fn unknown_rise_round_trips_as_nan() {
+        let mut w = EventWriter::new(Vec::new()).unwrap();
+        w.write(&StepEvent::new(EventMode::Level, 1.0, 1.5, f64::NAN))
+            .unwrap();
+        let bytes = w.into_inner();
+        assert!(std::str::from_utf8(&bytes)
+            .unwrap()
+            .ends_with(",step,level,NaN\n"));
+        let rows = read_events_from(&bytes[..], Path::new("ev.csv")).unwrap();
+        assert!(rows[0].rise_m.is_nan());
+    }
+
+    #[test]
     fn unknown_wire_values_are_refused() {
         let mut e = StepEvent::new(EventMode::Up, 0.0, 1.0, 0.2);
         e.mode = 99;
@@ -413,7 +432,7 @@ mod tests {
             ("0,1,hop,up,0.1\n", "field kind"),
             ("0,1,step,elevator,0.1\n", "field mode"),
             ("0,1,transit,sideways,0.1\n", "field mode"),
-            ("0,1,step,up,NaN\n", "rise_m is not finite"),
+            ("0,1,step,up,inf\n", "rise_m is not finite"),
             ("2,1,step,up,0.1\n", "before t_start"),
         ];
         for (row, want) in cases {

@@ -394,3 +394,26 @@ fn config_errors_name_the_key() {
         1.5
     );
 }
+
+#[test]
+fn without_a_barometer_heights_are_not_trusted() {
+    // The estimator's height std grows without a barometer: a climb then is
+    // neither stairs steps nor a transit, the steps are still counted.
+    let rise = 3.42 / 20.0;
+    let m = motion(&[Seg::Stand(8.0), Seg::Walk(20, 1.7, rise), Seg::Stand(10.0)]);
+    let mut inp = inputs(&m, PHONE, 11);
+    for (e, _) in inp.iter_mut() {
+        e.height_std_m = 3.0;
+    }
+    let evs = classify(&cfg(), &inp);
+    let steps = steps_of(&evs);
+    assert!(
+        (steps.len() as i64 - 20).abs() <= 1,
+        "{} steps",
+        steps.len()
+    );
+    assert!(steps
+        .iter()
+        .all(|s| s.mode() == Some(EventMode::Level) && s.rise_m.is_nan()));
+    assert!(transits_of(&evs).is_empty(), "{}", describe(&evs));
+}

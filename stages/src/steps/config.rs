@@ -64,6 +64,11 @@ pub struct StepConfig {
     pub elevator_accel_rms_max_mps2: f64,
     /// A time step longer than this resets the step detector (a gap in the data).
     pub gap_s: f64,
+    /// When the estimate's height std exceeds this (no barometer: the height
+    /// is the accelerometer's double integral), heights are not trusted:
+    /// transit detection pauses and restarts on the next plateau, and steps
+    /// are reported `level` with an unknown (NaN) rise.
+    pub max_height_std_m: f64,
 }
 
 impl Default for StepConfig {
@@ -92,6 +97,7 @@ impl Default for StepConfig {
             elevator_speed_min_mps: 0.25,
             elevator_accel_rms_max_mps2: 1.0,
             gap_s: 0.5,
+            max_height_std_m: 0.5,
         }
     }
 }
@@ -155,6 +161,7 @@ impl StepConfig {
             self.elevator_accel_rms_max_mps2,
         )?;
         positive("gap_s", self.gap_s)?;
+        positive("max_height_std_m", self.max_height_std_m)?;
         if self.step_interval_max_s <= self.step_interval_min_s {
             return Err(StepConfigError {
                 key: "step_interval_max_s",

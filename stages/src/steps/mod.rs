@@ -34,6 +34,7 @@ use crate::Stage;
 pub struct StepClassifier {
     step_rise_min: f64,
     gap_s: f64,
+    max_height_std: f64,
     counting_floors: bool,
     detector: StepDetector,
     smoother: StepSmoother,
@@ -49,6 +50,7 @@ impl StepClassifier {
         Ok(Self {
             step_rise_min: cfg.step_rise_min_m,
             gap_s: cfg.gap_s,
+            max_height_std: cfg.max_height_std_m,
             counting_floors: cfg.floor_height_m.is_some(),
             detector: StepDetector::new(cfg),
             smoother: StepSmoother::new(cfg.step_interval_max_s),
@@ -95,6 +97,8 @@ impl StepClassifier {
         }
         let header = est.header;
         let floor = self.floor_now();
+        // NaN height std is as untrusted as a large one.
+        let trusted = est.height_std_m <= self.max_height_std;
         let (rise_min, steps, transits) = (self.step_rise_min, &mut self.steps, &mut self.transits);
         let mut release = |s: SmoothedStep| {
             let ev = step_event(&s, rise_min, header, floor);
@@ -103,11 +107,16 @@ impl StepClassifier {
             emit(&ev);
         };
         let smoother = &mut self.smoother;
-        self.detector
-            .push(t, dt, accel, est.height_m, &mut |s: Step| {
-                smoother.push(s, &mut release)
-            });
+        // An untrusted height makes the rise of every step touching it NaN.
+        let height = if trusted { est.height_m } else { f64::NAN };
+        self.detector.push(t, dt, accel, height, &mut |s: Step| {
+            smoother.push(s, &mut release)
+        });
         self.smoother.tick(t, &mut release);
+        if !trusted {
+            self.transits.suspend();
+            return;
+        }
         let signal = self.detector.signal();
         self.transits.push(
             t,
@@ -162,6 +171,7 @@ impl StepClassifier {
 
 /// A released step as an event: up / down / level by its median rise.
 fn step_event(s: &SmoothedStep, rise_min: f64, header: Header, floor: i32) -> StepEvent {
+    // NaN (height not trusted) compares false both ways: level.
     let mode = if s.rise_m > rise_min {
         EventMode::Up
     } else if s.rise_m < -rise_min {

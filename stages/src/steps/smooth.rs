@@ -22,14 +22,20 @@ pub struct StepSmoother {
     max_gap_s: f64,
 }
 
+/// NaN (an untrusted rise) anywhere gives NaN: no opinion is made up.
 fn median3(a: f64, b: f64, c: f64) -> f64 {
+    if a.is_nan() || b.is_nan() || c.is_nan() {
+        return f64::NAN;
+    }
     a.max(b).min(a.min(b).max(c))
 }
 
 /// Of two rises, the one nearer zero: without a third opinion, a stair is
 /// only claimed when both agree.
 fn cautious(a: f64, b: f64) -> f64 {
-    if a.abs() <= b.abs() {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else if a.abs() <= b.abs() {
         a
     } else {
         b

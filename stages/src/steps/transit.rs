@@ -163,6 +163,16 @@ impl TransitDetector {
         self.floor
     }
 
+    /// The height is not trusted (no barometer): forget the plateaus and the
+    /// partial history block; the floor count stays. Detection restarts on
+    /// the next plateau once heights are trusted again.
+    pub fn suspend(&mut self) {
+        self.candidate = None;
+        self.settled = None;
+        self.block = Block::default();
+        self.smooth = Ema::default();
+    }
+
     /// Records a detected step (its end time) for the stairs test.
     pub fn record_step(&mut self, t_end_s: f64) {
         self.step_times[(self.n_steps % STEP_HISTORY_LEN as u64) as usize] = t_end_s;
