@@ -1,5 +1,7 @@
 //! `altifuse-bench`: accuracy, throughput, latency and real-recording benchmarks.
 
+mod accuracy;
+mod latency;
 mod real;
 
 use clap::{Parser, Subcommand};
@@ -14,18 +16,21 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Accuracy table: scenarios × sensors × estimators, and replay throughput.
-    Accuracy,
+    Accuracy(accuracy::Args),
     /// End-to-end latency of the real pipeline, against baselines.
-    Latency,
+    Latency(latency::Args),
     /// Estimator on the real recordings in ../shared/data.
     Real(real::Args),
+    /// One stage of the bench's own chains (spawned by `latency`).
+    #[command(hide = true)]
+    LatencyStage(latency::procs::StageArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Accuracy(a) => accuracy::run(a),
+        Command::Latency(args) => latency::run(args),
         Command::Real(a) => real::run(a),
-        Command::Accuracy | Command::Latency => {
-            anyhow::bail!("this benchmark is not built yet")
-        }
+        Command::LatencyStage(args) => latency::procs::run(args),
     }
 }

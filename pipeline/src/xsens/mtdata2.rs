@@ -365,6 +365,8 @@ pub enum Mtdata2Error {
     },
     #[error("packet 0x{id:04X} at data byte {at} uses the reserved coordinate-system value")]
     BadFrame { id: u16, at: usize },
+    #[error("packet 0x{id:04X} at data byte {at} has reserved ID bits 10..8 set")]
+    ReservedBits { id: u16, at: usize },
 }
 
 fn be_u16(b: &[u8], at: usize) -> u16 {
@@ -433,6 +435,9 @@ pub fn decode(data: &[u8]) -> Result<Measurement, Mtdata2Error> {
         let body = at + 3;
         if body + size > data.len() {
             return Err(Mtdata2Error::Truncated { id, at });
+        }
+        if id & 0x0700 != 0 {
+            return Err(Mtdata2Error::ReservedBits { id, at });
         }
         let b = &data[body..body + size];
         let p = Precision::from_bits(id);
@@ -761,10 +766,14 @@ mod tests {
 
     #[test]
     fn unknown_ids_are_skipped_and_bad_sizes_rejected() {
-        let d = [0x12, 0x34, 0x03, 1, 2, 3, 0x10, 0x20, 0x02, 0x00, 0x07];
+        let d = [0x18, 0x80, 0x03, 1, 2, 3, 0x10, 0x20, 0x02, 0x00, 0x07];
         let m = decode(&d).unwrap();
         assert_eq!(m.unknown_packets, 1);
         assert_eq!(m.packet_counter, Some(7));
+        assert!(matches!(
+            decode(&[0x12, 0x34, 0x01, 0]),
+            Err(Mtdata2Error::ReservedBits { .. })
+        ));
         assert!(matches!(
             decode(&[0x10, 0x20, 0x03, 0, 0, 0]),
             Err(Mtdata2Error::BadSize { id: 0x1020, .. })
