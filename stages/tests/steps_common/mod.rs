@@ -288,37 +288,20 @@ pub fn run_chain_with(
     step_cfg: &StepConfig,
     seen: &mut impl FnMut(&HeightEstimate),
 ) -> Vec<StepEvent> {
-    use altifuse_pipeline::recording::Record;
-    use altifuse_stages::{Estimator, Project, Sequencer, Stage};
+    use altifuse_stages::steps::OfflineSteps;
+    use altifuse_stages::Estimator;
     let mut est = Estimator::new(cfg);
-    let mut project = Project::new(&cfg.calibration, &cfg.orientation);
-    let mut seq = Sequencer::new();
-    let mut k = StepClassifier::new(step_cfg).expect("valid step config");
+    let mut steps = OfflineSteps::new(cfg, step_cfg).expect("valid step config");
     let mut out = HeightEstimate::default();
-    let mut vertical = VerticalAccel::default();
     let mut events = Vec::new();
     for r in records {
-        match r {
-            Record::Imu(s) => {
-                let mut s = *s;
-                seq.stamp_imu(&mut s);
-                project.process(&s, &mut vertical);
-            }
-            Record::Baro(s) => {
-                let mut s = *s;
-                seq.stamp_baro(&mut s);
-            }
-            _ => {}
-        }
+        steps.observe(r);
         if est.push(r, &mut out) {
-            assert_eq!(
-                out.header.seq, vertical.header.seq,
-                "estimate and projection out of step"
-            );
             seen(&out);
-            k.push(&out, &vertical, &mut |e| events.push(*e));
+            steps.push(&out, &mut |e| events.push(*e));
         }
     }
-    k.finish(&mut |e| events.push(*e));
+    steps.finish(&mut |e| events.push(*e));
+    assert_eq!(steps.mismatched(), 0, "estimate and projection out of step");
     events
 }
