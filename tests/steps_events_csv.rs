@@ -1,46 +1,60 @@
-//! The offline events path end to end: simulated stairs → the chain
-//! (`Estimator`) and the step classifier (`OfflineSteps`) → the events CSV
-//! on disk → read back, against the simulator's truth.
+//! The offline events path as a user runs it: `altifuse simulate` stairs →
+//! `altifuse replay --out EST.csv --events EVENTS.csv` → the CSV read back
+//! and compared with the simulator's step truth.
 
-use altifuse_pipeline::events::{read_events, EventKind, EventMode, EventWriter, EVENTS_HEADER};
-use altifuse_pipeline::recording::Record;
-use altifuse_pipeline::wire::HeightEstimate;
-use altifuse_pipeline::Config;
-use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
-use altifuse_stages::steps::{OfflineSteps, StepConfig};
-use altifuse_stages::Estimator;
+use std::process::Command;
+
+use altifuse_pipeline::events::{read_events, EventKind, EventMode, EVENTS_HEADER};
+use altifuse_pipeline::recording::{Record, RecordingReader};
+
+fn altifuse() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_altifuse"))
+}
 
 #[test]
 fn stairs_events_written_and_read_back() {
-    let records: Vec<Record> =
-        Simulator::new(&SimSpec::new(Scenario::Stairs, SensorKind::Phone, 4))
-            .unwrap()
-            .collect();
-    let cfg = Config::default();
     let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("stairs.csv");
+    let est = dir.path().join("est.csv");
     let path = dir.path().join("events.csv");
-    let mut w = EventWriter::new(std::io::BufWriter::new(
-        std::fs::File::create(&path).unwrap(),
-    ))
-    .unwrap();
-    let mut est = Estimator::new(&cfg);
-    let mut steps = OfflineSteps::new(&cfg, &StepConfig::default()).unwrap();
-    let mut e = HeightEstimate::default();
-    let mut write = |ev: &altifuse_pipeline::events::StepEvent| w.write(ev).unwrap();
-    for r in &records {
-        steps.observe(r);
-        if est.push(r, &mut e) {
-            steps.push(&e, &mut write);
-        }
-    }
-    steps.finish(&mut write);
-    assert_eq!(steps.mismatched(), 0);
-    w.flush().unwrap();
-    drop(w);
+    let ok = altifuse()
+        .args([
+            "simulate",
+            "--scenario",
+            "stairs",
+            "--sensor",
+            "phone",
+            "--seed",
+            "4",
+            "--out",
+        ])
+        .arg(&rec)
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let out = altifuse()
+        .arg("replay")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&est)
+        .arg("--events")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("step and transit events"));
 
     let text = std::fs::read_to_string(&path).unwrap();
     assert_eq!(text.lines().next(), Some(EVENTS_HEADER));
     let rows = read_events(&path).unwrap();
+    let records: Vec<Record> = RecordingReader::open(&rec)
+        .unwrap()
+        .map(|r| r.unwrap())
+        .collect();
     let truth = |sign: f64| {
         records
             .iter()

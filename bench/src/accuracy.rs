@@ -170,7 +170,13 @@ pub fn throughput() -> anyhow::Result<(u64, f64)> {
         let out = std::fs::File::create(dir.join("est.csv"))?;
         let mut w = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out))?;
         let t0 = Instant::now();
-        let s = replay::replay(&rec, &cfg, &replay::Options::default(), &mut w)?;
+        let s = replay::replay(
+            &rec,
+            &cfg,
+            &replay::Options::default(),
+            &mut w,
+            None::<&mut replay::EventsOut<std::io::Sink>>,
+        )?;
         let secs = t0.elapsed().as_secs_f64();
         imu = s.imu;
         best = best.max(s.imu as f64 / secs);

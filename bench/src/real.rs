@@ -326,7 +326,11 @@ pub fn coremotion_episode(
         let bh: Vec<f64> = run.baro.1.iter().map(|v| v - boff).collect();
         let t0 = at[0];
         let rel = |t: &[f64]| t.iter().map(|x| x - t0).collect::<Vec<f64>>();
-        let (tt, bt, att) = (rel(&run.t), rel(&run.baro.0), rel(&at));
+        // ours only where the barometer file has data (it stops early in every episode)
+        let t_end = at[at.len() - 1];
+        let n = run.t.partition_point(|&x| x <= t_end);
+        let (tt, bt, att) = (rel(&run.t[..n]), rel(&run.baro.0), rel(&at));
+        let h = &h[..n];
         plot::plot_panels(
             &d.join(format!("real_coremotion_{name}.png")),
             &format!("CoreMotion {name} (10 Hz IMU): ours vs Apple CMAltimeter relativeAltitude"),
@@ -359,7 +363,9 @@ pub fn coremotion_episode(
         episode: name.into(),
         rms_vs_apple_m: rms,
         baro_rms_vs_apple_m: brms,
-        net_m: run.h.last().copied().unwrap_or(0.0) - run.h[0],
+        // over the span the barometer file covers (it stops early in every episode)
+        net_m: eval::interp(&run.t, &run.h, at[at.len() - 1]).unwrap_or(f64::NAN)
+            - eval::interp(&run.t, &run.h, at[0]).unwrap_or(f64::NAN),
         apple_net_m: ah.last().copied().unwrap_or(0.0) - ah[0],
         non_finite: run.non_finite,
     })

@@ -12,10 +12,12 @@ use std::time::{Duration, Instant};
 
 use altifuse_pipeline::config::FilterMode;
 use altifuse_pipeline::estimate::EstimateWriter;
+use altifuse_pipeline::events::EventWriter;
 use altifuse_pipeline::import::{self, Format};
 use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
+use altifuse_stages::steps::{StepClassifier, StepConfig};
 use altifuse_stages::Estimator;
 use anyhow::{bail, Context};
 
@@ -46,6 +48,13 @@ pub struct Args {
     /// Read another format through its importer (ipin, phyphox, coremotion, xbus, mtmanager).
     #[arg(long, value_name = "FORMAT")]
     pub from: Option<String>,
+    /// Also run the step classifier and write its events (steps, stairs,
+    /// elevator rides) as CSV: t_start,t_end,kind,mode,rise_m.
+    #[arg(long, value_name = "EVENTS.csv")]
+    pub events: Option<PathBuf>,
+    /// With --events: count floors of this height (otherwise transits only).
+    #[arg(long, value_name = "M")]
+    pub floor_height_m: Option<f64>,
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
@@ -62,6 +71,47 @@ pub struct Summary {
     pub gaps: Vec<Gap>,
     pub gap_count: u64,
     pub elapsed: Duration,
+    pub events: u64,
+}
+
+/// The step classifier and where its events go (`--events`).
+pub struct EventsOut<W: Write> {
+    pub classifier: StepClassifier,
+    pub writer: EventWriter<W>,
+    error: Option<std::io::Error>,
+}
+
+impl<W: Write> EventsOut<W> {
+    pub fn new(classifier: StepClassifier, writer: EventWriter<W>) -> Self {
+        Self {
+            classifier,
+            writer,
+            error: None,
+        }
+    }
+
+    fn push(&mut self, est: &Estimator, e: &HeightEstimate) {
+        let (w, err) = (&mut self.writer, &mut self.error);
+        self.classifier.push(e, est.last_vertical(), &mut |ev| {
+            if let Err(x) = w.write(ev) {
+                err.get_or_insert(x);
+            }
+        });
+    }
+
+    fn finish(&mut self) -> anyhow::Result<u64> {
+        let (w, err) = (&mut self.writer, &mut self.error);
+        self.classifier.finish(&mut |ev| {
+            if let Err(x) = w.write(ev) {
+                err.get_or_insert(x);
+            }
+        });
+        if let Some(e) = self.error.take() {
+            return Err(e).context("cannot write events");
+        }
+        self.writer.flush().context("cannot write events")?;
+        Ok(self.writer.rows())
+    }
 }
 
 /// Options of [`replay`].
@@ -135,11 +185,12 @@ impl Progress {
 /// Replays a recording-v1 file through a fresh [`Estimator`], writing each
 /// estimate to `out`. On a bad line without `skip_bad_lines` it stops with
 /// an error naming the line, after flushing every estimate made so far.
-pub fn replay<W: Write>(
+pub fn replay<W: Write, V: Write>(
     path: &Path,
     cfg: &Config,
     opts: &Options,
     out: &mut EstimateWriter<W>,
+    mut events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
     let file =
@@ -176,6 +227,9 @@ pub fn replay<W: Write>(
             Err(err) => {
                 progress.finish();
                 out.flush().context("cannot write estimates")?;
+                if let Some(ev) = events.as_deref_mut() {
+                    ev.finish()?;
+                }
                 bail!("{err} (use --skip-bad-lines to skip bad lines)");
             }
         };
@@ -183,10 +237,16 @@ pub fn replay<W: Write>(
         if est.push(&rec, &mut e) {
             out.write(&e).context("cannot write estimates")?;
             s.estimates += 1;
+            if let Some(ev) = events.as_deref_mut() {
+                ev.push(&est, &e);
+            }
         }
     }
     progress.finish();
     out.flush().context("cannot write estimates")?;
+    if let Some(ev) = events {
+        s.events = ev.finish()?;
+    }
     let (gaps, gap_count) = reader.gaps();
     s.gaps = gaps.to_vec();
     s.gap_count = gap_count;
@@ -195,10 +255,11 @@ pub fn replay<W: Write>(
 }
 
 /// Replays records already in memory (an imported format).
-pub fn replay_records<W: Write>(
+pub fn replay_records<W: Write, V: Write>(
     records: &[Record],
     cfg: &Config,
     out: &mut EstimateWriter<W>,
+    mut events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
     let mut est = Estimator::new(cfg);
@@ -209,9 +270,15 @@ pub fn replay_records<W: Write>(
         if est.push(rec, &mut e) {
             out.write(&e).context("cannot write estimates")?;
             s.estimates += 1;
+            if let Some(ev) = events.as_deref_mut() {
+                ev.push(&est, &e);
+            }
         }
     }
     out.flush().context("cannot write estimates")?;
+    if let Some(ev) = events {
+        s.events = ev.finish()?;
+    }
     s.elapsed = start.elapsed();
     Ok(s)
 }
@@ -242,6 +309,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("cannot create estimate file {}", args.out.display()))?;
     let mut out = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out_file))
         .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let mut events = match &args.events {
+        None => None,
+        Some(p) => {
+            let steps_cfg = StepConfig {
+                floor_height_m: args.floor_height_m,
+                ..StepConfig::default()
+            };
+            let classifier = StepClassifier::new(&steps_cfg)
+                .map_err(|e| anyhow::anyhow!("--floor-height-m: {e}"))?;
+            let f = File::create(p)
+                .with_context(|| format!("cannot create events file {}", p.display()))?;
+            let w = EventWriter::new(BufWriter::new(f))
+                .with_context(|| format!("cannot write {}", p.display()))?;
+            Some(EventsOut::new(classifier, w))
+        }
+    };
     let s = match args.from.as_deref().filter(|f| *f != "v1") {
         None => replay(
             &args.recording,
@@ -251,6 +334,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 progress: !args.quiet && std::io::stderr().is_terminal(),
             },
             &mut out,
+            events.as_mut(),
         )?,
         Some(name) => {
             let format = Format::from_name(name).with_context(|| {
@@ -260,7 +344,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 )
             })?;
             let imported = import::import(format, &args.recording)?;
-            replay_records(&imported.records, &cfg, &mut out)?
+            replay_records(&imported.records, &cfg, &mut out, events.as_mut())?
         }
     };
     if !args.quiet {
@@ -274,6 +358,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.estimates,
             args.out.display()
         );
+        if let Some(p) = &args.events {
+            eprintln!("{} step and transit events -> {}", s.events, p.display());
+        }
         if s.skipped > 0 {
             eprintln!("skipped {} bad lines; the first:", s.skipped);
             for l in &s.first_skipped {

@@ -16,7 +16,6 @@
 
 pub mod config;
 pub mod detector;
-pub mod offline;
 pub mod smooth;
 pub mod transit;
 
@@ -25,7 +24,6 @@ use altifuse_pipeline::wire::{Header, HeightEstimate, VerticalAccel};
 
 pub use config::{StepConfig, StepConfigError, StepSignal};
 pub use detector::{Step, StepDetector};
-pub use offline::OfflineSteps;
 pub use smooth::{SmoothedStep, StepSmoother};
 pub use transit::TransitDetector;
 

@@ -288,20 +288,19 @@ pub fn run_chain_with(
     step_cfg: &StepConfig,
     seen: &mut impl FnMut(&HeightEstimate),
 ) -> Vec<StepEvent> {
-    use altifuse_stages::steps::OfflineSteps;
+    use altifuse_stages::steps::StepClassifier;
     use altifuse_stages::Estimator;
     let mut est = Estimator::new(cfg);
-    let mut steps = OfflineSteps::new(cfg, step_cfg).expect("valid step config");
+    let mut steps = StepClassifier::new(step_cfg).expect("valid step config");
     let mut out = HeightEstimate::default();
     let mut events = Vec::new();
     for r in records {
-        steps.observe(r);
         if est.push(r, &mut out) {
             seen(&out);
-            steps.push(&out, &mut |e| events.push(*e));
+            assert_eq!(est.last_vertical().header.seq, out.header.seq);
+            steps.push(&out, est.last_vertical(), &mut |e| events.push(*e));
         }
     }
     steps.finish(&mut |e| events.push(*e));
-    assert_eq!(steps.mismatched(), 0, "estimate and projection out of step");
     events
 }
