@@ -225,3 +225,42 @@ fn looping_next_does_not_allocate() {
     assert!(allocs() > before && v.len() == 64);
     assert!(last_t > 2.0 * sim.duration_s());
 }
+
+#[test]
+fn disturbance_flags_write_a_readable_irregular_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d.csv");
+    simulate(
+        &out,
+        &[
+            "--scenario",
+            "stairs",
+            "--pressure-spikes-per-min",
+            "4",
+            "--imu-jitter-ms",
+            "0.5",
+            "--imu-drop-prob",
+            "0.01",
+        ],
+    );
+    let c = read(&out);
+    let sim = Simulator::new(&SimSpec::new(Scenario::Stairs, SensorKind::Phone, 1)).unwrap();
+    let lost = 1.0 - c.imu as f64 / sim.imu_samples_per_run() as f64;
+    assert!(lost > 0.003 && lost < 0.02, "{lost}");
+    assert_eq!(c.imu, c.truth);
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("# disturbances = 4 pressure spikes/min"));
+    let bad = altifuse(&[
+        "simulate",
+        "--scenario",
+        "lift",
+        "--imu-drop-prob",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("imu_drop_prob must be between 0 and 0.5")
+    );
+}

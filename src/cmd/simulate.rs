@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 
 use altifuse_pipeline::recording::{Record, RecordingWriter};
 use altifuse_pipeline::wire::BARO_REFERENCE;
-use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
+use altifuse_stages::sim::{Disturbances, Scenario, SensorKind, SimSpec, Simulator};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -32,6 +32,15 @@ pub struct Args {
     /// so the estimator must find the attitude from gyro and accelerometer.
     #[arg(long)]
     pub no_orientation: bool,
+    /// Pressure transients per minute on the worn barometer (doors, lifts; 0.7–3.3 m, 0.2–1.5 s).
+    #[arg(long, default_value_t = 0.0)]
+    pub pressure_spikes_per_min: f64,
+    /// Std of the IMU timestamp error, ms (clipped to ±0.45 sample periods).
+    #[arg(long, default_value_t = 0.0)]
+    pub imu_jitter_ms: f64,
+    /// Probability that an IMU sample is lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub imu_drop_prob: f64,
 }
 
 fn names<T: Copy>(all: &[T], name: fn(T) -> &'static str) -> String {
@@ -69,7 +78,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         imu_rate_hz: args.imu_rate_hz,
     };
-    let sim = Simulator::new(&spec).context("cannot simulate")?;
+    let disturbances = Disturbances {
+        pressure_spikes_per_min: args.pressure_spikes_per_min,
+        imu_jitter_s: args.imu_jitter_ms / 1000.0,
+        imu_drop_prob: args.imu_drop_prob,
+    };
+    let sim = Simulator::new(&spec)
+        .and_then(|s| s.with_disturbances(disturbances))
+        .context("cannot simulate")?;
     let duration = sim.duration_s();
     let file =
         File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
@@ -92,6 +108,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     ];
     header.extend(sim.params().describe());
+    if disturbances != Disturbances::default() {
+        header.push(format!(
+            "disturbances = {} pressure spikes/min, IMU timestamp jitter {} ms, IMU drop probability {}",
+            args.pressure_spikes_per_min, args.imu_jitter_ms, args.imu_drop_prob
+        ));
+    }
     header.push(format!(
         "truth steps = {} (step,t,rise_m: one row per foot placement)",
         sim.truth_steps().len()

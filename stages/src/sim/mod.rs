@@ -110,11 +110,33 @@ impl SimSpec {
     }
 }
 
+/// Opt-in imperfections beyond the seed's error model; none by default, so
+/// a plain [`Simulator::new`] is the paper's setting. They let the
+/// estimator's gating and its handling of irregular timestamps be tested.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Disturbances {
+    /// Mean number of pressure transients per minute on the worn barometer
+    /// (a door slamming, a lift's doors, a gust in a stairwell): half-sine
+    /// pulses of 8–40 Pa (0.7–3.3 m) lasting 0.2–1.5 s.
+    pub pressure_spikes_per_min: f64,
+    /// Std of the IMU timestamp error, s (stamped early or late; sampling stays
+    /// regular). Clipped to ±0.45 sample periods, so time never goes backwards.
+    pub imu_jitter_s: f64,
+    /// Probability that an IMU sample (and its truth row) is lost.
+    pub imu_drop_prob: f64,
+}
+
 /// A spec the simulator cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SimError {
     #[error("imu_rate_hz must be a finite rate between 10 and 10000 Hz, got {0}")]
     BadImuRate(f64),
+    #[error("{name} must be {range}, got {value}")]
+    BadDisturbance {
+        name: &'static str,
+        range: &'static str,
+        value: f64,
+    },
 }
 
 /// Noise-free state of the IMU at one IMU sample.
@@ -136,6 +158,8 @@ const STREAM_PARAMS: u64 = 2;
 const STREAM_IMU: u64 = 3;
 const STREAM_BARO: u64 = 4;
 const STREAM_REF: u64 = 5;
+const STREAM_TIMING: u64 = 6;
+const STREAM_SPIKES: u64 = 7;
 
 fn stream(seed: u64, s: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -177,6 +201,8 @@ pub struct Simulator {
     looping: bool,
     // stream cursors (global sample indices)
     imu_n: u64,
+    /// Stamped time of IMU sample `imu_n` (nominal time plus jitter).
+    imu_t: f64,
     truth_pending: Option<TruthSample>,
     baro_j: u64,
     ref_j: u64,
@@ -193,6 +219,10 @@ pub struct Simulator {
     tilt_proc: GaussMarkov,
     /// Slow weather wander: (amplitude Pa, frequency Hz, phase rad).
     wander: [(f64, f64, f64); 3],
+    disturbances: Disturbances,
+    rng_timing: ChaCha8Rng,
+    /// Pressure transients of one run: (start s, duration s, amplitude Pa).
+    spikes: Vec<(f64, f64, f64)>,
 }
 
 impl Simulator {
@@ -287,6 +317,7 @@ impl Simulator {
             height_per_loop_m,
             looping,
             imu_n: 0,
+            imu_t: 0.0,
             truth_pending: None,
             baro_j: 0,
             ref_j: 0,
@@ -299,7 +330,97 @@ impl Simulator {
             bias_proc,
             tilt_proc,
             wander,
+            disturbances: Disturbances::default(),
+            rng_timing: stream(spec.seed, STREAM_TIMING),
+            spikes: Vec::new(),
         })
+    }
+
+    /// Adds the given [`Disturbances`]; call before drawing the first record.
+    pub fn with_disturbances(mut self, d: Disturbances) -> Result<Self, SimError> {
+        let bad = |name, range, value| SimError::BadDisturbance { name, range, value };
+        if !(d.pressure_spikes_per_min.is_finite()
+            && (0.0..=60.0).contains(&d.pressure_spikes_per_min))
+        {
+            return Err(bad(
+                "pressure_spikes_per_min",
+                "between 0 and 60",
+                d.pressure_spikes_per_min,
+            ));
+        }
+        if !(d.imu_jitter_s.is_finite() && (0.0..=0.1).contains(&d.imu_jitter_s)) {
+            return Err(bad("imu_jitter_s", "between 0 and 0.1 s", d.imu_jitter_s));
+        }
+        if !(d.imu_drop_prob.is_finite() && (0.0..=0.5).contains(&d.imu_drop_prob)) {
+            return Err(bad("imu_drop_prob", "between 0 and 0.5", d.imu_drop_prob));
+        }
+        self.disturbances = d;
+        let mut rng = stream(self.spec.seed, STREAM_SPIKES);
+        self.spikes.clear();
+        if d.pressure_spikes_per_min > 0.0 {
+            let rate = d.pressure_spikes_per_min / 60.0;
+            let mut t = 0.0;
+            loop {
+                // Poisson arrivals
+                t += -(1.0 - rng.gen::<f64>()).ln() / rate;
+                if t >= self.period_s {
+                    break;
+                }
+                let dur = rng.gen_range(0.2..1.5);
+                let amp = rng.gen_range(8.0..40.0) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+                self.spikes.push((t, dur, amp));
+            }
+        }
+        self.imu_n = 0;
+        if d.imu_drop_prob > 0.0 {
+            // the first sample may be lost too
+            self.imu_n = u64::MAX;
+            self.advance_imu();
+        } else {
+            self.imu_t = self.jitter(0);
+        }
+        Ok(self)
+    }
+
+    /// Nominal time of IMU sample `n` plus its timestamp error.
+    fn jitter(&mut self, n: u64) -> f64 {
+        let period = 1.0 / self.spec.imu_rate_hz;
+        let mut t = n as f64 * period;
+        if self.disturbances.imu_jitter_s > 0.0 {
+            let e =
+                self.disturbances.imu_jitter_s * self.rng_timing.sample::<f64, _>(StandardNormal);
+            t += e.clamp(-0.45 * period, 0.45 * period);
+        }
+        t
+    }
+
+    /// Moves to the next IMU sample that is not lost.
+    fn advance_imu(&mut self) {
+        loop {
+            self.imu_n = self.imu_n.wrapping_add(1);
+            let p = self.disturbances.imu_drop_prob;
+            if p == 0.0 || self.rng_timing.gen::<f64>() >= p {
+                break;
+            }
+        }
+        self.imu_t = self.jitter(self.imu_n);
+    }
+
+    /// The disturbances in effect.
+    pub fn disturbances(&self) -> &Disturbances {
+        &self.disturbances
+    }
+
+    /// Pressure transient on the worn barometer at `t`, Pa.
+    fn spike_pa(&self, t: f64) -> f64 {
+        let local = t - (t / self.period_s).floor() * self.period_s;
+        let mut p = 0.0;
+        for &(t0, dur, amp) in &self.spikes {
+            if local >= t0 && local < t0 + dur {
+                p += amp * (std::f64::consts::PI * (local - t0) / dur).sin();
+            }
+        }
+        p
     }
 
     /// One run's duration, s.
@@ -357,7 +478,7 @@ impl Simulator {
     }
 
     fn imu_time(&self) -> f64 {
-        self.imu_n as f64 / self.spec.imu_rate_hz
+        self.imu_t
     }
     fn baro_time(&self) -> f64 {
         (self.baro_j as f64 + self.baro_phase) / self.params.baro_rate_hz
@@ -378,7 +499,7 @@ impl Simulator {
         let t = self.imu_time();
         let i = (self.imu_n % self.truth.len() as u64) as usize;
         let loops = self.imu_n / self.truth.len() as u64;
-        self.imu_n += 1;
+        self.advance_imu();
         let p = self.truth[i];
         let prm = &self.params;
         let rng = &mut self.rng_imu;
@@ -444,7 +565,10 @@ impl Simulator {
                 self.params.baro_quant_pa,
             )
         };
-        let weather = self.weather_pa(t);
+        let mut weather = self.weather_pa(t);
+        if !reference && !self.spikes.is_empty() {
+            weather += self.spike_pa(t);
+        }
         let rng = if reference {
             &mut self.rng_ref
         } else {

@@ -551,3 +551,72 @@ fn barometric_height_with_reference_tracks_the_truth() {
         );
     }
 }
+
+#[test]
+fn disturbances_are_off_by_default_and_do_what_they_say() {
+    let s = spec(Scenario::Lift, SensorKind::Phone, 2);
+    let plain = run(&s);
+    let none: Vec<Record> = Simulator::new(&s)
+        .unwrap()
+        .with_disturbances(Disturbances::default())
+        .unwrap()
+        .collect();
+    assert_eq!(plain, none);
+    let d = Disturbances {
+        pressure_spikes_per_min: 6.0,
+        imu_jitter_s: 0.001,
+        imu_drop_prob: 0.02,
+    };
+    let sim = Simulator::new(&s).unwrap().with_disturbances(d).unwrap();
+    let n_spikes = sim.spikes.len();
+    let n_nominal = sim.imu_samples_per_run();
+    let noise = sim.params.baro_noise_pa;
+    let dist: Vec<Record> = sim.collect();
+    for w in dist.windows(2) {
+        assert!(w[1].t_s() >= w[0].t_s(), "time backwards");
+    }
+    // ~6 per minute over 60 s
+    assert!((2..=14).contains(&n_spikes), "{n_spikes}");
+    // the spikes show as outliers against the undisturbed pressures (same noise draws)
+    let (a, b) = (baro(&plain, false), baro(&dist, false));
+    assert_eq!(a.len(), b.len());
+    let outliers = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| (x.pressure_pa - y.pressure_pa).abs() > 5.0 * noise)
+        .count();
+    assert!(
+        outliers >= n_spikes,
+        "{outliers} outliers for {n_spikes} spikes"
+    );
+    assert_eq!(
+        baro(&plain, true),
+        baro(&dist, true),
+        "the reference sees no spikes"
+    );
+    // about 2 % of the IMU samples lost, each with its truth row
+    let (imus, truths) = (imu(&dist), truth(&dist));
+    assert_eq!(imus.len(), truths.len());
+    let lost = 1.0 - imus.len() as f64 / n_nominal as f64;
+    assert!((lost - 0.02).abs() < 0.006, "{lost}");
+    // timestamps off the 200 Hz grid by ~1 ms
+    let offs: Vec<f64> = imus
+        .iter()
+        .map(|s| {
+            let t = s.header.sensor_time_s;
+            t - (t * 200.0).round() / 200.0
+        })
+        .collect();
+    let sd = (offs.iter().map(|e| e * e).sum::<f64>() / offs.len() as f64).sqrt();
+    assert!((sd / 0.001 - 1.0).abs() < 0.15, "{sd}");
+    // out-of-range values are errors naming the field
+    let e = Simulator::new(&s)
+        .unwrap()
+        .with_disturbances(Disturbances {
+            imu_drop_prob: 0.9,
+            ..Disturbances::default()
+        })
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("imu_drop_prob"), "{e}");
+}
