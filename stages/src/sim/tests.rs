@@ -620,3 +620,40 @@ fn disturbances_are_off_by_default_and_do_what_they_say() {
         .unwrap();
     assert!(e.to_string().contains("imu_drop_prob"), "{e}");
 }
+
+/// The scripted invariants hold for every seed, not only the ones above.
+#[test]
+fn every_seed_gives_a_well_formed_scenario() {
+    for seed in 1..=10u64 {
+        for sc in Scenario::ALL {
+            let sim = Simulator::new(&spec(sc, SensorKind::Mtig, seed)).unwrap();
+            let tr = &sim.truth;
+            assert!(
+                (tr[0].height_m - tr[tr.len() - 1].height_m).abs() < 1e-6,
+                "{sc:?} {seed}"
+            );
+            // physical human motion: vertical acceleration below 1 g, turn rates below ~4 rad/s
+            let dt = 1.0 / 200.0;
+            for k in 1..tr.len() - 1 {
+                let a =
+                    (tr[k + 1].height_m - 2.0 * tr[k].height_m + tr[k - 1].height_m) / (dt * dt);
+                assert!(
+                    a.abs() < 9.81,
+                    "{sc:?} {seed}: {a} m/s² at {}",
+                    k as f64 * dt
+                );
+                assert!(Vector3::from(tr[k].rate).norm() < 4.0, "{sc:?} {seed}");
+            }
+            let steps = sim.truth_steps();
+            let up = steps.iter().filter(|s| s.rise_m > 0.1).count();
+            let down = steps.iter().filter(|s| s.rise_m < -0.1).count();
+            assert_eq!(up, down, "{sc:?} {seed}");
+            match sc {
+                Scenario::Stairs => assert_eq!(up, 20),
+                Scenario::Office => assert!(sim.duration_s() >= 600.0 && up >= 18),
+                _ => assert_eq!(up, 0),
+            }
+            assert!(steps.windows(2).all(|w| w[1].t_s > w[0].t_s));
+        }
+    }
+}
