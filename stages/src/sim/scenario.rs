@@ -150,8 +150,15 @@ impl Builder {
             let w = 2.0 * PI * cadence;
             // vertical
             let (bounce_amp, speed, rise) = match *seg {
-                Gait::Level(_) => (bounce, step_len * cadence, 0.0),
+                Gait::Level(n) => {
+                    let pace = (0.4 + 0.15 * n as f64).min(1.0);
+                    (bounce * pace.max(0.8), pace * step_len * cadence, 0.0)
+                }
                 Gait::Stairs(_, rise) => (0.3 * bounce, 0.28 * cadence, rise),
+                // a quarter turn is walked through at reduced speed, an about-turn in place
+                Gait::Turn(_, a) if a.abs() <= PI / 2.0 + 1e-9 => {
+                    (0.6 * bounce, 0.6 * step_len * cadence, 0.0)
+                }
                 Gait::Turn(_, _) => (0.4 * bounce, 0.0, 0.0),
             };
             // lowest at each foot placement (t_start + k·ts), highest mid-stance
@@ -202,15 +209,25 @@ impl Builder {
                     rise_m: rise,
                 });
             }
-            // horizontal velocity change at the segment start (world frame)
-            let dir = [self.yaw.cos(), self.yaw.sin()];
+            // horizontal velocity change at the segment start (world frame):
+            // over two steps (gait initiation peaks at ~2.5 m/s²), over the
+            // whole turn when turning; short level segments are walked slowly
+            let heading = match *seg {
+                Gait::Turn(_, a) => self.yaw + a,
+                _ => self.yaw,
+            };
+            let dir = [heading.cos(), heading.sin()];
             let new_vel = [speed * dir[0], speed * dir[1]];
+            let ramp = match *seg {
+                Gait::Turn(..) => (t_end - t_start).max(2.0 * ts),
+                _ => 2.0 * ts,
+            };
             for (c, j) in [(X, 0), (Y, 1)] {
                 let dv = new_vel[j] - vel[j];
                 if dv != 0.0 {
                     self.ch[c].push(Primitive::VelStep {
                         t0: t_start - r,
-                        dur: ts,
+                        dur: ramp,
                         dv,
                     });
                 }
@@ -262,18 +279,18 @@ impl Builder {
                 self.yaw += angle;
             }
             self.t = t_end;
-            // stop at the end of the bout
+            // stop at the end of the bout, over two steps' time
             if i + 1 == segs.len() {
                 for (c, j) in [(X, 0), (Y, 1)] {
                     if vel[j] != 0.0 {
                         self.ch[c].push(Primitive::VelStep {
-                            t0: t_end - r,
-                            dur: ts,
+                            t0: t_end - ts,
+                            dur: 2.0 * ts,
                             dv: -vel[j],
                         });
                     }
                 }
-                self.t = t_end + r;
+                self.t = t_end + ts;
             }
         }
     }

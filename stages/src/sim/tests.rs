@@ -634,6 +634,7 @@ fn every_seed_gives_a_well_formed_scenario() {
             );
             // physical human motion: vertical acceleration below 1 g, turn rates below ~4 rad/s
             let dt = 1.0 / 200.0;
+            let mut worst_horiz = 0.0f64;
             for k in 1..tr.len() - 1 {
                 let a =
                     (tr[k + 1].height_m - 2.0 * tr[k].height_m + tr[k - 1].height_m) / (dt * dt);
@@ -643,7 +644,21 @@ fn every_seed_gives_a_well_formed_scenario() {
                     k as f64 * dt
                 );
                 assert!(Vector3::from(tr[k].rate).norm() < 4.0, "{sc:?} {seed}");
+                if sc != Scenario::Lift {
+                    // walking: trunk fore-aft acceleration peaks at 3–5 m/s² (RMS ~1–1.5)
+                    let p = &tr[k];
+                    let q = UnitQuaternion::new_normalize(Quaternion::new(
+                        p.q[0], p.q[1], p.q[2], p.q[3],
+                    ));
+                    let a = q.transform_vector(&Vector3::from(p.force));
+                    let horiz = (a.x * a.x + a.y * a.y).sqrt();
+                    worst_horiz = worst_horiz.max(horiz);
+                }
             }
+            assert!(
+                worst_horiz < 5.0,
+                "{sc:?} {seed}: horizontal {worst_horiz} m/s²"
+            );
             let steps = sim.truth_steps();
             let up = steps.iter().filter(|s| s.rise_m > 0.1).count();
             let down = steps.iter().filter(|s| s.rise_m < -0.1).count();
