@@ -233,12 +233,18 @@ impl<R: BufRead> RecordingReader<R> {
     fn parse_line(&self, line: &[u8]) -> Result<Record, LineError> {
         let mut fields = [&[][..]; 16];
         let mut n = 0usize;
-        for f in line.split(|&b| b == b',') {
+        let mut start = 0usize;
+        for pos in memchr::memchr_iter(b',', line) {
             if n < fields.len() {
-                fields[n] = trim(f);
+                fields[n] = trim(&line[start..pos]);
             }
             n += 1;
+            start = pos + 1;
         }
+        if n < fields.len() {
+            fields[n] = trim(&line[start..]);
+        }
+        n += 1;
         let kind = fields[0];
         let (name, expected): (&'static str, usize) = match kind {
             b"imu" => ("imu", 12),
@@ -620,7 +626,7 @@ mod tests {
         let text =
             "imu,0,0,0,9.8,0,0,0,,,,\nimu,0.005,0,0,9.8,0,0,0,,,,\nimu,3.0,0,0,9.8,0,0,0,,,,\n";
         let mut r = RecordingReader::new(text.as_bytes(), Path::new("g.csv"));
-        while let Some(x) = r.next() {
+        for x in r.by_ref() {
             x.unwrap();
         }
         let (gaps, n) = r.gaps();
