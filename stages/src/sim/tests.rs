@@ -551,3 +551,124 @@ fn barometric_height_with_reference_tracks_the_truth() {
         );
     }
 }
+
+#[test]
+fn disturbances_are_off_by_default_and_do_what_they_say() {
+    let s = spec(Scenario::Lift, SensorKind::Phone, 2);
+    let plain = run(&s);
+    let none: Vec<Record> = Simulator::new(&s)
+        .unwrap()
+        .with_disturbances(Disturbances::default())
+        .unwrap()
+        .collect();
+    assert_eq!(plain, none);
+    let d = Disturbances {
+        pressure_spikes_per_min: 6.0,
+        imu_jitter_s: 0.001,
+        imu_drop_prob: 0.02,
+    };
+    let sim = Simulator::new(&s).unwrap().with_disturbances(d).unwrap();
+    let n_spikes = sim.spikes.len();
+    let n_nominal = sim.imu_samples_per_run();
+    let noise = sim.params.baro_noise_pa;
+    let dist: Vec<Record> = sim.collect();
+    for w in dist.windows(2) {
+        assert!(w[1].t_s() >= w[0].t_s(), "time backwards");
+    }
+    // ~6 per minute over 60 s
+    assert!((2..=14).contains(&n_spikes), "{n_spikes}");
+    // the spikes show as outliers against the undisturbed pressures (same noise draws)
+    let (a, b) = (baro(&plain, false), baro(&dist, false));
+    assert_eq!(a.len(), b.len());
+    let outliers = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| (x.pressure_pa - y.pressure_pa).abs() > 5.0 * noise)
+        .count();
+    assert!(
+        outliers >= n_spikes,
+        "{outliers} outliers for {n_spikes} spikes"
+    );
+    assert_eq!(
+        baro(&plain, true),
+        baro(&dist, true),
+        "the reference sees no spikes"
+    );
+    // about 2 % of the IMU samples lost, each with its truth row
+    let (imus, truths) = (imu(&dist), truth(&dist));
+    assert_eq!(imus.len(), truths.len());
+    let lost = 1.0 - imus.len() as f64 / n_nominal as f64;
+    assert!((lost - 0.02).abs() < 0.006, "{lost}");
+    // timestamps off the 200 Hz grid by ~1 ms
+    let offs: Vec<f64> = imus
+        .iter()
+        .map(|s| {
+            let t = s.header.sensor_time_s;
+            t - (t * 200.0).round() / 200.0
+        })
+        .collect();
+    let sd = (offs.iter().map(|e| e * e).sum::<f64>() / offs.len() as f64).sqrt();
+    assert!((sd / 0.001 - 1.0).abs() < 0.15, "{sd}");
+    // out-of-range values are errors naming the field
+    let e = Simulator::new(&s)
+        .unwrap()
+        .with_disturbances(Disturbances {
+            imu_drop_prob: 0.9,
+            ..Disturbances::default()
+        })
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("imu_drop_prob"), "{e}");
+}
+
+/// The scripted invariants hold for every seed, not only the ones above.
+#[test]
+fn every_seed_gives_a_well_formed_scenario() {
+    for seed in 1..=10u64 {
+        for sc in Scenario::ALL {
+            let sim = Simulator::new(&spec(sc, SensorKind::Mtig, seed)).unwrap();
+            let tr = &sim.truth;
+            assert!(
+                (tr[0].height_m - tr[tr.len() - 1].height_m).abs() < 1e-6,
+                "{sc:?} {seed}"
+            );
+            // physical human motion: vertical acceleration below 1 g, turn rates below ~4 rad/s
+            let dt = 1.0 / 200.0;
+            let mut worst_horiz = 0.0f64;
+            for k in 1..tr.len() - 1 {
+                let a =
+                    (tr[k + 1].height_m - 2.0 * tr[k].height_m + tr[k - 1].height_m) / (dt * dt);
+                assert!(
+                    a.abs() < 9.81,
+                    "{sc:?} {seed}: {a} m/s² at {}",
+                    k as f64 * dt
+                );
+                assert!(Vector3::from(tr[k].rate).norm() < 4.0, "{sc:?} {seed}");
+                if sc != Scenario::Lift {
+                    // walking: trunk fore-aft acceleration peaks at 3–5 m/s² (RMS ~1–1.5)
+                    let p = &tr[k];
+                    let q = UnitQuaternion::new_normalize(Quaternion::new(
+                        p.q[0], p.q[1], p.q[2], p.q[3],
+                    ));
+                    let a = q.transform_vector(&Vector3::from(p.force));
+                    let horiz = (a.x * a.x + a.y * a.y).sqrt();
+                    worst_horiz = worst_horiz.max(horiz);
+                }
+            }
+            assert!(
+                worst_horiz < 5.0,
+                "{sc:?} {seed}: horizontal {worst_horiz} m/s²"
+            );
+            let steps = sim.truth_steps();
+            let up = steps.iter().filter(|s| s.rise_m > 0.1).count();
+            let down = steps.iter().filter(|s| s.rise_m < -0.1).count();
+            assert_eq!(up, down, "{sc:?} {seed}");
+            match sc {
+                Scenario::Stairs => assert_eq!(up, 20),
+                Scenario::Office => assert!(sim.duration_s() >= 600.0 && up >= 18),
+                _ => assert_eq!(up, 0),
+            }
+            assert!(steps.windows(2).all(|w| w[1].t_s > w[0].t_s));
+        }
+    }
+}
