@@ -122,3 +122,78 @@ fn phone_without_quaternion_matches_the_ahrs_vertical() {
         assert!(rms < 0.06, "{}: rms {rms}", scenario.name());
     }
 }
+
+fn data(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/")).join(rel)
+}
+
+/// Real phones (IPIN 2023, Samsung S7 / A5, Android rotation vector): the
+/// attitude filter's vertical acceleration against the phone's own fusion.
+/// The first 40 s (arbitrary handling, then holding still) are not scored.
+#[test]
+fn real_android_logs_filter_agrees_with_the_rotation_vector() {
+    use altifuse_pipeline::import::{import, Format};
+    for file in [
+        "ipin2023/T51r2_stairs_mezzanine_S7.txt",
+        "ipin2023/T52r1_stairs_S7.txt",
+        "ipin2023/T53r1_elevator_A5.txt",
+    ] {
+        let recs = import(Format::Ipin, &data(file))
+            .unwrap_or_else(|e| panic!("{file}: {e}"))
+            .records;
+        let cal = CalibrationConfig::default();
+        let mut ahrs = Project::new(&cal, &OrientationConfig::default());
+        let mut filter = Project::new(&cal, &OrientationConfig::default());
+        let (mut a, mut b) = (VerticalAccel::default(), VerticalAccel::default());
+        let (mut sum, mut sq, mut n) = (0.0, 0.0, 0.0);
+        for r in &recs {
+            let Record::Imu(s) = r else { continue };
+            if s.has_orientation == 0 {
+                continue;
+            }
+            ahrs.process(s, &mut a);
+            let mut s = *s;
+            s.has_orientation = 0;
+            filter.process(&s, &mut b);
+            assert!(b.accel_up_mps2.is_finite());
+            if s.header.sensor_time_s > 40.0 {
+                let d = b.accel_up_mps2 - a.accel_up_mps2;
+                sum += d;
+                sq += d * d;
+                n += 1.0;
+            }
+        }
+        assert!(n > 5_000.0, "{file}: {n} samples");
+        let (mean, rms) = (sum / n, (sq / n).sqrt());
+        eprintln!("{file}: filter − rotation vector: mean {mean:+.4} m/s², rms {rms:.4} m/s²");
+        assert!(mean.abs() < 0.01, "{file}: mean {mean}");
+        assert!(rms < 0.08, "{file}: rms {rms}");
+    }
+}
+
+/// A real iPhone log without any quaternion (phyphox), starting and ending at
+/// the same height at rest: the true mean vertical acceleration is 0.
+#[test]
+fn real_iphone_log_without_quaternion() {
+    use altifuse_pipeline::import::{import, Format};
+    let recs = import(Format::Phyphox, &data("phyphox-iphone"))
+        .unwrap_or_else(|e| panic!("phyphox-iphone: {e}"))
+        .records;
+    let mut p = Project::new(&CalibrationConfig::default(), &OrientationConfig::default());
+    let mut v = VerticalAccel::default();
+    let (mut sum, mut n) = (0.0, 0.0);
+    for r in &recs {
+        let Record::Imu(s) = r else { continue };
+        assert_eq!(s.has_orientation, 0);
+        p.process(s, &mut v);
+        assert_eq!(v.attitude_estimated, 1);
+        assert!(v.accel_up_mps2.is_finite() && v.tilt_deg.is_finite());
+        sum += v.accel_up_mps2;
+        n += 1.0;
+    }
+    let mean = sum / n;
+    eprintln!("phyphox-iphone: {n} samples, mean vertical acceleration {mean:+.4} m/s²");
+    assert!(n > 10_000.0);
+    // What is left is the uncalibrated bias and the assumed g (9.81).
+    assert!(mean.abs() < 0.05, "mean {mean}");
+}

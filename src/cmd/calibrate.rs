@@ -114,6 +114,10 @@ pub fn calibrate(args: &Args) -> anyhow::Result<String> {
     ))
 }
 
+/// A static orientation's fit error above this (≈ 0.5 % of g, ten times what
+/// a MEMS accelerometer's noise leaves after averaging) means a bad segment.
+const LARGE_RESIDUAL_MPS2: f64 = 0.05;
+
 fn render(args: &Args, c: &Calibration, skipped: u64, first_skipped: Option<String>) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# altifuse calibrate {}", args.recording.display());
@@ -169,6 +173,14 @@ fn render(args: &Args, c: &Calibration, skipped: u64, first_skipped: Option<Stri
             ""
         }
     );
+    if c.max_residual_mps2 > LARGE_RESIDUAL_MPS2 {
+        let _ = writeln!(
+            s,
+            "# WARNING: a residual above {LARGE_RESIDUAL_MPS2} m/s2: a segment may not be static \
+             (try a larger --min-static-s or a smaller --max-accel-std), or the sensor does not \
+             fit a bias + diagonal gain model"
+        );
+    }
     if let (Some(b), Some(k)) = (c.bias_std_mps2, c.gain_std) {
         let _ = writeln!(
             s,
