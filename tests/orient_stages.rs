@@ -127,8 +127,9 @@ fn data(rel: &str) -> std::path::PathBuf {
     std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/")).join(rel)
 }
 
-/// Real phones (IPIN 2023, Samsung S7 / A5, Android rotation vector): the
-/// attitude filter's vertical acceleration against the phone's own fusion.
+/// Real phones (IPIN 2023, Samsung S7 / A5, Android rotation vector; an
+/// iPhone's CoreMotion attitude at 10 Hz): the attitude filter's vertical
+/// acceleration against the phone's own fusion.
 /// The first 40 s (arbitrary handling, then holding still) are not scored.
 #[test]
 fn real_android_logs_filter_agrees_with_the_rotation_vector() {
@@ -137,8 +138,16 @@ fn real_android_logs_filter_agrees_with_the_rotation_vector() {
         "ipin2023/T51r2_stairs_mezzanine_S7.txt",
         "ipin2023/T52r1_stairs_S7.txt",
         "ipin2023/T53r1_elevator_A5.txt",
+        // iPhone, CoreMotion attitude, IMU at only 10 Hz.
+        "coremotion-iphone/stairway_workout",
+        "coremotion-iphone/elevator_up_and_stairs_down",
     ] {
-        let recs = import(Format::Ipin, &data(file))
+        let format = if file.starts_with("ipin") {
+            Format::Ipin
+        } else {
+            Format::Coremotion
+        };
+        let recs = import(format, &data(file))
             .unwrap_or_else(|e| panic!("{file}: {e}"))
             .records;
         let cal = CalibrationConfig::default();
@@ -146,6 +155,7 @@ fn real_android_logs_filter_agrees_with_the_rotation_vector() {
         let mut filter = Project::new(&cal, &OrientationConfig::default());
         let (mut a, mut b) = (VerticalAccel::default(), VerticalAccel::default());
         let (mut sum, mut sq, mut n) = (0.0, 0.0, 0.0);
+        let mut t_first = None;
         for r in &recs {
             let Record::Imu(s) = r else { continue };
             if s.has_orientation == 0 {
@@ -156,18 +166,26 @@ fn real_android_logs_filter_agrees_with_the_rotation_vector() {
             s.has_orientation = 0;
             filter.process(&s, &mut b);
             assert!(b.accel_up_mps2.is_finite());
-            if s.header.sensor_time_s > 40.0 {
+            let t0 = *t_first.get_or_insert(s.header.sensor_time_s);
+            if s.header.sensor_time_s - t0 > 40.0 {
                 let d = b.accel_up_mps2 - a.accel_up_mps2;
                 sum += d;
                 sq += d * d;
                 n += 1.0;
             }
         }
-        assert!(n > 5_000.0, "{file}: {n} samples");
+        assert!(n > 1_000.0, "{file}: {n} samples");
         let (mean, rms) = (sum / n, (sq / n).sqrt());
         eprintln!("{file}: filter − rotation vector: mean {mean:+.4} m/s², rms {rms:.4} m/s²");
-        assert!(mean.abs() < 0.01, "{file}: mean {mean}");
-        assert!(rms < 0.08, "{file}: rms {rms}");
+        // At 10 Hz the gyro cannot follow a phone swinging in a pocket
+        // (CoreMotion integrates at a higher rate inside the phone): tilt
+        // differences of several degrees remain there, hence wider bounds.
+        let (max_mean, max_rms) = match format {
+            Format::Ipin => (0.01, 0.05),
+            _ => (0.05, 0.6),
+        };
+        assert!(mean.abs() < max_mean, "{file}: mean {mean}");
+        assert!(rms < max_rms, "{file}: rms {rms}");
     }
 }
 

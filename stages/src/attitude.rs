@@ -15,6 +15,12 @@ use nalgebra::{UnitQuaternion, Vector3};
 /// Cap on the learned gyro bias, rad/s: stops integral wind-up while the
 /// accelerometer lies (long accelerations) from growing without bound.
 const MAX_GYRO_BIAS_RPS: f64 = 0.2;
+/// IMU steps longer than this (rates below 50 Hz) strengthen the
+/// accelerometer correction in proportion, up to [`MAX_LOW_RATE_BOOST`]×:
+/// a gyro sampled at 10 Hz cannot follow a phone swinging in a pocket
+/// (measured on the CoreMotion logs: tilt errors of 10–20° otherwise).
+const LOW_RATE_STEP_S: f64 = 0.02;
+const MAX_LOW_RATE_BOOST: f64 = 3.0;
 /// Below this |y| (free fall, a dead sensor) the accelerometer says nothing
 /// about the vertical: no initialisation and no correction from it.
 const MIN_FORCE_FRACTION_OF_G: f64 = 0.3;
@@ -26,6 +32,8 @@ pub struct AttitudeFilter {
     q: UnitQuaternion<f64>,
     /// Integral term: minus the learned gyro bias, rad/s.
     bias_correction: Vector3<f64>,
+    /// The previous gyro sample: the rate over a step is the mean of its two ends.
+    last_gyro: Vector3<f64>,
     last_t: f64,
     initialised: bool,
     kp: f64,
@@ -43,6 +51,7 @@ impl AttitudeFilter {
         Self {
             q: UnitQuaternion::identity(),
             bias_correction: Vector3::zeros(),
+            last_gyro: Vector3::zeros(),
             last_t: f64::NAN,
             initialised: false,
             kp: cfg.kp,
@@ -105,6 +114,7 @@ impl AttitudeFilter {
             }
             self.q = level_from_force(accel, norm);
             self.last_t = t_s;
+            self.last_gyro = *gyro;
             self.initialised = true;
             return true;
         }
@@ -113,6 +123,7 @@ impl AttitudeFilter {
             // The gyro cannot be integrated across the gap: start again from
             // gravity. The gyro bias is a property of the sensor: keep it.
             self.last_t = t_s;
+            self.last_gyro = *gyro;
             if usable_force {
                 self.q = level_from_force(accel, norm);
                 self.resets += 1;
@@ -124,15 +135,18 @@ impl AttitudeFilter {
             return true;
         }
         self.last_t = t_s;
-
-        let mut omega = gyro + self.bias_correction;
+        // Trapezoidal rule: matters at low IMU rates (10 Hz phones).
+        let mut omega = (gyro + self.last_gyro) * 0.5 + self.bias_correction;
+        self.last_gyro = *gyro;
         if usable_force {
-            let weight = (1.0 - (norm - self.gravity).abs() / self.accel_tolerance).max(0.0);
+            let boost = (dt / LOW_RATE_STEP_S).clamp(1.0, MAX_LOW_RATE_BOOST);
+            let tolerance = self.accel_tolerance * boost;
+            let weight = (1.0 - (norm - self.gravity).abs() / tolerance).max(0.0);
             if weight > 0.0 {
                 // The error is measured × estimated vertical: rotating the
                 // estimate by kp·e moves it towards the measurement.
                 let error = (accel / norm).cross(&self.up_in_sensor()) * weight;
-                omega += error * self.kp;
+                omega += error * (self.kp * boost);
                 self.bias_correction += error * (self.ki * dt);
                 let b = self.bias_correction.norm();
                 if b > MAX_GYRO_BIAS_RPS {

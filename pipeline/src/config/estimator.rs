@@ -64,10 +64,10 @@ impl Default for OrientationConfig {
     fn default() -> Self {
         Self {
             always_estimate: false,
-            kp: 0.5,
+            kp: 1.0,
             ki: 0.05,
             max_gap_s: 0.5,
-            accel_tolerance_mps2: 1.0,
+            accel_tolerance_mps2: 2.0,
         }
     }
 }
