@@ -96,6 +96,50 @@ pub fn output_configuration_data(entries: &[(u16, u16)]) -> Vec<u8> {
         .collect()
 }
 
+/// `struct serial_struct` of Linux `include/uapi/linux/serial.h`.
+#[repr(C)]
+struct SerialStruct {
+    kind: libc::c_int,
+    line: libc::c_int,
+    port: libc::c_uint,
+    irq: libc::c_int,
+    flags: libc::c_int,
+    xmit_fifo_size: libc::c_int,
+    custom_divisor: libc::c_int,
+    baud_base: libc::c_int,
+    close_delay: libc::c_ushort,
+    io_type: libc::c_char,
+    reserved_char: [libc::c_char; 1],
+    hub6: libc::c_int,
+    closing_wait: libc::c_ushort,
+    closing_wait2: libc::c_ushort,
+    iomem_base: *mut libc::c_uchar,
+    iomem_reg_shift: libc::c_ushort,
+    port_high: libc::c_uint,
+    iomap_base: libc::c_ulong,
+}
+
+/// `ASYNC_LOW_LATENCY` (`ASYNCB_LOW_LATENCY` = 13).
+const ASYNC_LOW_LATENCY: libc::c_int = 1 << 13;
+
+/// Asks a usb-serial/UART driver for low-latency mode, best effort: FTDI
+/// cables otherwise deliver in 16 ms bursts (SENSORS.md 1.8). Returns
+/// whether the flag is now set; ptys and many drivers refuse, harmlessly.
+fn set_low_latency(fd: std::os::fd::RawFd) -> bool {
+    // SAFETY: all-zero is a valid SerialStruct (integers and a null pointer).
+    let mut ss: SerialStruct = unsafe { std::mem::zeroed() };
+    // SAFETY: TIOCGSERIAL fills a serial_struct we own; the fd is the open port.
+    if unsafe { libc::ioctl(fd, libc::TIOCGSERIAL, &mut ss) } != 0 {
+        return false;
+    }
+    if ss.flags & ASYNC_LOW_LATENCY != 0 {
+        return true;
+    }
+    ss.flags |= ASYNC_LOW_LATENCY;
+    // SAFETY: TIOCSSERIAL reads the serial_struct we just obtained and modified.
+    unsafe { libc::ioctl(fd, libc::TIOCSSERIAL, &ss) == 0 }
+}
+
 /// Counters of a running source.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct XsensStats {
@@ -106,6 +150,31 @@ pub struct XsensStats {
     pub dropped: u64,
     pub imu: u64,
     pub baro: u64,
+}
+
+/// What the device said about itself.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct DeviceIdentity {
+    pub device_id: Option<u64>,
+    pub product_code: Option<String>,
+    /// Major, minor, revision.
+    pub firmware: Option<(u8, u8, u8)>,
+}
+
+impl std::fmt::Display for DeviceIdentity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.product_code {
+            Some(p) => write!(f, "{p}")?,
+            None => write!(f, "unknown MTi")?,
+        }
+        if let Some(id) = self.device_id {
+            write!(f, " id {id:08X}")?;
+        }
+        if let Some((a, b, c)) = self.firmware {
+            write!(f, " fw {a}.{b}.{c}")?;
+        }
+        Ok(())
+    }
 }
 
 /// An MTi streaming MTData2 over a serial port.
@@ -121,6 +190,8 @@ pub struct XsensSource {
     last_data: Instant,
     stats: XsensStats,
     applied: Vec<(u16, u16)>,
+    low_latency: bool,
+    identity: DeviceIdentity,
 }
 
 impl XsensSource {
@@ -141,6 +212,7 @@ impl XsensSource {
             .open_native()
             .map_err(|e| err("open", format!("at {} baud: {e}", cfg.baud)))?;
         let _ = port.clear(serialport::ClearBuffer::Input);
+        let low_latency = set_low_latency(std::os::fd::AsRawFd::as_raw_fd(&port));
         let mut s = Self {
             port,
             device: device.clone(),
@@ -155,8 +227,11 @@ impl XsensSource {
             last_data: Instant::now(),
             stats: XsensStats::default(),
             applied: Vec::new(),
+            low_latency,
+            identity: DeviceIdentity::default(),
         };
         s.go_to_config(Duration::from_millis(cfg.config_timeout_ms))?;
+        s.identify(cfg)?;
         let entries = output_configuration(cfg);
         let data = output_configuration_data(&entries);
         let ack = s.command(
@@ -188,9 +263,58 @@ impl XsensSource {
         Ok(s)
     }
 
+    /// Device id, product code and firmware, as the device reported them
+    /// (SENSORS.md 1.8 step 3; worth keeping as a recording header).
+    pub fn identity(&self) -> &DeviceIdentity {
+        &self.identity
+    }
+
+    /// Asks for device id, product code and firmware revision. Optional
+    /// information: a device that answers with an Error or not at all is
+    /// still used, and the gap is visible in [`identity`](Self::identity).
+    fn identify(&mut self, cfg: &XsensConfig) -> Result<(), XsensError> {
+        let timeout = Duration::from_millis(cfg.ack_timeout_ms);
+        let ask = |s: &mut Self, step: &'static str, req: u8, ack: u8| {
+            s.send(step, req, &[])?;
+            match s.await_reply(step, ack, Instant::now() + timeout) {
+                Ok(r) => Ok(r),
+                // An Error reply: the device does not support the request.
+                Err(e) if e.message.contains("Error 0x") => Ok(None),
+                Err(e) => Err(e),
+            }
+        };
+        let did = ask(self, "ReqDID", mid::REQ_DID, mid::DEVICE_ID)?;
+        self.identity.device_id = did.and_then(|d| match d.len() {
+            4 => Some(u32::from_be_bytes([d[0], d[1], d[2], d[3]]) as u64),
+            8 => Some(u64::from_be_bytes([
+                d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7],
+            ])),
+            _ => None,
+        });
+        let pc = ask(
+            self,
+            "ReqProductCode",
+            mid::REQ_PRODUCT_CODE,
+            mid::PRODUCT_CODE,
+        )?;
+        self.identity.product_code = pc.map(|p| {
+            String::from_utf8_lossy(&p)
+                .trim_end_matches(['\0', ' '])
+                .to_string()
+        });
+        let fw = ask(self, "ReqFWRev", mid::REQ_FW_REV, mid::FW_REV)?;
+        self.identity.firmware = fw.and_then(|f| (f.len() >= 3).then(|| (f[0], f[1], f[2])));
+        Ok(())
+    }
+
     /// The output configuration the device acknowledged.
     pub fn applied_configuration(&self) -> &[(u16, u16)] {
         &self.applied
+    }
+
+    /// Whether the driver accepted low-latency mode.
+    pub fn low_latency(&self) -> bool {
+        self.low_latency
     }
 
     pub fn stats(&self) -> XsensStats {
@@ -427,6 +551,16 @@ impl SampleSource for XsensSource {
     }
 
     fn describe(&self) -> String {
-        format!("xsens MTi on {}", self.device)
+        format!(
+            "xsens {} on {} ({} outputs{})",
+            self.identity,
+            self.device,
+            self.applied.len(),
+            if self.low_latency {
+                ", low-latency"
+            } else {
+                ""
+            }
+        )
     }
 }
