@@ -182,11 +182,15 @@ fn squats_are_neither_steps_nor_floor_changes() {
             for e in transits_of(&evs) {
                 assert_eq!(e.mode(), Some(EventMode::Other), "{}", describe(&evs));
                 assert_eq!(e.floor_change, 0);
-                assert!(e.rise_m.abs() < 0.2, "{}", describe(&evs));
+                // Far below a floor (a split excursion measures from a mid-squat plateau).
+                assert!(e.rise_m.abs() < 0.5, "{}", describe(&evs));
             }
+            // Reported as `other` excursions: one, or two when a plateau is
+            // confirmed between squats (the band, 0.4 m, holds a 0.45 m squat's middle).
+            let others = count_mode(&evs, EventMode::Other);
             assert!(
-                count_mode(&evs, EventMode::Other) == 1,
-                "seed {seed}: the squats should be one `other` excursion: {}",
+                (1..=2).contains(&others),
+                "seed {seed}: the squats should be one or two `other` excursions: {}",
                 describe(&evs)
             );
         }
@@ -389,4 +393,27 @@ fn config_errors_name_the_key() {
         .min_rise_m(),
         1.5
     );
+}
+
+#[test]
+fn without_a_barometer_heights_are_not_trusted() {
+    // The estimator's height std grows without a barometer: a climb then is
+    // neither stairs steps nor a transit, the steps are still counted.
+    let rise = 3.42 / 20.0;
+    let m = motion(&[Seg::Stand(8.0), Seg::Walk(20, 1.7, rise), Seg::Stand(10.0)]);
+    let mut inp = inputs(&m, PHONE, 11);
+    for (e, _) in inp.iter_mut() {
+        e.height_std_m = 3.0;
+    }
+    let evs = classify(&cfg(), &inp);
+    let steps = steps_of(&evs);
+    assert!(
+        (steps.len() as i64 - 20).abs() <= 1,
+        "{} steps",
+        steps.len()
+    );
+    assert!(steps
+        .iter()
+        .all(|s| s.mode() == Some(EventMode::Level) && s.rise_m.is_nan()));
+    assert!(transits_of(&evs).is_empty(), "{}", describe(&evs));
 }

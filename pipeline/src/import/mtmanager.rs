@@ -101,7 +101,7 @@ fn field(fields: &[&str], i: usize, name: &str) -> Result<Option<f64>, String> {
         Ok(_) => Err(format!("non-finite {name} {t:?}")),
         Err(_) => Err(format!(
             "{name}: {:?} is not a number",
-            &t[..t.len().min(40)]
+            t.chars().take(40).collect::<String>()
         )),
     }
 }
@@ -297,7 +297,7 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
                     else {
                         return Ok(None);
                     };
-                    if c < 0.0 || c.fract() != 0.0 {
+                    if c < 0.0 || c.fract() != 0.0 || c > u32::MAX as f64 {
                         return Err(format!("PacketCounter {c} is not a counter"));
                     }
                     let c = c as u64;

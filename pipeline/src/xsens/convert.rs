@@ -134,6 +134,9 @@ pub struct Converter {
     legacy_last_age: Option<u8>,
     /// Messages without any usable timestamp (skipped).
     pub untimed: u64,
+    /// IMU samples whose orientation was dropped because the device flagged
+    /// its filter output as not valid (StatusWord/StatusByte bit 1).
+    pub orientation_not_valid: u64,
 }
 
 /// What one message gave.
@@ -195,6 +198,20 @@ impl Converter {
                 .quaternion
                 .or_else(|| m.rotation_matrix.map(matrix_to_quat))
                 .or_else(|| m.euler_deg.map(|e| matrix_to_quat(euler_deg_to_matrix(e))));
+            // Bit 1 of the status is "filter valid": without it the device
+            // itself says the orientation is not reliable, so the attitude
+            // filter downstream estimates it instead.
+            let filter_valid = m
+                .status_word
+                .or(m.status_byte.map(u32::from))
+                .is_none_or(|s| s & 0x2 != 0);
+            let q = match q {
+                Some(_) if !filter_valid => {
+                    self.orientation_not_valid += 1;
+                    None
+                }
+                q => q,
+            };
             out.imu = Some(ImuSample {
                 header,
                 accel_mps2: acc,
@@ -256,6 +273,47 @@ mod tests {
         c.unwrap(900_000_000);
         c.unwrap(u32::MAX);
         assert_eq!(c.unwrap(5), (1u64 << 32) + 5);
+    }
+
+    #[test]
+    fn records_from_a_message() {
+        let mut c = Converter::new(TickWrap::Day);
+        let mut m = Measurement {
+            packet_counter: Some(7),
+            sample_time_fine: Some(123_456),
+            acceleration: Some([0.0, 0.0, 9.8]),
+            rate_of_turn: Some([0.1, 0.0, 0.0]),
+            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
+            baro_pressure_pa: Some(101_325),
+            status_word: Some(0x3),
+            ..Default::default()
+        };
+        let r = c.convert(&m, None, 5);
+        let imu = r.imu.unwrap();
+        assert_eq!(imu.header.sensor_time_s, 12.3456);
+        assert_eq!(imu.header.acquired_ns, 5);
+        assert_eq!(imu.has_orientation, 1);
+        let b = r.baro.unwrap();
+        assert_eq!((b.pressure_pa, b.source), (101_325.0, BARO_MOBILE));
+        assert!(b.temperature_c.is_nan());
+        // Filter not valid (bit 1 clear): the orientation is not passed on.
+        m.status_word = Some(0x1);
+        m.packet_counter = Some(9);
+        let r = c.convert(&m, None, 0);
+        assert_eq!(r.imu.unwrap().has_orientation, 0);
+        assert_eq!(r.lost_before, 1);
+        assert_eq!(c.orientation_not_valid, 1);
+        // No timestamp at all: nothing, counted.
+        let r = c.convert(
+            &Measurement {
+                acceleration: m.acceleration,
+                rate_of_turn: m.rate_of_turn,
+                ..Default::default()
+            },
+            None,
+            0,
+        );
+        assert!(r.imu.is_none() && c.untimed == 1);
     }
 
     #[test]
