@@ -11,7 +11,7 @@ use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::recording::{Record, RecordingWriter};
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
-use altifuse_stages::eval::{self, Score, WARMUP_S};
+use altifuse_stages::eval::{self, Score, Window, WARMUP_S};
 use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 use altifuse_stages::Estimator;
 use anyhow::Context;
@@ -57,7 +57,11 @@ pub struct Row {
     pub default_max_m: f64,
     /// Worst seed's RMS and max for the default filter.
     pub default_worst_rms_m: f64,
+    /// Barometer-only RMS over default RMS (1 s trailing MA baseline).
     pub ratio: f64,
+    /// Barometer only with a centred (non-causal) 1 s MA, and its ratio.
+    pub baro_centred_rms_m: f64,
+    pub ratio_centred: f64,
     pub meets_targets: bool,
 }
 
@@ -75,20 +79,22 @@ fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
     (t, h)
 }
 
-/// Scores of one simulated run: (baro-only, paper, default).
-pub fn score_run(spec: &SimSpec) -> anyhow::Result<(Score, Score, Score)> {
+/// Scores of one simulated run: (baro-only trailing, paper, default, baro-only centred).
+pub fn score_run(spec: &SimSpec) -> anyhow::Result<(Score, Score, Score, Score)> {
     let records: Vec<Record> = Simulator::new(spec)?.collect();
     let truth = eval::truth_of(&records);
     let mut cfg = Config::default();
-    let (bt, bh) = eval::baro_only(&records, &cfg.barometer, 1.0);
+    let (bt, bh) = eval::baro_only(&records, &cfg.barometer, 1.0, Window::Trailing);
     let baro = eval::score(&truth, &bt, &bh, WARMUP_S).context("baro-only: nothing scored")?;
+    let (bt, bh) = eval::baro_only(&records, &cfg.barometer, 1.0, Window::Centred);
+    let centred = eval::score(&truth, &bt, &bh, WARMUP_S).context("baro-only: nothing scored")?;
     cfg.filter.mode = FilterMode::Paper;
     let (t, h) = run_filter(&records, &cfg);
     let paper = eval::score(&truth, &t, &h, WARMUP_S).context("paper: nothing scored")?;
     cfg.filter.mode = FilterMode::Default;
     let (t, h) = run_filter(&records, &cfg);
     let default = eval::score(&truth, &t, &h, WARMUP_S).context("default: nothing scored")?;
-    Ok((baro, paper, default))
+    Ok((baro, paper, default, centred))
 }
 
 pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<Row>> {
@@ -97,6 +103,7 @@ pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<
     for &scenario in scenarios {
         for sensor in SensorKind::ALL {
             let mut acc = [[0.0f64; 2]; 3];
+            let mut centred = 0.0;
             let mut worst = [0.0f64; 3];
             let mut worst_rms = 0.0f64;
             for seed in 1..=seeds {
@@ -112,6 +119,7 @@ pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<
                     worst[k] = worst[k].max(s.max_m);
                 }
                 worst_rms = worst_rms.max(scores.2.rms_m);
+                centred += scores.3.rms_m;
                 bar.inc(1);
             }
             let n = seeds as f64;
@@ -129,6 +137,8 @@ pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<
                 default_max_m: worst[2],
                 default_worst_rms_m: worst_rms,
                 ratio,
+                baro_centred_rms_m: centred / n,
+                ratio_centred: centred / acc[2][0],
                 meets_targets: worst_rms <= rms_t && worst[2] <= max_t && ratio >= MIN_RATIO,
             });
         }
@@ -209,19 +219,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
-        "Height error after the {WARMUP_S} s warm-up, mean offset removed; RMS = mean over {} seeds, max = worst seed. No calibration given.",
+        "Height error after the {WARMUP_S} s warm-up, mean offset removed; RMS = mean over {} seeds, max = worst seed. No calibration given. Barometer only = corrected barometric height, 1 s trailing (causal) moving average; the centred (non-causal) one is in the last column.",
         args.seeds
     )?;
     writeln!(
         out,
-        "| scenario | sensor | baro only RMS / max (m) | paper RMS / max (m) | default RMS / max (m) | default worst-seed RMS | RMS ratio vs baro | targets |"
+        "| scenario | sensor | baro only RMS / max (m) | paper RMS / max (m) | default RMS / max (m) | default worst-seed RMS | RMS ratio vs baro | targets | baro only, centred MA: RMS, ratio |"
     )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|")?;
     for r in &rows {
         let (rt, mt) = targets(SensorKind::from_name(&r.sensor).unwrap_or(SensorKind::Phone));
         writeln!(
             out,
-            "| {} | {} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {:.1}× | {} (≤ {rt} / ≤ {mt}, ≥ {MIN_RATIO}×) |",
+            "| {} | {} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {:.1}× | {} (≤ {rt} / ≤ {mt}, ≥ {MIN_RATIO}×) | {:.3}, {:.1}× |",
             r.scenario,
             r.sensor,
             r.baro_rms_m,
@@ -232,7 +242,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.default_max_m,
             r.default_worst_rms_m,
             r.ratio,
-            if r.meets_targets { "met" } else { "MISSED" }
+            if r.meets_targets { "met" } else { "MISSED" },
+            r.baro_centred_rms_m,
+            r.ratio_centred
         )?;
     }
     let tp = if args.no_throughput {

@@ -67,7 +67,7 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
             h.push(e.height_m);
         }
     }
-    let baro = eval::baro_only(records, &cfg.barometer, 1.0);
+    let baro = eval::baro_only(records, &cfg.barometer, 1.0, eval::Window::Trailing);
     // relative to the start, like the fused height
     let b0 = baro.1.first().copied().unwrap_or(0.0);
     let baro = (baro.0, baro.1.iter().map(|v| v - b0).collect());

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use altifuse_pipeline::estimate::{read_estimates, EstimateRow};
 use altifuse_pipeline::recording::{Record, RecordingReader};
 use altifuse_pipeline::Config;
-use altifuse_stages::eval::{self, Score, WARMUP_S};
+use altifuse_stages::eval::{self, Score, Window, WARMUP_S};
 use anyhow::{bail, Context};
 
 use crate::plot::{self, Line, Panel};
@@ -31,7 +31,10 @@ pub struct Args {
 #[derive(Debug, Clone, Copy)]
 pub struct Evaluation {
     pub fused: Score,
+    /// Barometer only, 1 s trailing (causal) moving average.
     pub baro_only: Score,
+    /// Barometer only, 1 s centred (non-causal) moving average.
+    pub baro_only_centred: Score,
 }
 
 /// Reads a whole recording, stopping at the first bad line with its location.
@@ -58,10 +61,18 @@ pub fn evaluate(
     let h: Vec<f64> = est.iter().map(|r| r.height_m).collect();
     let fused = eval::score(&truth, &t, &h, WARMUP_S)
         .context("no estimates overlap the truth after the 5 s warm-up")?;
-    let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0);
-    let baro_only = eval::score(&truth, &bt, &bh, WARMUP_S)
-        .context("no barometer samples overlap the truth after the 5 s warm-up")?;
-    Ok(Evaluation { fused, baro_only })
+    let baro = |w| {
+        let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0, w);
+        eval::score(&truth, &bt, &bh, WARMUP_S)
+            .context("no barometer samples overlap the truth after the 5 s warm-up")
+    };
+    let baro_only = baro(Window::Trailing)?;
+    let baro_only_centred = baro(Window::Centred)?;
+    Ok(Evaluation {
+        fused,
+        baro_only,
+        baro_only_centred,
+    })
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -75,22 +86,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!(
             "{}",
             serde_json::json!({"fused": j(&ev.fused), "baro_only": j(&ev.baro_only),
+                "baro_only_centred": j(&ev.baro_only_centred),
                 "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m})
         );
     } else {
         println!(
-            "{:<16} {:>9} {:>9} {:>12}",
+            "{:<28} {:>9} {:>9} {:>12}",
             "estimator", "RMS (m)", "max (m)", "drift (m/h)"
         );
-        for (name, s) in [("fused", &ev.fused), ("barometer only", &ev.baro_only)] {
+        for (name, s) in [
+            ("fused", &ev.fused),
+            ("baro only, 1 s trailing MA", &ev.baro_only),
+            ("baro only, 1 s centred MA", &ev.baro_only_centred),
+        ] {
             println!(
-                "{:<16} {:>9.3} {:>9.3} {:>12.3}",
+                "{:<28} {:>9.3} {:>9.3} {:>12.3}",
                 name, s.rms_m, s.max_m, s.drift_m_per_h
             );
         }
         println!(
-            "fused RMS is {:.1}x lower than barometer only ({} samples scored, first {WARMUP_S} s skipped)",
+            "fused RMS is {:.1}x lower than barometer only with the causal average, {:.1}x with the centred one ({} samples scored, first {WARMUP_S} s skipped)",
             ev.baro_only.rms_m / ev.fused.rms_m,
+            ev.baro_only_centred.rms_m / ev.fused.rms_m,
             ev.fused.n
         );
     }
@@ -118,7 +135,7 @@ fn plot_eval(
         .iter()
         .map(|r| r.height_m - ev.fused.mean_offset_m)
         .collect();
-    let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0);
+    let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0, Window::Trailing);
     let bh: Vec<f64> = bh.iter().map(|v| v - ev.baro_only.mean_offset_m).collect();
     let err = |ts: &[f64], hs: &[f64]| -> Vec<f64> {
         ts.iter()

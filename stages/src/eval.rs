@@ -3,8 +3,11 @@
 //! Height is relative, so the mean offset between estimate and truth is
 //! removed before scoring; the first seconds are warm-up and not scored.
 //! The barometer-only baseline is the corrected barometric height (the
-//! same `BaroCorrect` stage, reference subtracted) smoothed by a centred
-//! 1 s moving average — the most generous version of that baseline.
+//! same `BaroCorrect` stage, reference subtracted) smoothed by a 1 s moving
+//! average. [`Window::Trailing`] (causal: what a real-time barometer-only
+//! altimeter can output, and what the fused estimate, also causal, is
+//! compared with) is the default; [`Window::Centred`] (non-causal, no lag:
+//! the most generous baseline) is reported beside it.
 
 use altifuse_pipeline::config::BarometerConfig;
 use altifuse_pipeline::recording::{Record, TruthSample};
@@ -89,9 +92,23 @@ pub fn score(truth: &[TruthSample], t: &[f64], h: &[f64], warmup_s: f64) -> Opti
     })
 }
 
+/// Where the moving-average window of the barometer-only baseline sits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Window {
+    /// The last `window_s` up to the sample (causal).
+    Trailing,
+    /// `window_s` centred on the sample (non-causal).
+    Centred,
+}
+
 /// Barometer-only height: corrected barometric height (reference removed),
-/// centred moving average over `window_s`. Returns `(t, h)`.
-pub fn baro_only(records: &[Record], cfg: &BarometerConfig, window_s: f64) -> (Vec<f64>, Vec<f64>) {
+/// moving average over `window_s`. Returns `(t, h)`.
+pub fn baro_only(
+    records: &[Record],
+    cfg: &BarometerConfig,
+    window_s: f64,
+    window: Window,
+) -> (Vec<f64>, Vec<f64>) {
     let mut stage = BaroCorrect::new(cfg);
     let mut out = BaroHeight::default();
     let mut t = Vec::new();
@@ -104,7 +121,26 @@ pub fn baro_only(records: &[Record], cfg: &BarometerConfig, window_s: f64) -> (V
             }
         }
     }
-    (t.clone(), moving_average(&t, &h, window_s))
+    let avg = match window {
+        Window::Trailing => trailing_average(&t, &h, window_s),
+        Window::Centred => moving_average(&t, &h, window_s),
+    };
+    (t, avg)
+}
+
+/// Causal moving average: the mean of the samples in `(t − window_s, t]` (O(n)).
+pub fn trailing_average(t: &[f64], v: &[f64], window_s: f64) -> Vec<f64> {
+    let mut out = Vec::with_capacity(v.len());
+    let (mut lo, mut sum) = (0usize, 0.0);
+    for i in 0..t.len() {
+        sum += v[i];
+        while t[lo] <= t[i] - window_s {
+            sum -= v[lo];
+            lo += 1;
+        }
+        out.push(sum / (i + 1 - lo) as f64);
+    }
+    out
 }
 
 /// Centred moving average of an irregular series over `window_s` (O(n)).
@@ -194,6 +230,10 @@ mod tests {
         let r = moving_average(&t, &t, 1.0);
         // centred: interior points equal the ramp itself
         assert!((r[50] - t[50]).abs() < 1e-9);
+        // trailing over (t − 1, t]: the last 10 samples, lagging the ramp by 0.45 s
+        let r = trailing_average(&t, &t, 1.0);
+        assert!((r[50] - (t[50] - 0.45)).abs() < 1e-9, "{}", r[50]);
+        assert_eq!(trailing_average(&t, &vec![2.0; 100], 1.0)[0], 2.0);
     }
 
     #[test]
