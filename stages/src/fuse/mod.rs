@@ -73,8 +73,8 @@ const GAP_SPEED_MPS: f64 = 1.5;
 const MOTION_REL_ERROR: f64 = 0.03;
 /// Initial velocity std, m/s (the run may start while moving).
 const INITIAL_VELOCITY_STD_MPS: f64 = 0.5;
-/// Rest must hold this long before it counts, s.
-const REST_HOLD_S: f64 = 0.2;
+/// Rest (IMU still, barometer flat, velocity small) must hold this long, s.
+const REST_HOLD_S: f64 = 0.1;
 /// Zero-velocity updates are applied at most this often (20 Hz), s.
 const ZUPT_INTERVAL_S: f64 = 0.05;
 /// A barometer rest verdict older than this is stale, s.
@@ -192,6 +192,7 @@ pub struct Fuse {
     pending_flags: u32,
     counters: FuseCounters,
     // Parameters.
+    motion_rel: f64,
     bias_rw_var: f64,
     initial_bias_var: f64,
     max_dt_s: f64,
@@ -251,6 +252,7 @@ impl Fuse {
             origin_m: None,
             pending_flags: 0,
             counters: FuseCounters::default(),
+            motion_rel: MOTION_REL_ERROR,
             bias_rw_var: cfg.bias_random_walk * cfg.bias_random_walk,
             initial_bias_var,
             max_dt_s: cfg.max_dt_s,
@@ -324,6 +326,7 @@ impl Fuse {
             self.core
                 .inflate([(s * dt).powi(2), s * s, self.bias_rw_var * dt]);
             self.rest_since = None;
+            self.imu_still.interrupt();
             return 0.0;
         }
         dt
@@ -338,7 +341,7 @@ impl Fuse {
         let paper = self.mode == FilterMode::Paper;
         let (a_m, var_a) = if valid {
             let net = a - self.core.bias();
-            let rel = MOTION_REL_ERROR * net;
+            let rel = self.motion_rel * net;
             let var = if paper {
                 self.noise.accel_var
             } else {
@@ -360,7 +363,15 @@ impl Fuse {
                 } else {
                     f64::INFINITY
                 };
-                self.imu_still.push(dt, a, gyro);
+                // At rest the net acceleration is 0, as far as the bias is known
+                // (but a slow sway must not pass for rest while the bias is unknown).
+                let sb = self.core.var(2).max(0.0).sqrt();
+                let limit = self.rest_accel_std + sb.min(self.rest_accel_std);
+                let b = self.core.bias();
+                self.imu_still
+                    .push(dt, a, gyro, b, limit, self.rest_gyro_rps);
+            } else {
+                self.imu_still.interrupt();
             }
             if self.core.predict(dt, a_m, var_a, self.bias_rw_var).is_err() {
                 self.reset_covariance();
@@ -368,11 +379,12 @@ impl Fuse {
         }
 
         let mut flags = core::mem::take(&mut self.pending_flags);
-        if !paper && valid && t.is_finite() && self.at_rest(t, a) {
+        if !paper && valid && t.is_finite() && self.at_rest(t) {
             flags |= EST_STATIONARY;
             self.counters.stationary_samples += 1;
             if self.noise.adapt_accel && dt > 0.0 {
-                self.accel_noise.push_rest(dt, self.imu_still.variance());
+                self.accel_noise
+                    .push_rest(dt, self.imu_still.raw_variance());
             }
             if self.zupt && t - self.last_zupt_t >= ZUPT_INTERVAL_S {
                 self.last_zupt_t = t;
@@ -402,17 +414,9 @@ impl Fuse {
     /// Rest: a quiet IMU, a flat barometer and a small filter velocity, held
     /// for `REST_HOLD_S`. The barometer is what tells a cruising lift apart.
     #[inline]
-    fn at_rest(&mut self, t: f64, a: f64) -> bool {
+    fn at_rest(&mut self, t: f64) -> bool {
         let v_limit = 0.1 + 3.0 * self.core.var(V).max(0.0).sqrt();
-        // At rest the net acceleration is 0, on average and right now (the
-        // window lags the onset of motion); the bias is only known so well.
-        let b = self.core.bias();
-        let net_limit = self.rest_accel_std + 3.0 * self.core.var(2).max(0.0).sqrt();
-        let still = self
-            .imu_still
-            .still(self.rest_accel_std, self.rest_gyro_rps)
-            && (self.imu_still.mean() - b).abs() < net_limit
-            && (a - b).abs() < 3.0 * self.rest_accel_std + net_limit
+        let still = self.imu_still.still()
             && t - self.baro_still_t <= BARO_STILL_MAX_AGE_S
             && self.core.velocity().abs() < v_limit;
         if !still {

@@ -20,20 +20,23 @@ impl ProfileNoise {
         match profile {
             // The paper (II-C): ~1 m std in total, of which a good part is the
             // coarse 0.2 m resolution.
+            // Accelerometer 0.002 m/s²/√Hz (datasheet class) at 200 Hz.
             SensorProfile::Mtig => Self {
-                accel_mps2: 0.02,
+                accel_mps2: 0.028,
                 baro_m: 1.0,
                 baro_quantization_m: 0.2,
             },
-            // Current phone-class barometers (~1 Pa rms ≈ 0.08 m, 25 Hz).
+            // Current phone-class barometers (~1 Pa rms ≈ 0.1 m, 25 Hz, LSB
+            // 1/4096 hPa ≈ 2 mm); accelerometers in low-power mode with handling
+            // vibration ≈ 0.01 m/s²/√Hz, 0.14 m/s² per sample at 200 Hz.
             SensorProfile::Phone => Self {
-                accel_mps2: 0.03,
+                accel_mps2: 0.14,
                 baro_m: 0.1,
-                baro_quantization_m: 0.01,
+                baro_quantization_m: 0.002,
             },
             // Unknown: a middle guess that the adaptation corrects in seconds.
             SensorProfile::Auto => Self {
-                accel_mps2: 0.03,
+                accel_mps2: 0.1,
                 baro_m: 0.5,
                 baro_quantization_m: 0.0,
             },

@@ -4,17 +4,33 @@
 //! in a lift it is ~1.5 m/s. Rest therefore needs all three — a quiet IMU, a
 //! flat barometer and a small filter velocity (checked by the caller).
 
-/// Quiet-IMU test on exponentially weighted statistics (O(1) per sample).
+/// Quiet-IMU test, O(1) per sample.
+///
+/// The vertical acceleration and the gyro norm are first low-passed
+/// (`PREFILTER_S`): a person's motion lives below a few Hz, the sensors'
+/// white noise is spread to half the sample rate, so a phone-class
+/// 0.14 m/s² per-sample noise shrinks ~5× and one threshold fits every
+/// sensor. A sample is quiet when the low-passed net acceleration and
+/// rotation are small; the IMU is still after `QUIET_HOLD_S` of quiet
+/// samples. (A windowed variance would lag: after a vigorous move it takes
+/// seconds to decay, and the velocity error integrates meanwhile.) The raw
+/// variance over ~0.5 s is kept as well: at rest it is the accelerometer's noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuStillness {
-    mean: f64,
-    var: f64,
+    lp: f64,
     gyro: f64,
+    raw_mean: f64,
+    raw_var: f64,
+    quiet_s: f64,
     started: bool,
 }
 
-/// Time constant of the IMU statistics, s.
+/// Time constant of the raw variance, s.
 pub const IMU_WINDOW_S: f64 = 0.5;
+/// Time constant of the low-pass before the quiet test, s (≈ 3 Hz).
+pub const PREFILTER_S: f64 = 0.05;
+/// Quiet for this long = still, s.
+pub const QUIET_HOLD_S: f64 = 0.3;
 
 impl Default for ImuStillness {
     fn default() -> Self {
@@ -25,43 +41,63 @@ impl Default for ImuStillness {
 impl ImuStillness {
     pub fn new() -> Self {
         Self {
-            mean: 0.0,
-            var: 1.0,
-            gyro: 1.0,
+            lp: 0.0,
+            gyro: 0.0,
+            raw_mean: 0.0,
+            raw_var: 1.0,
+            quiet_s: 0.0,
             started: false,
         }
     }
 
-    /// Variance of the vertical acceleration over the window, (m/s²)².
-    pub fn variance(&self) -> f64 {
-        self.var
+    /// Variance of the raw vertical acceleration over ~0.5 s, (m/s²)².
+    pub fn raw_variance(&self) -> f64 {
+        self.raw_var
     }
 
-    /// Mean vertical acceleration over the window, m/s².
-    pub fn mean(&self) -> f64 {
-        self.mean
+    /// The low-passed vertical acceleration now, m/s².
+    pub fn current(&self) -> f64 {
+        self.lp
     }
 
-    /// Feeds one valid sample.
+    /// Feeds one valid sample; `bias`: the current accelerometer bias estimate,
+    /// `accel_limit`: the largest quiet |net acceleration|, `gyro_limit`: rad/s.
     #[inline]
-    pub fn push(&mut self, dt: f64, accel: f64, gyro_norm: f64) {
+    pub fn push(
+        &mut self,
+        dt: f64,
+        accel: f64,
+        gyro_norm: f64,
+        bias: f64,
+        accel_limit: f64,
+        gyro_limit: f64,
+    ) {
         if !self.started {
-            self.mean = accel;
-            self.var = 1.0;
+            self.lp = accel;
+            self.raw_mean = accel;
             self.gyro = gyro_norm;
             self.started = true;
             return;
         }
+        let beta = (dt / PREFILTER_S).clamp(0.0, 1.0);
+        self.lp += beta * (accel - self.lp);
+        self.gyro += beta * (gyro_norm - self.gyro);
         let alpha = (dt / IMU_WINDOW_S).clamp(0.0, 1.0);
-        let d = accel - self.mean;
-        self.mean += alpha * d;
-        self.var = (1.0 - alpha) * (self.var + alpha * d * d);
-        self.gyro += alpha * (gyro_norm - self.gyro);
+        let d = accel - self.raw_mean;
+        self.raw_mean += alpha * d;
+        self.raw_var = (1.0 - alpha) * (self.raw_var + alpha * d * d);
+        let quiet = (self.lp - bias).abs() < accel_limit && self.gyro < gyro_limit;
+        self.quiet_s = if quiet { self.quiet_s + dt } else { 0.0 };
+    }
+
+    /// Forget the quiet time (after a gap or an invalid sample).
+    pub fn interrupt(&mut self) {
+        self.quiet_s = 0.0;
     }
 
     #[inline]
-    pub fn still(&self, accel_std: f64, gyro_rps: f64) -> bool {
-        self.started && self.var < accel_std * accel_std && self.gyro < gyro_rps
+    pub fn still(&self) -> bool {
+        self.started && self.quiet_s >= QUIET_HOLD_S
     }
 }
 

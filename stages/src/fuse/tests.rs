@@ -425,7 +425,9 @@ fn zupt_fires_at_rest_but_not_in_a_cruising_elevator() {
                 if (5.0..20.0).contains(&t) || t > 40.0 {
                     rest_zupts += zupt as u32;
                 }
-                if (20.0..35.0).contains(&t) {
+                // The ride: from the first sample after the lift starts (at
+                // t = 20 s exactly the velocity is still 0) to the stop.
+                if t > 20.0 && t < 35.0 {
                     ride_zupts += zupt as u32;
                     ride_stationary += e.stationary() as u32;
                 }
@@ -613,7 +615,7 @@ fn accel_noise_is_adapted_from_rest_in_auto_mode() {
     // A profile does not adapt.
     let mut fixed = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
     synth.run(&mut fixed, 2, 60.0, rest, |_, _, _, _, _| {});
-    assert_eq!(fixed.accel_noise_var(), 0.03 * 0.03);
+    assert_eq!(fixed.accel_noise_var(), 0.14 * 0.14);
 }
 
 #[test]
