@@ -52,9 +52,10 @@ pub struct FilterConfig {
     pub zupt: bool,
     /// Std of the zero-velocity pseudo-measurement, m/s.
     pub zupt_velocity_std_mps: f64,
-    /// Rest: the vertical acceleration's std over ~0.5 s must stay below this, m/s².
+    /// Rest: the low-passed (≈ 3 Hz) net vertical acceleration must stay within
+    /// this (plus the bias uncertainty, at most as much again) for 0.3 s, m/s².
     pub rest_accel_std_mps2: f64,
-    /// Rest: the gyro norm (smoothed) must stay below this, rad/s.
+    /// Rest: the low-passed gyro norm must stay below this, rad/s.
     pub rest_gyro_rps: f64,
     /// Rest: the barometer's height rate over `rest_baro_window_s` must be below this
     /// (plus its own 3σ noise), m/s; this is what keeps a cruising elevator from a ZUPT.

@@ -649,3 +649,85 @@ fn counters_and_flags_report_fusion() {
     assert_eq!(fused_flags, 250);
     assert!(c.zupts > 0 && c.stationary_samples > 0);
 }
+
+// ---------------------------------------------------------------- the simulator
+
+/// The chain on simulated recordings: the default filter beats the
+/// barometer alone (and the paper's filter), and no zero-velocity update
+/// fires while the truth moves (elevator rides included).
+#[test]
+fn on_the_simulator_default_beats_baro_only_and_never_zupts_while_moving() {
+    use crate::eval::{self, WARMUP_S};
+    use crate::sim::{Scenario, SensorKind, SimSpec, Simulator};
+    use crate::Estimator;
+    use altifuse_pipeline::recording::Record;
+    use altifuse_pipeline::Config;
+
+    // (scenario, sensor, largest default/baro-only RMS ratio allowed); measured
+    // on seed 1: lift 0.07 / 0.33, elevator 0.13 / 0.67.
+    let cases = [
+        (Scenario::Lift, SensorKind::Mtig, 0.2),
+        (Scenario::Lift, SensorKind::Phone, 0.5),
+        (Scenario::Elevator, SensorKind::Mtig, 0.3),
+        (Scenario::Elevator, SensorKind::Phone, 0.85),
+    ];
+    for (scenario, sensor, max_ratio) in cases {
+        let records: Vec<Record> = Simulator::new(&SimSpec::new(scenario, sensor, 1))
+            .unwrap()
+            .collect();
+        let truth = eval::truth_of(&records);
+        let run = |mode: FilterMode| {
+            let mut cfg = Config::default();
+            cfg.filter.mode = mode;
+            let mut est = Estimator::new(&cfg);
+            let mut e = HeightEstimate::default();
+            let (mut t, mut h) = (Vec::new(), Vec::new());
+            let mut last_truth = None;
+            let mut zupt_while_moving = 0;
+            for r in &records {
+                if let Record::Truth(s) = r {
+                    last_truth = Some(*s);
+                }
+                if est.push(r, &mut e) {
+                    t.push(e.header.sensor_time_s);
+                    h.push(e.height_m);
+                    if e.flags & EST_ZUPT != 0 {
+                        // Truth speed over ±0.1 s around the sample.
+                        let ts = e.header.sensor_time_s;
+                        let at = |x: f64| {
+                            let tt: Vec<f64> = truth.iter().map(|s| s.t_s).collect();
+                            let th: Vec<f64> = truth.iter().map(|s| s.height_m).collect();
+                            eval::interp(&tt, &th, x).unwrap()
+                        };
+                        if ((at(ts + 0.1) - at(ts - 0.1)) / 0.2).abs() > 0.5 {
+                            zupt_while_moving += 1;
+                        }
+                    }
+                }
+            }
+            assert!(last_truth.is_some());
+            let c = est.fuse.counters();
+            (
+                eval::score(&truth, &t, &h, WARMUP_S).unwrap(),
+                zupt_while_moving,
+                c,
+            )
+        };
+        let (bt, bh) = eval::baro_only(&records, &Config::default().barometer, 1.0);
+        let baro = eval::score(&truth, &bt, &bh, WARMUP_S).unwrap();
+        let (default, moving_zupts, c) = run(FilterMode::Default);
+        let (paper, _, _) = run(FilterMode::Paper);
+        let name = format!("{} {}", scenario.name(), sensor.name());
+        assert!(
+            default.rms_m <= max_ratio * baro.rms_m,
+            "{name}: default {default:?} vs baro-only {baro:?}"
+        );
+        assert!(
+            default.rms_m < paper.rms_m,
+            "{name}: default {default:?} paper {paper:?}"
+        );
+        assert_eq!(moving_zupts, 0, "{name}: ZUPTs while the truth moves");
+        assert!(c.zupts > 100, "{name}: {c:?}");
+        assert_eq!(c.filter_resets, 0, "{name}: {c:?}");
+    }
+}
