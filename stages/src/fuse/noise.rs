@@ -34,9 +34,10 @@ impl ProfileNoise {
                 baro_m: 0.1,
                 baro_quantization_m: 0.002,
             },
-            // Unknown: a middle guess that the adaptation corrects in seconds.
+            // Unknown: a typical MEMS accelerometer (~0.002 m/s²/√Hz at 200 Hz)
+            // until the first rest corrects it; the barometer in between.
             SensorProfile::Auto => Self {
-                accel_mps2: 0.1,
+                accel_mps2: 0.03,
                 baro_m: 0.5,
                 baro_quantization_m: 0.0,
             },
