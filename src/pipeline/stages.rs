@@ -72,9 +72,15 @@ pub fn run_stage(kind: StageKind, cfg: &Config, opts: StageOptions) -> anyhow::R
         StageKind::Barocorr => &cfg.stages.barocorr,
         StageKind::Fuse => &cfg.stages.fuse,
     };
+    let started = std::time::Instant::now();
     let _rt = super::realtime::apply(kind.name(), rt);
     let node = format!("altifuse.{}", kind.name());
     let t = Transport::new(&node, &cfg.ipc).with_context(|| format!("stage {}", kind.name()))?;
+    tracing::debug!(
+        stage = kind.name(),
+        ms = started.elapsed().as_millis() as u64,
+        "node up"
+    );
     match kind {
         StageKind::Acquire => acquire(&t, cfg, opts),
         StageKind::Project => project(&t, cfg),
@@ -475,7 +481,9 @@ fn wait_for_chain(t: &Transport, replay: bool, opts: StageOptions) -> anyhow::Re
 }
 
 fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
     let mut source = super::source::open(&cfg.source)?;
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, "source open");
     let replay = super::source::is_replay(&cfg.source);
     let mut imu_out: Outlet<ImuSample> = t.publisher(&IMU)?;
     let mut baro_out: Outlet<BaroSample> = t.publisher(&BARO)?;
@@ -494,9 +502,11 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
     } else {
         None
     };
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, "ports open");
     if !wait_for_chain(t, replay, opts)? {
         return Ok(());
     }
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, "chain ready");
     tracing::info!(pid = std::process::id(), source = %source.describe(), "acquire running");
     let mut pacer = Pacer::new(super::source::speed(&cfg.source));
     let pace = source.needs_pacing();

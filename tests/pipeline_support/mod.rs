@@ -85,6 +85,30 @@ impl Namespace {
         v
     }
 
+    /// Nodes of this namespace whose process died and whose resources are still there.
+    pub fn dead_nodes(&self) -> usize {
+        use iceoryx2::prelude::*;
+        let (cfg, _) = altifuse_pipeline::Config::load(Some(&self.config)).unwrap();
+        let iox = altifuse_pipeline::transport::iceoryx2_config(&cfg.ipc).unwrap();
+        let mut dead = 0;
+        Node::<ipc::Service>::list(&iox, |n| {
+            if let NodeState::Dead(_) = n {
+                dead += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .unwrap();
+        dead
+    }
+
+    /// Publisher data segments of this namespace in /dev/shm.
+    pub fn shm_data_segments(&self) -> usize {
+        self.shm_files()
+            .iter()
+            .filter(|f| f.ends_with(".data"))
+            .count()
+    }
+
     pub fn cmd(&self, sub: &str) -> Command {
         let mut c = Command::new(EXE);
         c.arg(sub).arg("--config").arg(&self.config);

@@ -1,0 +1,152 @@
+//! The live daemon on the simulator: 200 Hz end to end through the four
+//! processes, consumers that come and go, and `kill -9` of each stage.
+
+mod pipeline_support;
+
+use std::time::{Duration, Instant};
+
+use pipeline_support::*;
+
+#[test]
+fn flows_at_200_hz_and_late_consumers_come_and_go_undisturbed() {
+    let ns = Namespace::new("flow", "");
+    let mut d = ns.daemon(&[]);
+    let stages = ns.wait_for_stages(Duration::from_secs(20));
+    let first = ns.tap("estimate");
+    let rows = first.wait_rows(1, Duration::from_secs(10));
+    let t0 = rows[0].0;
+
+    // a late consumer gets data; detaching it (Ctrl-C) is clean
+    let mut late = ns.tap("vertical");
+    late.wait_rows(50, Duration::from_secs(10));
+    let (ok, err) = late.detach();
+    assert!(ok, "tap did not exit cleanly: {err}");
+    assert!(err.contains("lost by this tap"), "{err}");
+    let mut baro = ns.tap("baro");
+    baro.wait_rows(5, Duration::from_secs(10));
+    assert!(baro.detach().0);
+
+    // 3 s of estimates at the first consumer, measured by wall clock
+    std::thread::sleep(Duration::from_secs(3).saturating_sub(t0.elapsed()));
+    let rows = first.rows();
+    let wall = rows
+        .last()
+        .unwrap()
+        .0
+        .duration_since(rows[0].0)
+        .as_secs_f64();
+    let rate = (rows.len() - 1) as f64 / wall;
+    eprintln!("end-to-end estimate rate at a consumer: {rate:.1} Hz over {wall:.2} s");
+    assert!((180.0..=220.0).contains(&rate), "rate {rate} Hz");
+    // consecutive estimates: the sensor clock advances by exactly one IMU period
+    let gaps = rows
+        .windows(2)
+        .filter(|w| (w[1].2 - w[0].2 - 0.005).abs() > 1e-6)
+        .count();
+    assert_eq!(
+        gaps, 0,
+        "the first consumer missed samples while others came and went"
+    );
+
+    // nothing was dropped anywhere in the chain
+    let st = ns.status();
+    for (name, _, rate, dropped) in &st {
+        eprintln!("status {name}: {rate:.1} Hz, {dropped} dropped");
+        assert_eq!(*dropped, 0, "{name} dropped samples: {st:?}");
+    }
+    let fuse = st.iter().find(|s| s.0 == "fuse").unwrap();
+    assert!((180.0..=220.0).contains(&fuse.2), "{st:?}");
+    drop(stages);
+
+    drop(first);
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+    assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
+}
+
+#[test]
+fn kill_9_of_each_stage_is_restarted_and_flow_resumes_within_1_s() {
+    let ns = Namespace::new("kill", "");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let tap = ns.tap("estimate");
+    tap.wait_rows(100, Duration::from_secs(10));
+    let data_before = ns.shm_data_segments();
+
+    for stage in ["acquire", "project", "barocorr", "fuse"] {
+        let st = ns.status();
+        let pid = st.iter().find(|s| s.0 == stage).unwrap().1;
+        let killed_at = Instant::now();
+        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        // the first estimate computed after the kill reaches the consumer
+        let resumed = loop {
+            let rows = tap.rows();
+            if let Some(r) = rows
+                .iter()
+                .find(|r| r.0 > killed_at + Duration::from_millis(30))
+            {
+                break r.0.duration_since(killed_at);
+            }
+            assert!(
+                killed_at.elapsed() < Duration::from_secs(5),
+                "no estimate within 5 s after killing {stage}\n{}",
+                d.log()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        // a new process took its place
+        let new_pid = loop {
+            let st = ns.status();
+            match st.iter().find(|s| s.0 == stage) {
+                Some(s) if s.1 != pid => break s.1,
+                _ => assert!(
+                    killed_at.elapsed() < Duration::from_secs(10),
+                    "{stage} not restarted"
+                ),
+            }
+        };
+        // flow keeps going after the restart
+        let n = tap.rows().len();
+        tap.wait_rows(n + 100, Duration::from_secs(5));
+        eprintln!("kill -9 {stage} (pid {pid} → {new_pid}): estimates again after {resumed:?}");
+        assert!(
+            resumed < Duration::from_secs(1),
+            "{stage}: flow resumed after {resumed:?}"
+        );
+        // what the dead process left was removed: no dead node, and as
+        // many publisher data segments as before
+        let start = Instant::now();
+        while (ns.dead_nodes() != 0 || ns.shm_data_segments() != data_before)
+            && start.elapsed() < Duration::from_secs(2)
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        assert_eq!(ns.dead_nodes(), 0, "stale node after killing {stage}");
+        assert_eq!(
+            ns.shm_data_segments(),
+            data_before,
+            "stale shared memory after killing {stage}: {:?}",
+            ns.shm_files()
+        );
+    }
+    drop(tap);
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(d_log_mentions_restarts(&ns));
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+    assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
+}
+
+fn d_log_mentions_restarts(ns: &Namespace) -> bool {
+    let log = std::fs::read_to_string(ns.path("daemon.log")).unwrap_or_default();
+    ["acquire", "project", "barocorr", "fuse"]
+        .iter()
+        .all(|s| log.contains("stage died; restarting") && log.contains(s))
+}
