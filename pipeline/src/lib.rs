@@ -3,6 +3,8 @@
 
 pub mod config;
 pub mod estimate;
+pub mod events;
+pub mod iio;
 pub mod import;
 pub mod recording;
 pub mod source;

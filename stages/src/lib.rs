@@ -14,6 +14,7 @@ pub mod merge;
 pub mod project;
 pub mod sequencer;
 pub mod sim;
+pub mod steps;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;
