@@ -150,3 +150,64 @@ fn d_log_mentions_restarts(ns: &Namespace) -> bool {
         .iter()
         .all(|s| log.contains("stage died; restarting") && log.contains(s))
 }
+
+#[test]
+fn record_and_tap_attach_to_a_running_daemon() {
+    use altifuse_pipeline::recording::RecordingReader;
+    let ns = Namespace::new("rec", "");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let out = ns.path("session");
+    let mut rec = ns
+        .cmd("record")
+        .arg("--out")
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // ndjson tap, bounded by --count
+    let o = ns
+        .cmd("tap")
+        .args(["--what", "estimate", "--format", "ndjson", "--count", "20"])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 20);
+    assert!(lines
+        .iter()
+        .all(|v| v["height_m"].is_f64() && v["latency_us"].is_f64()));
+
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(rec.id() as i32, libc::SIGINT) };
+    let start = Instant::now();
+    while rec.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "record did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut r = RecordingReader::open(&out.join("recording.csv")).unwrap();
+    let (mut imu, mut bad) = (0, 0);
+    while let Some(x) = r.next_checked() {
+        match x {
+            Ok(altifuse_pipeline::recording::Record::Imu(_)) => imu += 1,
+            Ok(_) => {}
+            Err(_) => bad += 1,
+        }
+    }
+    assert_eq!(bad, 0);
+    assert!(imu > 200, "{imu} IMU rows in 1.5 s");
+    let est = altifuse_pipeline::estimate::read_estimates(&out.join("estimates.csv")).unwrap();
+    assert!(est.len() > 200, "{} estimates", est.len());
+    assert!(d.stop(Duration::from_secs(10)));
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -81,7 +81,11 @@ pub fn parent_of_stat(stat: &str) -> Option<u32> {
 
 /// Sleeps on the estimate service's event (at most `timeout_ms`), then
 /// hands every queued estimate to `on`, stamped with its arrival time.
-fn drain_estimates(inlet: &Inlet<HeightEstimate>, timeout_ms: i32, mut on: impl FnMut(&HeightEstimate, u64)) {
+fn drain_estimates(
+    inlet: &Inlet<HeightEstimate>,
+    timeout_ms: i32,
+    mut on: impl FnMut(&HeightEstimate, u64),
+) {
     let mut pfd = libc::pollfd {
         fd: inlet.fd(),
         events: libc::POLLIN,
@@ -156,19 +160,26 @@ pub fn daemon_slice(
     let mut notes = Vec::new();
     let mut stages = Vec::new();
     while monotonic_ns() < slice.measure_from_ns {
-        drain_estimates(&inlet, 20, |e, _| rec.observe_counter_only(e.header.imu_count));
+        drain_estimates(&inlet, 20, |e, _| {
+            rec.observe_counter_only(e.header.imu_count)
+        });
         if stages.len() < 4 {
             stages = stage_processes(Some(daemon_pid));
         }
     }
     if stages.len() < 4 {
-        notes.push(format!("found {} of 4 stage processes for CPU accounting", stages.len()));
+        notes.push(format!(
+            "found {} of 4 stage processes for CPU accounting",
+            stages.len()
+        ));
     }
     let first_pids: Vec<(String, Target)> = stages.clone();
     pin_current(p.core(Role::Consumer));
     let mut meas = Measure::new(rec, cpu, slice, stages);
     while !meas.over(monotonic_ns(), 300_000_000) {
-        drain_estimates(&inlet, 50, |e, t| meas.sample(&e.header, e.header.imu_count, t));
+        drain_estimates(&inlet, 50, |e, t| {
+            meas.sample(&e.header, e.header.imu_count, t)
+        });
         meas.tick(monotonic_ns());
     }
     meas.finish();
@@ -180,7 +191,10 @@ pub fn daemon_slice(
     unsafe { libc::kill(daemon_pid as i32, libc::SIGTERM) };
     notes.extend(kids.wait_all(Duration::from_secs(5)));
     drop((inlet, t));
-    if notes.iter().any(|n| n.contains("exited") || n.contains("killed")) {
+    if notes
+        .iter()
+        .any(|n| n.contains("exited") || n.contains("killed"))
+    {
         let tail = std::fs::read_to_string(&log_path).unwrap_or_default();
         let tail: String = tail.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
         notes.push(format!("daemon log: {tail}"));
@@ -213,9 +227,14 @@ pub fn attach(args: &Args) -> Result<()> {
     let mut stages: Vec<(String, Target)> = Vec::new();
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_millis(2200) && stages.len() < 4 {
-        drain_estimates(&inlet, 50, |e, _| rec.observe_counter_only(e.header.imu_count));
+        drain_estimates(&inlet, 50, |e, _| {
+            rec.observe_counter_only(e.header.imu_count)
+        });
         while let Some(s) = status.receive() {
-            let name = STAGE_NAMES.get(s.stage as usize).copied().unwrap_or("stage");
+            let name = STAGE_NAMES
+                .get(s.stage as usize)
+                .copied()
+                .unwrap_or("stage");
             if s.stage < 4 && !stages.iter().any(|(n, _)| n == name) {
                 stages.push((name.to_string(), Target::Process(s.pid)));
             }
@@ -232,13 +251,24 @@ pub fn attach(args: &Args) -> Result<()> {
     };
     let mut meas = Measure::new(&mut rec, &mut cpu, slice, stages);
     while !meas.over(monotonic_ns(), 100_000_000) {
-        drain_estimates(&inlet, 50, |e, t| meas.sample(&e.header, e.header.imu_count, t));
+        drain_estimates(&inlet, 50, |e, t| {
+            meas.sample(&e.header, e.header.imu_count, t)
+        });
         meas.tick(monotonic_ns());
     }
     meas.finish();
     let v = VariantReport::from_recorder(
-        "attached", Kind::Attached, "event", "as running", false, rate, 1,
-        slice.measured_s(), &rec, &cpu, vec![],
+        "attached",
+        Kind::Attached,
+        "event",
+        "as running",
+        false,
+        rate,
+        1,
+        slice.measured_s(),
+        &rec,
+        &cpu,
+        vec![],
     );
     let summary = Summary::build(
         vec![v],
