@@ -154,42 +154,6 @@ fn simulated_stairs_through_the_daemon_equal_altifuse_replay() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let offline = offline_estimates(&rec, &altifuse_pipeline::Config::default());
-    assert!(std::fs::read(out.join("estimates.csv")).unwrap() == offline);
-    let input = records(&rec);
-    let recorded = records(&out.join("recording.csv"));
-    assert_eq!(recorded.len(), input.len());
-    assert!(input.iter().zip(&recorded).all(|(a, b)| same_raw(a, b)));
-
-    // without --record the estimates go to stdout, the same bytes
-    let o = ns
-        .cmd("run")
-        .args(["--replay", rec.to_str().unwrap(), "--speed", "1000000"])
-        .output()
-        .unwrap();
-    assert!(o.status.success());
-    assert!(o.stdout == offline);
-}
-
-#[test]
-fn simulated_stairs_through_the_daemon_equal_altifuse_replay() {
-    let ns = Namespace::new("sim", "");
-    let rec = ns.path("stairs.csv");
-    let o = ns
-        .cmd("simulate")
-        .args(["--scenario", "stairs", "--out"])
-        .arg(&rec)
-        .output();
-    // `simulate` takes no --config: run it plainly
-    let o = match o {
-        Ok(o) if o.status.success() => o,
-        _ => std::process::Command::new(EXE)
-            .args(["simulate", "--scenario", "stairs", "--out"])
-            .arg(&rec)
-            .output()
-            .unwrap(),
-    };
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let offline = ns.path("offline.csv");
     let o = std::process::Command::new(EXE)
         .args(["replay", "-q", "--out"])
