@@ -246,3 +246,57 @@ pub fn record_ipc(
     sum.raw_lost = merge.lost;
     Ok(sum)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use altifuse_pipeline::wire::Header;
+
+    fn imu(seq: u64) -> ImuSample {
+        ImuSample {
+            header: Header {
+                seq,
+                ..Header::default()
+            },
+            ..ImuSample::default()
+        }
+    }
+
+    fn baro(seq: u64) -> BaroSample {
+        BaroSample {
+            header: Header {
+                seq,
+                ..Header::default()
+            },
+            ..BaroSample::default()
+        }
+    }
+
+    fn seq(r: Record) -> u64 {
+        match r {
+            Record::Imu(s) => s.header.seq,
+            Record::Baro(s) => s.header.seq,
+            _ => 0,
+        }
+    }
+
+    #[test]
+    fn raw_streams_come_out_in_acquisition_order() {
+        let mut m = RawMerge::default();
+        m.push_imu(imu(1));
+        m.push_imu(imu(2));
+        m.push_imu(imu(4));
+        assert_eq!(m.pop(false).map(seq), Some(1));
+        assert_eq!(m.pop(false).map(seq), Some(2));
+        // 3 may be a barometer sample still in flight
+        assert!(m.pop(false).is_none());
+        m.push_baro(baro(3));
+        assert_eq!(m.pop(false).map(seq), Some(3));
+        assert_eq!(m.pop(false).map(seq), Some(4));
+        assert_eq!(m.lost, 0);
+        m.push_imu(imu(7));
+        assert!(m.pop(false).is_none());
+        assert_eq!(m.pop(true).map(seq), Some(7));
+        assert_eq!(m.lost, 2);
+    }
+}

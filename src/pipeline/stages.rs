@@ -600,3 +600,90 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use altifuse_pipeline::wire::Header;
+
+    fn va(seq: u64, imu: u64, baro: u64) -> VerticalAccel {
+        VerticalAccel {
+            header: Header {
+                seq,
+                imu_count: imu,
+                baro_count: baro,
+                ..Header::default()
+            },
+            ..VerticalAccel::default()
+        }
+    }
+
+    fn bh(seq: u64, imu: u64, baro: u64) -> BaroHeight {
+        BaroHeight {
+            header: Header {
+                seq,
+                imu_count: imu,
+                baro_count: baro,
+                ..Header::default()
+            },
+            ..BaroHeight::default()
+        }
+    }
+
+    fn seq_of(m: Merged<VerticalAccel, BaroHeight>) -> u64 {
+        match m {
+            Merged::A(v) => v.header.seq,
+            Merged::B(b) => b.header.seq,
+        }
+    }
+
+    #[test]
+    fn a_lost_sample_does_not_stall_the_merge() {
+        // acquisition: i1 i2 b3 i4 b5; i2 was lost upstream
+        let mut m = FuseMerge::new(16);
+        m.push_b(bh(3, 2, 1));
+        assert!(m.pop(false).is_none(), "b3 must wait for i1, i2");
+        m.push_a(va(1, 1, 0));
+        assert_eq!(m.pop(false).map(seq_of), Some(1));
+        // b3 waits for i2, which never comes; i4 arrives: both queues
+        // non-empty and nothing releasable → by seq
+        m.push_a(va(4, 3, 1));
+        let mut out = Vec::new();
+        while let Some(x) = m.pop(false) {
+            out.push(seq_of(x));
+        }
+        assert_eq!(out, vec![3, 4]);
+        // after a loss InOrder's release counters lag: b5 waits for the
+        // next IMU sample (one period, live), then both go by seq
+        m.push_b(bh(5, 3, 2));
+        m.push_a(va(6, 4, 2));
+        let mut out = Vec::new();
+        while let Some(x) = m.pop(false) {
+            out.push(seq_of(x));
+        }
+        assert_eq!(out, vec![5, 6]);
+        assert_eq!(m.pending(), 0);
+    }
+
+    #[test]
+    fn a_silent_input_is_skipped_only_when_forced() {
+        let mut m = FuseMerge::new(16);
+        m.push_a(va(1, 1, 0));
+        assert_eq!(m.pop(false).map(seq_of), Some(1));
+        // i3 follows b2, which is still in flight
+        m.push_a(va(3, 2, 1));
+        assert!(m.pop(false).is_none());
+        assert_eq!(m.pop(true).map(seq_of), Some(3));
+    }
+
+    #[test]
+    fn restarts_are_seen_per_stream() {
+        let mut m = FuseMerge::new(4);
+        assert!(!m.restarted_a(10));
+        // the barometer stream lags behind: not a restart
+        assert!(!m.restarted_b(3));
+        assert!(!m.restarted_a(11));
+        assert!(m.restarted_a(1));
+        assert!(m.restarted_b(1));
+    }
+}
