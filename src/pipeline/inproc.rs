@@ -144,7 +144,12 @@ fn fuse(
 ) {
     let _rt = super::realtime::apply("fuse", &cfg.stages.fuse);
     let mut stage = Fuse::new(&cfg.filter);
-    let mut m = FuseMerge::new(2 * cfg.ipc.subscriber_buffer);
+    let capacity = 2 * cfg.ipc.subscriber_buffer;
+    let mut m = FuseMerge::new(capacity);
+    // An input whose queue is full is not read: it stays in its bounded
+    // channel and blocks the stages behind it, so the merge never overflows
+    // (the other input holds what releases it: it was acquired earlier).
+    let limit = capacity / 2;
     let mut est = HeightEstimate::default();
     let (never_v, never_h) = (
         crossbeam_channel::never::<VerticalAccel>(),
@@ -152,20 +157,22 @@ fn fuse(
     );
     let (mut v_open, mut h_open) = (true, true);
     loop {
-        let flush = !v_open && !h_open;
+        let (qa, qb) = m.queued();
+        let (read_v, read_h) = (v_open && qa < limit, h_open && qb < limit);
+        let flush = !read_v && !read_h;
         if !flush {
             select! {
-                recv(if v_open { &vrx } else { &never_v }) -> r => match r {
+                recv(if read_v { &vrx } else { &never_v }) -> r => match r {
                     Ok(v) => m.push_a(v),
                     Err(_) => v_open = false,
                 },
-                recv(if h_open { &hrx } else { &never_h }) -> r => match r {
+                recv(if read_h { &hrx } else { &never_h }) -> r => match r {
                     Ok(b) => m.push_b(b),
                     Err(_) => h_open = false,
                 },
             }
         }
-        // both inputs closed: nothing can arrive any more, release the rest
+        // nothing more can be read (inputs closed or both queues full): release by seq
         while let Some(x) = m.pop(flush) {
             match x {
                 Merged::A(v) if is_eos(&v.header) => {
@@ -187,7 +194,7 @@ fn fuse(
                 }
             }
         }
-        if flush {
+        if !v_open && !h_open && m.pending() == 0 {
             return;
         }
     }

@@ -264,6 +264,11 @@ impl FuseMerge {
         m
     }
 
+    /// Queued (vertical, height) inputs.
+    pub(crate) fn queued(&self) -> (usize, usize) {
+        (self.len_a, self.len_b)
+    }
+
     pub(crate) fn pending(&self) -> usize {
         self.len_a + self.len_b
     }
