@@ -98,8 +98,17 @@ pub fn remove_namespace_if_unused(ipc: &IpcConfig) -> Result<bool, TransportErro
 
 /// One process's (or thread's) connection: an iceoryx2 node and the capacities.
 pub struct Transport {
-    node: Node<ipc::Service>,
+    node: Option<Node<ipc::Service>>,
     ipc: IpcConfig,
+}
+
+impl Drop for Transport {
+    /// The last node of a namespace to go also removes its node counter,
+    /// so a tap, a stage run by hand or a test leaves nothing in /dev/shm.
+    fn drop(&mut self) {
+        drop(self.node.take());
+        let _ = remove_namespace_if_unused(&self.ipc);
+    }
 }
 
 impl Transport {
@@ -118,9 +127,14 @@ impl Transport {
             .create::<ipc::Service>()
             .map_err(|e| TransportError::new(format!("create node {name}"), e))?;
         Ok(Self {
-            node,
+            node: Some(node),
             ipc: ipc.clone(),
         })
+    }
+
+    fn node(&self) -> &Node<ipc::Service> {
+        // only None inside Drop
+        self.node.as_ref().expect("node present until drop")
     }
 
     pub fn ipc(&self) -> &IpcConfig {
@@ -140,7 +154,7 @@ impl Transport {
     ) -> Result<PubSubFactory<ipc::Service, T, ()>, TransportError> {
         let name = self.service_name(topic.suffix)?;
         let c = topic.capacities(&self.ipc);
-        self.node
+        self.node()
             .service_builder(&name)
             .publish_subscribe::<T>()
             .max_publishers(c.max_publishers)
@@ -169,7 +183,7 @@ impl Transport {
     {
         let name = self.service_name(topic.suffix)?;
         let c = topic.capacities(&self.ipc);
-        self.node
+        self.node()
             .service_builder(&name)
             .event()
             .max_notifiers(c.max_publishers)
@@ -259,7 +273,7 @@ impl Transport {
     /// Removes what dead nodes (e.g. a stage killed with SIGKILL) left
     /// behind in this namespace; returns how many dead nodes were cleaned.
     pub fn remove_dead_nodes(&self) -> u64 {
-        self.node.try_cleanup_dead_nodes().cleanups
+        self.node().try_cleanup_dead_nodes().cleanups
     }
 }
 
