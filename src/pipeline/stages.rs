@@ -72,9 +72,15 @@ pub fn run_stage(kind: StageKind, cfg: &Config, opts: StageOptions) -> anyhow::R
         StageKind::Barocorr => &cfg.stages.barocorr,
         StageKind::Fuse => &cfg.stages.fuse,
     };
+    let started = std::time::Instant::now();
     let _rt = super::realtime::apply(kind.name(), rt);
     let node = format!("altifuse.{}", kind.name());
     let t = Transport::new(&node, &cfg.ipc).with_context(|| format!("stage {}", kind.name()))?;
+    tracing::debug!(
+        stage = kind.name(),
+        ms = started.elapsed().as_millis() as u64,
+        "node up"
+    );
     match kind {
         StageKind::Acquire => acquire(&t, cfg, opts),
         StageKind::Project => project(&t, cfg),
@@ -256,6 +262,11 @@ impl FuseMerge {
             None => {}
         }
         m
+    }
+
+    /// Queued (vertical, height) inputs.
+    pub(crate) fn queued(&self) -> (usize, usize) {
+        (self.len_a, self.len_b)
     }
 
     pub(crate) fn pending(&self) -> usize {
@@ -475,7 +486,9 @@ fn wait_for_chain(t: &Transport, replay: bool, opts: StageOptions) -> anyhow::Re
 }
 
 fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
     let mut source = super::source::open(&cfg.source)?;
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, "source open");
     let replay = super::source::is_replay(&cfg.source);
     let mut imu_out: Outlet<ImuSample> = t.publisher(&IMU)?;
     let mut baro_out: Outlet<BaroSample> = t.publisher(&BARO)?;
@@ -494,9 +507,11 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
     } else {
         None
     };
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, "ports open");
     if !wait_for_chain(t, replay, opts)? {
         return Ok(());
     }
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, "chain ready");
     tracing::info!(pid = std::process::id(), source = %source.describe(), "acquire running");
     let mut pacer = Pacer::new(super::source::speed(&cfg.source));
     let pace = source.needs_pacing();
@@ -589,4 +604,91 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use altifuse_pipeline::wire::Header;
+
+    fn va(seq: u64, imu: u64, baro: u64) -> VerticalAccel {
+        VerticalAccel {
+            header: Header {
+                seq,
+                imu_count: imu,
+                baro_count: baro,
+                ..Header::default()
+            },
+            ..VerticalAccel::default()
+        }
+    }
+
+    fn bh(seq: u64, imu: u64, baro: u64) -> BaroHeight {
+        BaroHeight {
+            header: Header {
+                seq,
+                imu_count: imu,
+                baro_count: baro,
+                ..Header::default()
+            },
+            ..BaroHeight::default()
+        }
+    }
+
+    fn seq_of(m: Merged<VerticalAccel, BaroHeight>) -> u64 {
+        match m {
+            Merged::A(v) => v.header.seq,
+            Merged::B(b) => b.header.seq,
+        }
+    }
+
+    #[test]
+    fn a_lost_sample_does_not_stall_the_merge() {
+        // acquisition: i1 i2 b3 i4 b5; i2 was lost upstream
+        let mut m = FuseMerge::new(16);
+        m.push_b(bh(3, 2, 1));
+        assert!(m.pop(false).is_none(), "b3 must wait for i1, i2");
+        m.push_a(va(1, 1, 0));
+        assert_eq!(m.pop(false).map(seq_of), Some(1));
+        // b3 waits for i2, which never comes; i4 arrives: both queues
+        // non-empty and nothing releasable → by seq
+        m.push_a(va(4, 3, 1));
+        let mut out = Vec::new();
+        while let Some(x) = m.pop(false) {
+            out.push(seq_of(x));
+        }
+        assert_eq!(out, vec![3, 4]);
+        // after a loss InOrder's release counters lag: b5 waits for the
+        // next IMU sample (one period, live), then both go by seq
+        m.push_b(bh(5, 3, 2));
+        m.push_a(va(6, 4, 2));
+        let mut out = Vec::new();
+        while let Some(x) = m.pop(false) {
+            out.push(seq_of(x));
+        }
+        assert_eq!(out, vec![5, 6]);
+        assert_eq!(m.pending(), 0);
+    }
+
+    #[test]
+    fn a_silent_input_is_skipped_only_when_forced() {
+        let mut m = FuseMerge::new(16);
+        m.push_a(va(1, 1, 0));
+        assert_eq!(m.pop(false).map(seq_of), Some(1));
+        // i3 follows b2, which is still in flight
+        m.push_a(va(3, 2, 1));
+        assert!(m.pop(false).is_none());
+        assert_eq!(m.pop(true).map(seq_of), Some(3));
+    }
+
+    #[test]
+    fn restarts_are_seen_per_stream() {
+        let mut m = FuseMerge::new(4);
+        assert!(!m.restarted_a(10));
+        // the barometer stream lags behind: not a restart
+        assert!(!m.restarted_b(3));
+        assert!(!m.restarted_a(11));
+        assert!(m.restarted_a(1));
+        assert!(m.restarted_b(1));
+    }
 }
