@@ -94,14 +94,17 @@ impl<A: Copy + Default, B: Copy + Default> InOrder<A, B> {
     ) -> Option<Merged<A, B>> {
         if let Some(a) = self.a.front() {
             // every mobile-baro sample acquired before this IMU sample is released?
-            if ha(a).baro_count <= self.released_b {
-                self.released_a += 1;
+            let h = ha(a);
+            if h.baro_count <= self.released_b {
+                // its own count: after a lost sample the counters catch up at once
+                self.released_a = (self.released_a + 1).max(h.imu_count);
                 return self.a.pop().map(Merged::A);
             }
         }
         if let Some(b) = self.b.front() {
-            if hb(b).imu_count <= self.released_a {
-                self.released_b += 1;
+            let h = hb(b);
+            if h.imu_count <= self.released_a {
+                self.released_b = (self.released_b + 1).max(h.baro_count);
                 return self.b.pop().map(Merged::B);
             }
         }

@@ -713,7 +713,12 @@ fn on_the_simulator_default_beats_baro_only_and_never_zupts_while_moving() {
                 c,
             )
         };
-        let (bt, bh) = eval::baro_only(&records, &Config::default().barometer, 1.0);
+        let (bt, bh) = eval::baro_only(
+            &records,
+            &Config::default().barometer,
+            1.0,
+            eval::Window::Centred,
+        );
         let baro = eval::score(&truth, &bt, &bh, WARMUP_S).unwrap();
         let (default, moving_zupts, c) = run(FilterMode::Default);
         let (paper, _, _) = run(FilterMode::Paper);
