@@ -17,7 +17,7 @@ use altifuse_pipeline::import::{self, Format};
 use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
-use altifuse_stages::steps::{StepClassifier, StepConfig};
+use altifuse_stages::steps::StepClassifier;
 use altifuse_stages::Estimator;
 use anyhow::{bail, Context};
 
@@ -52,7 +52,8 @@ pub struct Args {
     /// elevator rides) as CSV: t_start,t_end,kind,mode,rise_m.
     #[arg(long, value_name = "EVENTS.csv")]
     pub events: Option<PathBuf>,
-    /// With --events: count floors of this height (otherwise transits only).
+    /// With --events: count floors of this height (overrides `steps.floor_height_m`;
+    /// neither set: transits only).
     #[arg(long, value_name = "M")]
     pub floor_height_m: Option<f64>,
     /// No progress bar and no summary.
@@ -312,12 +313,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut events = match &args.events {
         None => None,
         Some(p) => {
-            let steps_cfg = StepConfig {
-                floor_height_m: args.floor_height_m,
-                ..StepConfig::default()
-            };
-            let classifier = StepClassifier::new(&steps_cfg)
-                .map_err(|e| anyhow::anyhow!("--floor-height-m: {e}"))?;
+            let classifier = crate::pipeline::classifier::build(&cfg.steps, args.floor_height_m)?;
             let f = File::create(p)
                 .with_context(|| format!("cannot create events file {}", p.display()))?;
             let w = EventWriter::new(BufWriter::new(f))

@@ -2,6 +2,7 @@
 //! daemon that supervises them, the consumers (tap, record, status) and
 //! the single-process mode (`run`). See `docs/PIPELINE.md`.
 
+pub mod classifier;
 pub mod daemon;
 pub mod inproc;
 pub mod realtime;

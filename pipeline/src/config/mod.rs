@@ -10,6 +10,7 @@ mod filter;
 mod iio;
 mod runtime;
 mod source;
+mod steps;
 mod xsens;
 
 pub use estimator::*;
@@ -17,6 +18,7 @@ pub use filter::*;
 pub use iio::*;
 pub use runtime::*;
 pub use source::*;
+pub use steps::*;
 pub use xsens::*;
 
 use std::path::{Path, PathBuf};
@@ -34,6 +36,7 @@ pub struct Config {
     pub ipc: IpcConfig,
     pub daemon: DaemonConfig,
     pub stages: StagesConfig,
+    pub steps: StepsConfig,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -147,6 +150,7 @@ impl Config {
         self.ipc.validate()?;
         self.daemon.validate()?;
         self.stages.validate()?;
+        self.steps.validate()?;
         Ok(())
     }
 }

@@ -5,6 +5,7 @@ use std::marker::PhantomData;
 use iceoryx2::prelude::*;
 
 use crate::config::IpcConfig;
+use crate::events::StepEvent;
 use crate::wire::{BaroHeight, BaroSample, Header, HeightEstimate, ImuSample, VerticalAccel};
 
 /// One service: its name below the prefix and its payload type.
@@ -86,9 +87,11 @@ pub const ESTIMATE: Topic<HeightEstimate> = Topic::new("estimate", Kind::Data);
 pub const STATUS: Topic<StageStats> = Topic::new("status", Kind::Status);
 /// [`Progress`] acknowledgements that pace a replay to the chain.
 pub const PROGRESS: Topic<Progress> = Topic::new("progress", Kind::Progress);
+/// Step and transit events from the step classifier (`altifuse steps`).
+pub const EVENTS: Topic<StepEvent> = Topic::new("events", Kind::Data);
 
 /// Every service name suffix, for documentation and `status`.
-pub const ALL_SUFFIXES: [&str; 7] = [
+pub const ALL_SUFFIXES: [&str; 8] = [
     IMU.suffix,
     BARO.suffix,
     VERTICAL.suffix,
@@ -96,6 +99,7 @@ pub const ALL_SUFFIXES: [&str; 7] = [
     ESTIMATE.suffix,
     STATUS.suffix,
     PROGRESS.suffix,
+    EVENTS.suffix,
 ];
 
 /// `seq` of the end-of-stream marker. It is a normal sample of the IMU
