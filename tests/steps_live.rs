@@ -1,0 +1,278 @@
+//! The step classifier as a process attached to a running daemon
+//! (`altifuse steps`): it finds the stairs transits and the steps of a
+//! simulated recording replayed through the daemon, identically to
+//! `altifuse replay --events` when it lost nothing, and attaching and
+//! detaching it (or a listener of its events) never disturbs the daemon.
+
+mod pipeline_support;
+
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use altifuse_pipeline::events::{read_events, read_events_from, EventKind, EventMode, EventRow};
+use pipeline_support::*;
+
+fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !f() {
+        assert!(start.elapsed() < timeout, "{what}: not within {timeout:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+/// Waits (bounded) for a child to exit by itself; returns its success.
+fn wait_exit(c: &mut Child, timeout: Duration) -> bool {
+    let start = Instant::now();
+    loop {
+        if let Ok(Some(s)) = c.try_wait() {
+            return s.success();
+        }
+        if start.elapsed() > timeout {
+            let _ = c.kill();
+            let _ = c.wait();
+            panic!("process {} did not exit within {timeout:?}", c.id());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn sigint(c: &Child) {
+    unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
+}
+
+/// `altifuse steps ARGS` with stdout and stderr to files of the namespace.
+fn steps(ns: &Namespace, name: &str, args: &[&str]) -> Child {
+    let out = std::fs::File::create(ns.path(&format!("{name}.out"))).unwrap();
+    let err = std::fs::File::create(ns.path(&format!("{name}.err"))).unwrap();
+    ns.cmd("steps")
+        .args(args)
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+        .unwrap()
+}
+
+/// (estimates, verticals, unpaired) this classifier says it lost.
+fn losses(stderr: &str) -> (u64, u64, u64) {
+    let l = stderr
+        .lines()
+        .find(|l| l.contains("lost by this consumer"))
+        .unwrap_or_else(|| panic!("no summary in {stderr:?}"));
+    let nums: Vec<u64> = l
+        .split("lost by this consumer:")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .take(3)
+        .map(|f| f.split_whitespace().next().unwrap().parse().unwrap())
+        .collect();
+    (nums[0], nums[1], nums[2])
+}
+
+fn transits(rows: &[EventRow]) -> Vec<&EventRow> {
+    rows.iter()
+        .filter(|r| r.kind == EventKind::Transit)
+        .collect()
+}
+
+fn step_count(rows: &[EventRow]) -> usize {
+    rows.iter().filter(|r| r.kind == EventKind::Step).count()
+}
+
+#[test]
+fn classifier_process_finds_the_stairs_and_leaves_the_replay_lossless() {
+    let ns = Namespace::new("stl", "");
+    let rec = ns.path("stairs.csv");
+    let ok = std::process::Command::new(EXE)
+        .arg("simulate")
+        .args(["--scenario", "stairs", "--sensor", "phone", "--seed", "4"])
+        .arg("--out")
+        .arg(&rec)
+        .stderr(Stdio::null())
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "simulate failed");
+    let truth_steps = read(&rec)
+        .lines()
+        .filter(|l| l.starts_with("step,"))
+        .count();
+    let (est, ev) = (ns.path("offline_est.csv"), ns.path("offline_ev.csv"));
+    let ok = ns
+        .cmd("replay")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&est)
+        .arg("--events")
+        .arg(&ev)
+        .arg("--quiet")
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "offline replay failed");
+
+    // the classifier first, so it sees the replay from its first sample
+    let mut a = steps(&ns, "a", &["--exit-at-end"]);
+    let a_err = ns.path("a.err");
+    wait_for("classifier up", Duration::from_secs(30), || {
+        read(&a_err).contains("classifying")
+    });
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "20",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+
+    // mid-run: a listener of the classifier's events attaches, then detaches
+    // (`--listen`: on a slow machine the replay may be over by the time it is up)
+    let a_out = ns.path("a.out");
+    wait_for("first events", Duration::from_secs(60), || {
+        read(&a_out).lines().count() > 1
+    });
+    let mut b = steps(&ns, "b", &["--listen"]);
+    let b_err = ns.path("b.err");
+    wait_for("listener up", Duration::from_secs(30), || {
+        read(&b_err).contains("listening")
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    sigint(&b);
+    assert!(
+        wait_exit(&mut b, Duration::from_secs(10)),
+        "listener: {}",
+        read(&b_err)
+    );
+    assert!(read(&b_err).contains("events received"), "{}", read(&b_err));
+    assert!(read(&ns.path("b.out")).starts_with("t_start,t_end,kind,mode,rise_m\n"));
+
+    assert!(
+        d.wait(Duration::from_secs(120)),
+        "daemon failed:\n{}",
+        d.log()
+    );
+    assert!(
+        wait_exit(&mut a, Duration::from_secs(30)),
+        "classifier: {}",
+        read(&a_err)
+    );
+    let log = d.log();
+    assert!(!log.contains("restarting"), "a stage restarted:\n{log}");
+
+    // the daemon was not disturbed: its estimates are those of the offline chain
+    let daemon_est = std::fs::read(out.join("estimates.csv")).unwrap();
+    assert!(
+        daemon_est == std::fs::read(&est).unwrap(),
+        "daemon estimates differ from offline replay\n{log}"
+    );
+
+    let live_text = read(&a_out);
+    let live = read_events_from(live_text.as_bytes(), &a_out).unwrap();
+    let offline = read_events(&ev).unwrap();
+    let (le, lv, lu) = losses(&read(&a_err));
+    eprintln!(
+        "live: {} events ({} steps), offline {} ({} steps), truth {truth_steps} steps; lost {le} estimates, {lv} verticals, {lu} unpaired",
+        live.len(),
+        step_count(&live),
+        offline.len(),
+        step_count(&offline)
+    );
+    let t = transits(&live);
+    assert_eq!(t.len(), 2, "{t:?}");
+    assert!(t.iter().all(|r| r.mode == EventMode::Stairs), "{t:?}");
+    assert!((t[0].rise_m - 3.42).abs() < 0.25, "{t:?}");
+    assert!((t[1].rise_m + 3.42).abs() < 0.25, "{t:?}");
+    if (le, lv, lu) == (0, 0, 0) {
+        // nothing lost: exactly what `replay --events` writes
+        assert_eq!(live_text, read(&ev));
+    } else {
+        // samples lost by this consumer (a loaded machine): steps near them
+        // may be missed, never invented
+        let n = step_count(&live);
+        assert!(n <= truth_steps + 1 && n + 6 >= truth_steps, "{n} steps");
+    }
+    let (ups, downs) = (
+        live.iter().filter(|r| r.mode == EventMode::Up).count(),
+        live.iter().filter(|r| r.mode == EventMode::Down).count(),
+    );
+    assert!(ups >= 15 && downs >= 15, "{ups} up, {downs} down");
+
+    assert_eq!(ns.dead_nodes(), 0);
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
+
+#[test]
+fn attaching_and_detaching_classifiers_does_not_disturb_a_live_daemon() {
+    let ns = Namespace::new("stv", "");
+    let mut d = ns.daemon(&[]);
+    let before = ns.wait_for_stages(Duration::from_secs(60));
+    let pids = |s: &[(String, u32, f64, u64)]| {
+        let mut v: Vec<(String, u32)> = s.iter().map(|x| (x.0.clone(), x.1)).collect();
+        v.sort();
+        v
+    };
+    for round in 0..2 {
+        let mut c = steps(&ns, &format!("c{round}"), &["--format", "ndjson"]);
+        let c_err = ns.path(&format!("c{round}.err"));
+        wait_for("classifier up", Duration::from_secs(30), || {
+            read(&c_err).contains("classifying")
+        });
+        // a second one listens to the first
+        let mut l = steps(&ns, &format!("l{round}"), &[]);
+        let l_err = ns.path(&format!("l{round}.err"));
+        wait_for("listener up", Duration::from_secs(30), || {
+            read(&l_err).contains("listening")
+        });
+        std::thread::sleep(Duration::from_millis(1500));
+        sigint(&l);
+        assert!(
+            wait_exit(&mut l, Duration::from_secs(10)),
+            "{}",
+            read(&l_err)
+        );
+        sigint(&c);
+        assert!(
+            wait_exit(&mut c, Duration::from_secs(10)),
+            "{}",
+            read(&c_err)
+        );
+        let err = read(&c_err);
+        assert!(err.contains("samples classified"), "{err}");
+        eprintln!("round {round}: {}", err.lines().last().unwrap_or(""));
+        // every ndjson line parses
+        for line in read(&ns.path(&format!("c{round}.out"))).lines() {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            assert!(v["kind"].is_string(), "{line}");
+        }
+    }
+    let after = ns.wait_for_stages(Duration::from_secs(30));
+    assert_eq!(pids(&before), pids(&after), "a stage restarted");
+    for (name, _, rate, dropped) in &after {
+        let was = before.iter().find(|x| &x.0 == name).map_or(0.0, |x| x.2);
+        assert!(
+            *rate > 0.8 * was,
+            "{name} at {rate} Hz, was {was}: {after:?}"
+        );
+        assert_eq!(*dropped, 0, "{name} dropped samples: {after:?}");
+    }
+    assert!(d.stop(Duration::from_secs(30)), "daemon:\n{}", d.log());
+    assert!(!d.log().contains("restarting"), "{}", d.log());
+    assert_eq!(ns.dead_nodes(), 0);
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
