@@ -93,6 +93,7 @@ fn classifier_process_finds_the_stairs_and_leaves_the_replay_lossless() {
         .args(["--scenario", "stairs", "--sensor", "phone", "--seed", "4"])
         .arg("--out")
         .arg(&rec)
+        .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status()
         .unwrap()
@@ -269,6 +270,101 @@ fn attaching_and_detaching_classifiers_does_not_disturb_a_live_daemon() {
     }
     assert!(d.stop(Duration::from_secs(30)), "daemon:\n{}", d.log());
     assert!(!d.log().contains("restarting"), "{}", d.log());
+    assert_eq!(ns.dead_nodes(), 0);
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
+
+#[test]
+fn a_classifier_attached_and_detached_mid_replay_leaves_it_lossless() {
+    let ns = Namespace::new("stm", "");
+    let rec = ns.path("stairs.csv");
+    let ok = std::process::Command::new(EXE)
+        .args([
+            "simulate",
+            "--scenario",
+            "stairs",
+            "--sensor",
+            "phone",
+            "--seed",
+            "4",
+        ])
+        .arg("--out")
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "simulate failed");
+    let est = ns.path("offline_est.csv");
+    let ok = ns
+        .cmd("replay")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&est)
+        .arg("--quiet")
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "offline replay failed");
+    let out = ns.path("out");
+    // 73.7 s at 5 × real time: ~15 s, the classifier comes and goes in it
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "5",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    ns.wait_for_stages(Duration::from_secs(60));
+    let mut c = steps(&ns, "c", &[]);
+    let c_err = ns.path("c.err");
+    wait_for("classifier up", Duration::from_secs(30), || {
+        read(&c_err).contains("classifying")
+    });
+    std::thread::sleep(Duration::from_millis(1000));
+    let running = d.child.as_mut().unwrap().try_wait().unwrap().is_none();
+    sigint(&c);
+    assert!(
+        wait_exit(&mut c, Duration::from_secs(10)),
+        "{}",
+        read(&c_err)
+    );
+    assert!(running, "the replay ended before the classifier detached");
+    let err = read(&c_err);
+    let classified: u64 = err
+        .lines()
+        .find_map(|l| {
+            l.split(" samples classified")
+                .next()?
+                .rsplit(' ')
+                .next()?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("no summary: {err}"));
+    eprintln!(
+        "mid-replay classifier: {}",
+        err.lines().last().unwrap_or("")
+    );
+    assert!(classified > 100, "{err}");
+
+    assert!(
+        d.wait(Duration::from_secs(120)),
+        "daemon failed:\n{}",
+        d.log()
+    );
+    assert!(!d.log().contains("restarting"), "{}", d.log());
+    assert!(
+        std::fs::read(out.join("estimates.csv")).unwrap() == std::fs::read(&est).unwrap(),
+        "daemon estimates differ from offline replay"
+    );
     assert_eq!(ns.dead_nodes(), 0);
     assert!(
         ns.shm_files().is_empty(),
