@@ -97,11 +97,16 @@ impl<W: Write> Printer<W> {
     }
 }
 
-fn json_num(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v}")
-    } else {
-        "null".into()
+/// A JSON number, or `null` for NaN (a step whose rise is unknown); no allocation.
+struct JsonNum(f64);
+
+impl std::fmt::Display for JsonNum {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_finite() {
+            write!(f, "{}", self.0)
+        } else {
+            f.write_str("null")
+        }
     }
 }
 
@@ -112,9 +117,9 @@ fn ndjson(out: &mut impl Write, ev: &StepEvent) -> std::io::Result<()> {
     writeln!(
         out,
         "{{\"t_start\":{},\"t_end\":{},\"kind\":\"{kind}\",\"mode\":\"{mode}\",\"rise_m\":{},\"floor_change\":{},\"floor\":{},\"steps\":{},\"latency_us\":{latency_us:.1}}}",
-        json_num(ev.t_start_s),
-        json_num(ev.t_end_s),
-        json_num(ev.rise_m),
+        JsonNum(ev.t_start_s),
+        JsonNum(ev.t_end_s),
+        JsonNum(ev.rise_m),
         ev.floor_change,
         ev.floor,
         ev.steps,

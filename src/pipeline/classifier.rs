@@ -266,6 +266,19 @@ mod tests {
     }
 
     #[test]
+    fn floor_height_from_config_and_override() {
+        let none = StepsConfig::default();
+        let three = StepsConfig {
+            floor_height_m: Some(3.0),
+        };
+        assert_eq!(build(&none, None).unwrap().floor(), None);
+        assert_eq!(build(&three, None).unwrap().floor(), Some(0));
+        assert_eq!(build(&none, Some(3.0)).unwrap().floor(), Some(0));
+        let e = build(&none, Some(-2.0)).unwrap_err().to_string();
+        assert!(e.contains("floor_height_m"), "{e}");
+    }
+
+    #[test]
     fn pairs_by_seq_and_skips_the_lost() {
         let mut p = Pairing::new(4);
         p.store(&v(1, 1));
