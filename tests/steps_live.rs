@@ -123,6 +123,13 @@ fn classifier_process_finds_the_stairs_and_leaves_the_replay_lossless() {
     wait_for("classifier up", Duration::from_secs(30), || {
         read(&a_err).contains("classifying")
     });
+    // a listener of its events from the start: it gets every one (71
+    // events, fewer than the subscriber buffer, so none can be overwritten)
+    let mut e = steps(&ns, "e", &["--listen", "--exit-at-end"]);
+    let e_err = ns.path("e.err");
+    wait_for("listener up", Duration::from_secs(30), || {
+        read(&e_err).contains("listening")
+    });
     let out = ns.path("out");
     let mut d = ns.daemon(&[
         "--replay",
@@ -165,6 +172,11 @@ fn classifier_process_finds_the_stairs_and_leaves_the_replay_lossless() {
         "classifier: {}",
         read(&a_err)
     );
+    assert!(
+        wait_exit(&mut e, Duration::from_secs(30)),
+        "listener: {}",
+        read(&e_err)
+    );
     let log = d.log();
     assert!(!log.contains("restarting"), "a stage restarted:\n{log}");
 
@@ -186,6 +198,7 @@ fn classifier_process_finds_the_stairs_and_leaves_the_replay_lossless() {
         offline.len(),
         step_count(&offline)
     );
+    assert_eq!(read(&ns.path("e.out")), live_text, "the listener's events");
     let t = transits(&live);
     assert_eq!(t.len(), 2, "{t:?}");
     assert!(t.iter().all(|r| r.mode == EventMode::Stairs), "{t:?}");
