@@ -11,10 +11,12 @@ pub fn open(cfg: &SourceConfig) -> anyhow::Result<Box<dyn SampleSource>> {
     match cfg.kind {
         SourceKind::Replay => Ok(Box::new(open_replay(Path::new(&cfg.file), &cfg.format)?)),
         SourceKind::Sim => super::sim::open(cfg),
-        SourceKind::Xsens | SourceKind::Iio => anyhow::bail!(
-            "source.kind = {:?} is not available in this build yet",
-            cfg.kind
-        ),
+        SourceKind::Xsens => Ok(Box::new(
+            altifuse_pipeline::xsens::device::XsensSource::open(&cfg.xsens)?,
+        )),
+        SourceKind::Iio => Ok(Box::new(altifuse_pipeline::iio::IioSource::open(
+            &cfg.iio,
+        )?)),
     }
 }
 
