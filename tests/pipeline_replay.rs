@@ -183,3 +183,58 @@ fn simulated_stairs_through_the_daemon_equal_altifuse_replay() {
         ns.shm_files()
     );
 }
+
+#[test]
+fn a_real_ipin_recording_through_the_daemon_equals_altifuse_replay() {
+    let data = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/ipin2023/T52r1_stairs_S7.txt"
+    );
+    assert!(
+        std::path::Path::new(data).is_file(),
+        "the real recordings are missing: {data}"
+    );
+    let ns = Namespace::new("ipin", "");
+    let rec = ns.path("t52.csv");
+    let o = std::process::Command::new(EXE)
+        .args(["import", "--from", "ipin", data, "--out"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let offline = ns.path("offline.csv");
+    let o = std::process::Command::new(EXE)
+        .args(["replay", "-q", "--out"])
+        .arg(&offline)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "1000000",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    assert!(d.wait(Duration::from_secs(120)), "{}", d.log());
+    let a = std::fs::read_to_string(out.join("estimates.csv")).unwrap();
+    let b = std::fs::read_to_string(&offline).unwrap();
+    assert!(a.lines().count() > 12_000, "{} rows", a.lines().count());
+    assert!(
+        a == b,
+        "daemon and `altifuse replay` differ on a real recording"
+    );
+    assert!(
+        !a.contains("NaN") && !a.contains("inf"),
+        "non-finite estimate"
+    );
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -14,9 +14,7 @@ pub fn open(cfg: &SourceConfig) -> anyhow::Result<Box<dyn SampleSource>> {
         SourceKind::Xsens => Ok(Box::new(
             altifuse_pipeline::xsens::device::XsensSource::open(&cfg.xsens)?,
         )),
-        SourceKind::Iio => Ok(Box::new(altifuse_pipeline::iio::IioSource::open(
-            &cfg.iio,
-        )?)),
+        SourceKind::Iio => Ok(Box::new(altifuse_pipeline::iio::IioSource::open(&cfg.iio)?)),
     }
 }
 
