@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 
+use altifuse_pipeline::config::SourceKind;
 use altifuse_pipeline::transport::{is_eos, Inlet, Transport, ESTIMATE, STAGE_NAMES, STATUS};
 use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate};
 use altifuse_pipeline::Config;
@@ -81,7 +82,11 @@ pub fn parent_of_stat(stat: &str) -> Option<u32> {
 
 /// Sleeps on the estimate service's event (at most `timeout_ms`), then
 /// hands every queued estimate to `on`, stamped with its arrival time.
-fn drain_estimates(inlet: &Inlet<HeightEstimate>, timeout_ms: i32, mut on: impl FnMut(&HeightEstimate, u64)) {
+fn drain_estimates(
+    inlet: &Inlet<HeightEstimate>,
+    timeout_ms: i32,
+    mut on: impl FnMut(&HeightEstimate, u64),
+) {
     let mut pfd = libc::pollfd {
         fd: inlet.fd(),
         events: libc::POLLIN,
@@ -98,25 +103,78 @@ fn drain_estimates(inlet: &Inlet<HeightEstimate>, timeout_ms: i32, mut on: impl 
     }
 }
 
-/// Time the daemon gets to start its four stages before measuring begins.
-const DAEMON_STARTUP_NS: u64 = 1_500_000_000;
+/// Longest the daemon may take to deliver its first estimate.
+const DAEMON_STARTUP_MAX_NS: u64 = 20_000_000_000;
 
 /// One slice of the real pipeline: `altifuse daemon` in a private
 /// namespace, the variant's placement in its config, the simulator at
 /// `rate_hz`; we are one more subscriber of its estimate service.
+///
+/// With `replay` (a recording at [`REPLAY_RATE_HZ`]) the source is that
+/// recording replayed at `rate_hz / REPLAY_RATE_HZ` × real time instead of
+/// the simulator (whose rate is capped): the max-rate search uses it.
 pub fn daemon_slice(
     bin: &Path,
     spec: &Spec,
     rate_hz: f64,
+    replay: Option<&Path>,
     slice: Slice,
     rec: &mut Recorder,
     cpu: &mut CpuAccount,
 ) -> Result<Vec<String>> {
     let ns = Namespace::unique("d");
     let mut cfg = Config::default();
-    cfg.ipc.iceoryx2_prefix = ns.prefix.trim_end_matches('_').to_string() + "_";
+    cfg.ipc.iceoryx2_prefix = ns.prefix.clone();
     cfg.ipc.iceoryx2_root = ns.root.clone();
-    cfg.source.imu_rate_hz = rate_hz;
+    match replay {
+        None => cfg.source.imu_rate_hz = rate_hz,
+        Some(file) => {
+            cfg.source.kind = SourceKind::Replay;
+            cfg.source.file = file.to_string_lossy().into_owned();
+            cfg.source.speed = rate_hz / REPLAY_RATE_HZ;
+        }
+    }
+    let res = daemon_slice_in(bin, spec, &ns, &cfg, slice, rec, cpu);
+    ns.remove_leftovers();
+    res
+}
+
+/// IMU rate of the recording the max-rate search replays.
+pub const REPLAY_RATE_HZ: f64 = 200.0;
+
+/// Writes the recording the max-rate search replays (the simulator, office scenario).
+pub fn make_replay_recording(bin: &Path, dir: &Path) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let out = dir.join("max-rate-office.csv");
+    let st = Command::new(bin)
+        .args([
+            "simulate",
+            "--scenario",
+            "office",
+            "--imu-rate-hz",
+            "200",
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .status()
+        .with_context(|| format!("running {} simulate", bin.display()))?;
+    if !st.success() {
+        bail!("{} simulate failed: {st}", bin.display());
+    }
+    Ok(out)
+}
+
+fn daemon_slice_in(
+    bin: &Path,
+    spec: &Spec,
+    ns: &Namespace,
+    cfg: &Config,
+    slice: Slice,
+    rec: &mut Recorder,
+    cpu: &mut CpuAccount,
+) -> Result<Vec<String>> {
+    let mut cfg = cfg.clone();
     let p = spec.placement;
     cfg.stages.acquire.core = p.core(Role::Acquire);
     cfg.stages.project.core = p.core(Role::Project);
@@ -146,29 +204,70 @@ pub fn daemon_slice(
     let daemon_pid = child.id();
     kids.list.push(("daemon".into(), child));
 
-    // the daemon sets its own schedule: measure from when it had time to start
-    let now = monotonic_ns();
-    let slice = Slice {
-        start_ns: now,
-        measure_from_ns: now + DAEMON_STARTUP_NS + (slice.measure_from_ns - slice.start_ns),
-        end_ns: now + DAEMON_STARTUP_NS + (slice.end_ns - slice.start_ns),
-    };
+    // the daemon sets its own schedule (and its simulator needs a while to
+    // build the scenario, longer at high rates): measure from its first estimate
     let mut notes = Vec::new();
     let mut stages = Vec::new();
+    let warmup_ns = slice.measure_from_ns - slice.start_ns;
+    let length_ns = slice.end_ns - slice.measure_from_ns;
+    let give_up = monotonic_ns() + DAEMON_STARTUP_MAX_NS;
+    let mut first = None;
+    while first.is_none() && monotonic_ns() < give_up {
+        drain_estimates(&inlet, 20, |e, t| {
+            rec.observe_counter_only(e.header.imu_count);
+            first.get_or_insert(t);
+        });
+        if kids
+            .list
+            .iter_mut()
+            .any(|(_, c)| c.try_wait().ok().flatten().is_some())
+        {
+            let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+            let last = log.lines().last().unwrap_or("").to_string();
+            bail!("the daemon exited during start-up: {last}");
+        }
+    }
+    let Some(first) = first else {
+        // SAFETY: kill(2) of the daemon we started, so it stops its stages in order
+        unsafe { libc::kill(daemon_pid as i32, libc::SIGTERM) };
+        kids.wait_all(Duration::from_secs(5));
+        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+        let why = log
+            .lines()
+            .find(|l| l.contains("error"))
+            .unwrap_or("no error in its log")
+            .to_string();
+        bail!(
+            "no estimate from the daemon within {} s: {why}",
+            DAEMON_STARTUP_MAX_NS / 1_000_000_000
+        );
+    };
+    let slice = Slice {
+        start_ns: first,
+        measure_from_ns: first + warmup_ns,
+        end_ns: first + warmup_ns + length_ns,
+    };
     while monotonic_ns() < slice.measure_from_ns {
-        drain_estimates(&inlet, 20, |e, _| rec.observe_counter_only(e.header.imu_count));
+        drain_estimates(&inlet, 20, |e, _| {
+            rec.observe_counter_only(e.header.imu_count)
+        });
         if stages.len() < 4 {
             stages = stage_processes(Some(daemon_pid));
         }
     }
     if stages.len() < 4 {
-        notes.push(format!("found {} of 4 stage processes for CPU accounting", stages.len()));
+        notes.push(format!(
+            "found {} of 4 stage processes for CPU accounting",
+            stages.len()
+        ));
     }
     let first_pids: Vec<(String, Target)> = stages.clone();
     pin_current(p.core(Role::Consumer));
     let mut meas = Measure::new(rec, cpu, slice, stages);
     while !meas.over(monotonic_ns(), 300_000_000) {
-        drain_estimates(&inlet, 50, |e, t| meas.sample(&e.header, e.header.imu_count, t));
+        drain_estimates(&inlet, 50, |e, t| {
+            meas.sample(&e.header, e.header.imu_count, t)
+        });
         meas.tick(monotonic_ns());
     }
     meas.finish();
@@ -180,12 +279,14 @@ pub fn daemon_slice(
     unsafe { libc::kill(daemon_pid as i32, libc::SIGTERM) };
     notes.extend(kids.wait_all(Duration::from_secs(5)));
     drop((inlet, t));
-    if notes.iter().any(|n| n.contains("exited") || n.contains("killed")) {
+    if notes
+        .iter()
+        .any(|n| n.contains("exited") || n.contains("killed"))
+    {
         let tail = std::fs::read_to_string(&log_path).unwrap_or_default();
         let tail: String = tail.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
         notes.push(format!("daemon log: {tail}"));
     }
-    ns.remove_leftovers();
     Ok(notes)
 }
 
@@ -213,9 +314,14 @@ pub fn attach(args: &Args) -> Result<()> {
     let mut stages: Vec<(String, Target)> = Vec::new();
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_millis(2200) && stages.len() < 4 {
-        drain_estimates(&inlet, 50, |e, _| rec.observe_counter_only(e.header.imu_count));
+        drain_estimates(&inlet, 50, |e, _| {
+            rec.observe_counter_only(e.header.imu_count)
+        });
         while let Some(s) = status.receive() {
-            let name = STAGE_NAMES.get(s.stage as usize).copied().unwrap_or("stage");
+            let name = STAGE_NAMES
+                .get(s.stage as usize)
+                .copied()
+                .unwrap_or("stage");
             if s.stage < 4 && !stages.iter().any(|(n, _)| n == name) {
                 stages.push((name.to_string(), Target::Process(s.pid)));
             }
@@ -232,13 +338,24 @@ pub fn attach(args: &Args) -> Result<()> {
     };
     let mut meas = Measure::new(&mut rec, &mut cpu, slice, stages);
     while !meas.over(monotonic_ns(), 100_000_000) {
-        drain_estimates(&inlet, 50, |e, t| meas.sample(&e.header, e.header.imu_count, t));
+        drain_estimates(&inlet, 50, |e, t| {
+            meas.sample(&e.header, e.header.imu_count, t)
+        });
         meas.tick(monotonic_ns());
     }
     meas.finish();
     let v = VariantReport::from_recorder(
-        "attached", Kind::Attached, "event", "as running", false, rate, 1,
-        slice.measured_s(), &rec, &cpu, vec![],
+        "attached",
+        Kind::Attached,
+        "event",
+        "as running",
+        false,
+        rate,
+        1,
+        slice.measured_s(),
+        &rec,
+        &cpu,
+        vec![],
     );
     let summary = Summary::build(
         vec![v],

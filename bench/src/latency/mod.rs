@@ -235,6 +235,7 @@ pub fn run(args: Args) -> Result<()> {
                 per_slice,
                 args.warmup,
                 altifuse.as_deref(),
+                None,
                 &mut r.rec,
                 &mut r.cpu,
             ) {
@@ -306,12 +307,14 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// One slice of one variant; returns the seconds measured and any notes.
+#[allow(clippy::too_many_arguments)]
 fn run_slice(
     spec: &Spec,
     rate_hz: f64,
     seconds: f64,
     warmup: f64,
     altifuse: Option<&std::path::Path>,
+    replay: Option<&std::path::Path>,
     rec: &mut Recorder,
     cpu: &mut CpuAccount,
 ) -> Result<(f64, Vec<String>)> {
@@ -338,7 +341,7 @@ fn run_slice(
         Kind::ThreadsChain => chains::threads_slice(spec.placement, rate_hz, slice, rec, cpu)?,
         Kind::Daemon => {
             let bin = altifuse.context("no altifuse binary")?;
-            daemon::daemon_slice(bin, spec, rate_hz, slice, rec, cpu)?
+            daemon::daemon_slice(bin, spec, rate_hz, replay, slice, rec, cpu)?
         }
         Kind::Attached => bail!("attach is measured by `--attach`"),
     };
@@ -354,8 +357,32 @@ fn max_rate_search(
 ) -> (f64, String, Vec<RateStep>) {
     let mut steps = Vec::new();
     let mut best = 0.0;
+    // the daemon's simulator caps its rate: the daemon is driven by a
+    // recording replayed faster than real time instead
+    let replay = match (spec.kind, altifuse) {
+        (Kind::Daemon, Some(bin)) => {
+            let dir = PathBuf::from(format!("/tmp/altifuse-bench-{}", std::process::id()));
+            match daemon::make_replay_recording(bin, &dir) {
+                Ok(p) => Some(p),
+                Err(e) => {
+                    steps.push(RateStep {
+                        rate_hz: 0.0,
+                        received: 0,
+                        expected: 0,
+                        lost: 0,
+                        e2e_p99_us: f64::NAN,
+                        sustained: false,
+                        error: Some(format!("{e:#}")),
+                    });
+                    return (0.0, spec.name(), steps);
+                }
+            }
+        }
+        _ => None,
+    };
     for rate in [
-        1_000.0, 2_000.0, 5_000.0, 10_000.0, 20_000.0, 50_000.0, 100_000.0,
+        1_000.0, 2_000.0, 5_000.0, 10_000.0, 15_000.0, 20_000.0, 30_000.0, 40_000.0, 50_000.0,
+        70_000.0, 100_000.0,
     ] {
         eprint!("\rmax rate: {} at {rate} Hz{:<20}", spec.name(), "");
         let _ = std::io::stderr().flush();
@@ -363,7 +390,16 @@ fn max_rate_search(
         let cap = ((secs + 1.5) * rate) as usize;
         let mut rec = Recorder::new(rate, cap);
         let mut cpu = CpuAccount::default();
-        let res = run_slice(spec, rate, secs, 0.3, altifuse, &mut rec, &mut cpu);
+        let res = run_slice(
+            spec,
+            rate,
+            secs,
+            0.3,
+            altifuse,
+            replay.as_deref(),
+            &mut rec,
+            &mut cpu,
+        );
         let expected = (secs * rate) as u64;
         let (received, lost) = (rec.seq.received, rec.seq.lost);
         // lossless, and (nearly) every due sample arrived: acquire kept up too
@@ -375,6 +411,7 @@ fn max_rate_search(
             lost,
             e2e_p99_us: rec.e2e.percentiles().p99_us,
             sustained,
+            error: res.err().map(|e| format!("{e:#}")),
         });
         if !sustained {
             break;

@@ -123,6 +123,8 @@ pub struct RateStep {
     pub lost: u64,
     pub e2e_p99_us: f64,
     pub sustained: bool,
+    /// Why the step could not run, if it could not.
+    pub error: Option<String>,
 }
 
 /// The whole `--json` document.
