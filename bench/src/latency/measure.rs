@@ -86,3 +86,41 @@ impl<'a> Measure<'a> {
         self.rec.finish_run();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn warm_up_and_late_samples_are_not_measured_and_cpu_window_follows_the_slice() {
+        let mut rec = Recorder::new(200.0, 64);
+        let mut cpu = CpuAccount::default();
+        let slice = Slice {
+            start_ns: 1_000_000_000,
+            measure_from_ns: 1_010_000_000,
+            end_ns: 1_030_000_000,
+        };
+        let me = Target::Thread(crate::latency::work::gettid());
+        let mut m = Measure::new(&mut rec, &mut cpu, slice, vec![("me".into(), me)]);
+        let at = |k: u64| Header {
+            acquired_ns: slice.start_ns + k * 5_000_000,
+            imu_count: k + 1,
+            ..Default::default()
+        };
+        for k in 0..8 {
+            // acquired at 0, 5, …, 35 ms; received 50 µs later
+            let h = at(k);
+            m.sample(&h, h.imu_count, h.acquired_ns + 50_000);
+        }
+        assert!(!m.over(slice.end_ns, 1));
+        assert!(m.over(slice.end_ns + 2, 1));
+        m.finish();
+        // measured: acquired at 10, 15, 20, 25, 30 ms
+        assert_eq!(rec.seq.received, 5);
+        assert_eq!(rec.seq.lost, 0);
+        assert_eq!(rec.e2e.count(), 5);
+        assert!((rec.e2e.percentiles().p50_us - 50.0).abs() < 0.1);
+        assert_eq!(cpu.per_target.len(), 1);
+        assert!(cpu.wall_s >= 0.0);
+    }
+}
