@@ -291,7 +291,9 @@ pub fn run(args: Args) -> Result<()> {
             None => (0.0, "no pipeline variant measured".into(), Vec::new()),
         }
     };
-    let summary = Summary::build(variants, max_rate, args.rate, args.seconds, args.rounds);
+    let mut summary = Summary::build(variants, max_rate, args.rate, args.seconds, args.rounds);
+    summary.daemon_binary = altifuse.as_ref().map(|p| p.display().to_string());
+    summary.daemon_binary_built_unix_s = altifuse.as_deref().and_then(built_unix_s);
     print!("{}", summary.table());
     for v in &summary.variants {
         for n in &v.notes {
@@ -304,6 +306,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     let _ = std::fs::remove_dir_all(format!("/tmp/altifuse-bench-{}", std::process::id()));
     Ok(())
+}
+
+/// When `p` was last written (Unix seconds).
+fn built_unix_s(p: &std::path::Path) -> Option<u64> {
+    let t = std::fs::metadata(p).ok()?.modified().ok()?;
+    Some(t.duration_since(std::time::UNIX_EPOCH).ok()?.as_secs())
 }
 
 /// One slice of one variant; returns the seconds measured and any notes.

@@ -153,6 +153,10 @@ pub struct Summary {
     pub rounds: u32,
     pub started_unix_s: u64,
     pub cores: usize,
+    /// The `altifuse` binary whose daemon was measured, and when it was built
+    /// (a stale binary is measured as it is).
+    pub daemon_binary: Option<String>,
+    pub daemon_binary_built_unix_s: Option<u64>,
     pub variants: Vec<VariantReport>,
 }
 
@@ -223,7 +227,9 @@ impl Summary {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map(|d| d.as_secs())
                 .unwrap_or(0),
-            cores: core_affinity::get_core_ids().map_or(0, |c| c.len()),
+            cores: super::work::online_cores(),
+            daemon_binary: None,
+            daemon_binary_built_unix_s: None,
             variants,
         }
     }
