@@ -123,6 +123,8 @@ pub struct RateStep {
     pub lost: u64,
     pub e2e_p99_us: f64,
     pub sustained: bool,
+    /// Why the step could not run, if it could not.
+    pub error: Option<String>,
 }
 
 /// The whole `--json` document.
@@ -151,6 +153,10 @@ pub struct Summary {
     pub rounds: u32,
     pub started_unix_s: u64,
     pub cores: usize,
+    /// The `altifuse` binary whose daemon was measured, and when it was built
+    /// (a stale binary is measured as it is).
+    pub daemon_binary: Option<String>,
+    pub daemon_binary_built_unix_s: Option<u64>,
     pub variants: Vec<VariantReport>,
 }
 
@@ -221,7 +227,9 @@ impl Summary {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map(|d| d.as_secs())
                 .unwrap_or(0),
-            cores: core_affinity::get_core_ids().map_or(0, |c| c.len()),
+            cores: super::work::online_cores(),
+            daemon_binary: None,
+            daemon_binary_built_unix_s: None,
             variants,
         }
     }
