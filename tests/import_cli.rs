@@ -202,7 +202,14 @@ fn xbus_real_capture() {
     assert!(o.status.success(), "{err}");
     let (imu, q, baro, lm) = counts(&out);
     assert_eq!((imu, baro, lm), (96, 0, 0));
-    assert!(q >= 95, "{q}");
+    // samples whose StatusWord says the device's filter is not valid lose their
+    // orientation (the projection stage's attitude filter takes over), and say so
+    assert!(
+        q == 96
+            || err
+                .contains("without orientation: the device flagged its filter output as not valid"),
+        "{q} with quaternion; {err}"
+    );
     assert!(err.contains("wrote") && err.contains("100.00 Hz"), "{err}");
 }
 
