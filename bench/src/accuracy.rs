@@ -258,13 +258,65 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
         Some(rate)
     };
+    // the paper's error analysis (section II), verified on the simulator's noise model
+    let rw = altifuse_stages::sim::analysis::random_walk(0.028, 200.0, &[1.0, 10.0, 30.0], 2000, 7);
+    writeln!(
+        out,
+        "\nSecond-order random walk of pure noise (σ = {} m/s² per sample at {} Hz, {} runs): σ_h(t) = σ·t^(3/2)·sqrt(T/3)",
+        rw.sigma_mps2, rw.rate_hz, rw.runs
+    )?;
+    writeln!(
+        out,
+        "| t (s) | Monte Carlo std of h (m) | predicted (m) | ratio |"
+    )?;
+    writeln!(out, "|---|---|---|---|")?;
+    for p in &rw.points {
+        writeln!(
+            out,
+            "| {} | {:.4} | {:.4} | {:.3} |",
+            p.t_s,
+            p.empirical_std_m,
+            p.predicted_std_m,
+            p.empirical_std_m / p.predicted_std_m
+        )?;
+    }
+    writeln!(out, "\neq. 4 (static error of the vertical acceleration, e ≈ −g·φ²/2 + b·cos α − δg), Monte Carlo through eq. 1:")?;
+    writeln!(out, "| tilt φ (°) | bias b (m/s²) | α (°) | δg (m/s²) | measured (m/s²) | ± s.e. | eq. 4 (m/s²) | exact (m/s²) |")?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    let mut eq4 = Vec::new();
+    for (i, case) in altifuse_stages::sim::analysis::eq4_cases(200_000)
+        .into_iter()
+        .enumerate()
+    {
+        let c = altifuse_stages::sim::analysis::eq4(case, 100 + i as u64);
+        writeln!(
+            out,
+            "| {:.2} | {:.3} | {:.0} | {:+.4} | {:+.5} | {:.5} | {:+.5} | {:+.5} |",
+            case.tilt_error_rad.to_degrees(),
+            case.bias_mps2,
+            case.bias_angle_rad.to_degrees(),
+            case.delta_g_mps2,
+            c.measured_mps2,
+            c.standard_error_mps2,
+            c.eq4_mps2,
+            c.exact_mps2
+        )?;
+        eq4.push(serde_json::json!({"tilt_deg": case.tilt_error_rad.to_degrees(), "bias_mps2": case.bias_mps2,
+            "measured_mps2": c.measured_mps2, "eq4_mps2": c.eq4_mps2, "standard_error_mps2": c.standard_error_mps2}));
+    }
     writeln!(
         out,
         "\n(accuracy run took {:.0} s)",
         t0.elapsed().as_secs_f64()
     )?;
     if let Some(p) = &args.json {
-        let j = serde_json::json!({ "rows": rows, "replay_imu_samples_per_s": tp });
+        let walk: Vec<_> = rw
+            .points
+            .iter()
+            .map(|p| serde_json::json!({"t_s": p.t_s, "empirical_std_m": p.empirical_std_m, "predicted_std_m": p.predicted_std_m}))
+            .collect();
+        let j = serde_json::json!({ "rows": rows, "replay_imu_samples_per_s": tp,
+            "random_walk": walk, "eq4": eq4 });
         std::fs::write(p, serde_json::to_string_pretty(&j)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
