@@ -352,7 +352,7 @@ pub fn coremotion_episode(
                     Line {
                         label: "fused (ours)",
                         t: &tt,
-                        v: &h,
+                        v: h,
                         color: plot::FUSED,
                     },
                 ],
