@@ -83,6 +83,17 @@ const BARO_STILL_MAX_AGE_S: f64 = 1.0;
 const GATE_WARMUP_SAMPLES: u32 = 20;
 /// A barometer silence longer than this breaks the noise estimator's sequence, s.
 const BARO_GAP_S: f64 = 2.0;
+/// Without a barometer sample for this long the accelerometer is not
+/// integrated any more (a double integral of a biased, tilted accelerometer
+/// runs away by metres within a minute): the height is held, the velocity
+/// decays and the height's std grows instead, s.
+pub const BARO_STALE_S: f64 = 5.0;
+/// The fastest a person's height changes (a fast lift), m/s: a barometer
+/// series that jumps by more than this allows (plus its noise) is a pressure
+/// spike; one that moves smoothly away from the filter means the filter is off.
+const MAX_VERTICAL_SPEED_MPS: f64 = 5.0;
+/// Time constant of the velocity's decay while the barometer is stale, s.
+const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
@@ -138,6 +149,13 @@ impl Core {
             Core::Bias(k) => k.update(&measure(i), z, r),
         }
     }
+    /// Scales the velocity (its decay while the barometer is stale).
+    fn scale_velocity(&mut self, f: f64) {
+        match self {
+            Core::Paper(k) => k.x[V] *= f,
+            Core::Bias(k) => k.x[V] *= f,
+        }
+    }
     /// Adds to the diagonal (uncertainty grows; stays positive definite).
     fn inflate(&mut self, d: [f64; 3]) {
         match self {
@@ -180,6 +198,9 @@ pub struct Fuse {
     accel_noise: AccelNoiseEstimator,
     gate: InnovationGate,
     gate_reopen_s: f64,
+    gate_sigma: f64,
+    /// The last barometer sample fused (time, height): what a spike jumps from.
+    last_fused: Option<(f64, f64)>,
     imu_still: ImuStillness,
     baro_rate: BaroRate,
     /// Time of the last barometer verdict "flat", or −∞.
@@ -188,6 +209,8 @@ pub struct Fuse {
     last_zupt_t: f64,
     last_t: Option<f64>,
     last_baro_t: Option<f64>,
+    /// Time of the first IMU sample (the barometer is stale this long after it).
+    first_t: Option<f64>,
     origin_m: Option<f64>,
     pending_flags: u32,
     counters: FuseCounters,
@@ -242,6 +265,8 @@ impl Fuse {
             accel_noise: AccelNoiseEstimator::new(noise.accel_var),
             gate: InnovationGate::new(cfg.gate_sigma, cfg.gate_reopen_s),
             gate_reopen_s: cfg.gate_reopen_s,
+            gate_sigma: cfg.gate_sigma,
+            last_fused: None,
             imu_still: ImuStillness::new(),
             baro_rate: BaroRate::new(cfg.rest_baro_window_s),
             baro_still_t: f64::NEG_INFINITY,
@@ -249,6 +274,7 @@ impl Fuse {
             last_zupt_t: f64::NEG_INFINITY,
             last_t: None,
             last_baro_t: None,
+            first_t: None,
             origin_m: None,
             pending_flags: 0,
             counters: FuseCounters::default(),
@@ -339,7 +365,17 @@ impl Fuse {
         let a = v.accel_up_mps2;
         let valid = a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2;
         let paper = self.mode == FilterMode::Paper;
-        let (a_m, var_a) = if valid {
+        if t.is_finite() && self.first_t.is_none() {
+            self.first_t = Some(t);
+        }
+        let stale = !paper && self.baro_stale(t);
+        let (a_m, var_a) = if stale {
+            // No barometer to bound it: assume no acceleration, admit any.
+            (
+                self.core.bias(),
+                UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
+            )
+        } else if valid {
             let net = a - self.core.bias();
             let rel = self.motion_rel * net;
             let var = if paper {
@@ -376,6 +412,10 @@ impl Fuse {
             if self.core.predict(dt, a_m, var_a, self.bias_rw_var).is_err() {
                 self.reset_covariance();
             }
+            if stale {
+                self.core
+                    .scale_velocity((-dt / STALE_VELOCITY_DECAY_S).exp());
+            }
         }
 
         let mut flags = core::mem::take(&mut self.pending_flags);
@@ -409,6 +449,16 @@ impl Fuse {
             flags,
             _reserved: 0,
         };
+    }
+
+    /// No barometer sample for `BARO_STALE_S` (since the last one, or since
+    /// the first IMU sample when none came yet).
+    #[inline]
+    fn baro_stale(&self, t: f64) -> bool {
+        match self.last_baro_t.or(self.first_t) {
+            Some(t0) => t - t0 > BARO_STALE_S,
+            None => false,
+        }
     }
 
     /// Rest: a quiet IMU, a flat barometer and a small filter velocity, held
@@ -462,6 +512,9 @@ impl Fuse {
             return;
         }
 
+        // Back after a stale spell the height was coasting on a wide
+        // covariance: the barometer is the only truth, do not gate it.
+        let returning = self.baro_stale(t);
         if let Some(last) = self.last_baro_t {
             if t - last > BARO_GAP_S || t <= last {
                 self.baro_noise.break_sequence();
@@ -487,8 +540,20 @@ impl Fuse {
                 return;
             }
         };
-        if self.counters.baro_fused >= GATE_WARMUP_SAMPLES as u64 {
-            match self.gate.check(t, inn.nis()) {
+        if returning {
+            self.gate.reset();
+        } else if self.counters.baro_fused >= GATE_WARMUP_SAMPLES as u64 {
+            // Only a jump of the barometer series itself is a spike; a filter
+            // that drifted from a smooth barometer is corrected, not protected.
+            let jump = match self.last_fused {
+                Some((t0, z0)) => {
+                    let reach = self.gate_sigma * (2.0 * r).sqrt()
+                        + MAX_VERTICAL_SPEED_MPS * (t - t0).max(0.0);
+                    (z - z0).abs() > reach
+                }
+                None => true,
+            };
+            match self.gate.check(t, if jump { inn.nis() } else { 0.0 }) {
                 GateDecision::Accept => {}
                 GateDecision::Reject => {
                     self.counters.baro_rejected += 1;
@@ -498,9 +563,12 @@ impl Fuse {
                 GateDecision::Reopen => {
                     // The filter, not the barometer, is off: let it follow again.
                     self.counters.gate_reopens += 1;
+                    // A disagreement that lasts is most likely a wrong bias (a
+                    // tilt error while the phone was handled): admit the bias
+                    // that would explain it over the rejection time, ½·b·T² = y.
                     let y2 = inn.y * inn.y;
-                    self.core
-                        .inflate([y2, y2 / (self.gate_reopen_s * self.gate_reopen_s), 0.0]);
+                    let t2 = self.gate_reopen_s * self.gate_reopen_s;
+                    self.core.inflate([y2, y2 / t2, 4.0 * y2 / (t2 * t2)]);
                 }
             }
         }
@@ -508,6 +576,7 @@ impl Fuse {
             Ok(_) => {
                 self.counters.baro_fused += 1;
                 self.pending_flags |= EST_BARO_FUSED;
+                self.last_fused = Some((t, z));
             }
             Err(_) => self.reset_covariance(),
         }

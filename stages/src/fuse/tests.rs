@@ -395,14 +395,16 @@ fn gate_rejects_a_pressure_spike_and_counts_it() {
 
 #[test]
 fn long_rejection_reopens_the_gate() {
-    // The barometer steps by 10 m with no acceleration seen (e.g. the IMU
-    // stream is wrong): after `gate_reopen_s` the filter must follow.
+    // The barometer steps by 20 m with no acceleration seen (e.g. the IMU
+    // stream is wrong): after `gate_reopen_s` the filter must follow. (20 m:
+    // more than a person climbs in `gate_reopen_s`, so it stays a jump of the
+    // barometer series until the re-open.)
     let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
     let mut out = HeightEstimate::default();
     for i in 0..(60 * 200) {
         let t = i as f64 * 0.005;
         if i % 8 == 0 {
-            let z = if t >= 30.0 { 10.0 } else { 0.0 };
+            let z = if t >= 30.0 { 20.0 } else { 0.0 };
             fuse.process(&baro(t, z + 0.01 * ((i / 8) % 3) as f64), &mut out);
         }
         fuse.process(&vertical(t, 0.0, 0.0), &mut out);
@@ -410,7 +412,7 @@ fn long_rejection_reopens_the_gate() {
     let c = fuse.counters();
     assert!(c.gate_reopens >= 1, "{c:?}");
     assert!(c.baro_rejected >= 40 && c.baro_rejected < 200, "{c:?}");
-    assert!((out.height_m - 10.0).abs() < 0.1, "{}", out.height_m);
+    assert!((out.height_m - 20.0).abs() < 0.1, "{}", out.height_m);
 }
 
 #[test]
@@ -735,4 +737,45 @@ fn on_the_simulator_default_beats_baro_only_and_never_zupts_while_moving() {
         assert!(c.zupts > 100, "{name}: {c:?}");
         assert_eq!(c.filter_resets, 0, "{name}: {c:?}");
     }
+}
+
+#[test]
+fn without_a_barometer_the_height_is_held_not_integrated() {
+    // A 0.3 m/s² error on the accelerometer and the barometer stopping after
+    // 10 s: integrating blindly would reach ½·0.3·110² ≈ 1.8 km by the end.
+    let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
+    let mut out = HeightEstimate::default();
+    let mut std_at_stop = 0.0;
+    let mut h_at_30 = 0.0;
+    for i in 0..(120 * 200) {
+        let t = i as f64 * 0.005;
+        if i % 8 == 0 && t < 10.0 {
+            fuse.process(&baro(t, 0.0), &mut out);
+        }
+        fuse.process(
+            &vertical(t, if t < 10.0 { 0.0 } else { 0.3 }, 0.5),
+            &mut out,
+        );
+        if i == 10 * 200 {
+            std_at_stop = out.height_std_m;
+        }
+        if i == 30 * 200 {
+            h_at_30 = out.height_m;
+        }
+    }
+    // integrated for BARO_STALE_S (½·0.3·5² = 3.75 m, 1.5 m/s), then the
+    // velocity decays (+1.5 m) and the height stays where it is
+    assert!(out.height_m.abs() < 6.0, "{}", out.height_m);
+    assert!(
+        (out.height_m - h_at_30).abs() < 0.05,
+        "{h_at_30} → {}",
+        out.height_m
+    );
+    assert!(out.velocity_mps.abs() < 0.1, "{}", out.velocity_mps);
+    // honest: the uncertainty grew while nothing bounded the height
+    assert!(
+        out.height_std_m > 10.0 * std_at_stop,
+        "{} vs {std_at_stop}",
+        out.height_std_m
+    );
 }
