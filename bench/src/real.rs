@@ -182,7 +182,7 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
                 y_label: "height (m)",
                 lines: vec![
                     Line {
-                        label: "barometer only (1 s MA)",
+                        label: "barometer only (1 s trailing MA)",
                         t: &run.baro.0,
                         v: &run.baro.1,
                         color: plot::BARO,
@@ -258,7 +258,7 @@ pub fn phyphox(dir: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Resu
                 y_label: "height (m)",
                 lines: vec![
                     Line {
-                        label: "barometer only (1 s MA)",
+                        label: "barometer only (1 s trailing MA)",
                         t: &run.baro.0,
                         v: &run.baro.1,
                         color: plot::BARO,
@@ -338,7 +338,7 @@ pub fn coremotion_episode(
                 y_label: "height (m)",
                 lines: vec![
                     Line {
-                        label: "barometer only (1 s MA)",
+                        label: "barometer only (1 s trailing MA)",
                         t: &bt,
                         v: &bh,
                         color: plot::BARO,

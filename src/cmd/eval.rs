@@ -171,7 +171,7 @@ fn plot_eval(
                 y_label: "height (m)",
                 lines: vec![
                     Line {
-                        label: "barometer only (1 s MA)",
+                        label: "barometer only (1 s trailing MA)",
                         t: &bt,
                         v: &bh,
                         color: plot::BARO,
