@@ -10,6 +10,9 @@ use std::path::{Path, PathBuf};
 
 use crate::wire::{BaroSample, Header, ImuSample, BARO_MOBILE, BARO_REFERENCE};
 
+mod decimal;
+mod pow5;
+
 /// Ground-truth height of the IMU (never read by the estimator).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthSample {
@@ -197,6 +200,29 @@ impl<R: BufRead> RecordingReader<R> {
             if self.done {
                 return None;
             }
+            // Lines are parsed in place in the input's buffer; only a line
+            // that straddles the buffer's end is copied (into `self.buf`).
+            let avail = match self.input.fill_buf() {
+                Ok(b) => b,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(self.err(LineProblem::Io(e.to_string()))));
+                }
+            };
+            if avail.is_empty() {
+                self.done = true;
+                return None;
+            }
+            if let Some(i) = memchr::memchr(b'\n', avail) {
+                self.line_no += 1;
+                let out = classify(&avail[..i], &self.path, self.line_no);
+                self.input.consume(i + 1);
+                match out {
+                    Some(r) => return Some(r),
+                    None => continue,
+                }
+            }
             self.buf.clear();
             match self.input.read_until(b'\n', &mut self.buf) {
                 Ok(0) => {
@@ -210,15 +236,9 @@ impl<R: BufRead> RecordingReader<R> {
                 }
             }
             self.line_no += 1;
-            let mut line: &[u8] = &self.buf;
-            while let [rest @ .., b'\n' | b'\r'] = line {
-                line = rest;
+            if let Some(r) = classify(&self.buf, &self.path, self.line_no) {
+                return Some(r);
             }
-            let line = trim(line);
-            if line.is_empty() || line[0] == b'#' {
-                continue;
-            }
-            return Some(self.parse_line(line));
         }
     }
 
@@ -228,122 +248,6 @@ impl<R: BufRead> RecordingReader<R> {
             line: self.line_no,
             problem,
         }
-    }
-
-    fn parse_line(&self, line: &[u8]) -> Result<Record, LineError> {
-        let mut fields = [&[][..]; 16];
-        let mut n = 0usize;
-        let mut start = 0usize;
-        for pos in memchr::memchr_iter(b',', line) {
-            if n < fields.len() {
-                fields[n] = trim(&line[start..pos]);
-            }
-            n += 1;
-            start = pos + 1;
-        }
-        if n < fields.len() {
-            fields[n] = trim(&line[start..]);
-        }
-        n += 1;
-        let kind = fields[0];
-        let (name, expected): (&'static str, usize) = match kind {
-            b"imu" => ("imu", 12),
-            b"baro" => ("baro", 4),
-            b"refbaro" => ("refbaro", 4),
-            b"truth" => ("truth", 3),
-            b"landmark" => ("landmark", 3),
-            b"step" => ("step", 3),
-            other => {
-                return Err(self.err(match std::str::from_utf8(other) {
-                    Ok(s) => LineProblem::UnknownType(s.chars().take(32).collect()),
-                    Err(_) => LineProblem::NotUtf8,
-                }))
-            }
-        };
-        if n != expected {
-            return Err(self.err(LineProblem::FieldCount {
-                kind: name,
-                expected,
-                got: n,
-            }));
-        }
-        let num = |i: usize, field: &'static str| -> Result<f64, LineError> {
-            parse_f64(fields[i], field).map_err(|p| self.err(p))
-        };
-        let t = num(1, "t")?;
-        let rec = match name {
-            "imu" => {
-                let mut s = ImuSample {
-                    header: Header {
-                        sensor_time_s: t,
-                        ..Header::default()
-                    },
-                    ..ImuSample::default()
-                };
-                const A: [&str; 3] = ["ax", "ay", "az"];
-                const G: [&str; 3] = ["gx", "gy", "gz"];
-                const Q: [&str; 4] = ["qw", "qx", "qy", "qz"];
-                for i in 0..3 {
-                    s.accel_mps2[i] = num(2 + i, A[i])?;
-                    s.gyro_rps[i] = num(5 + i, G[i])?;
-                }
-                let empty = fields[8..12].iter().filter(|f| f.is_empty()).count();
-                match empty {
-                    4 => s.orientation_wxyz = [1.0, 0.0, 0.0, 0.0],
-                    0 => {
-                        for (i, name) in Q.iter().enumerate() {
-                            s.orientation_wxyz[i] = num(8 + i, name)?;
-                        }
-                        s.has_orientation = 1;
-                    }
-                    _ => return Err(self.err(LineProblem::PartialQuaternion)),
-                }
-                Record::Imu(s)
-            }
-            "baro" | "refbaro" => {
-                let temperature_c = if fields[3].is_empty() {
-                    f64::NAN
-                } else {
-                    num(3, "temperature_c")?
-                };
-                Record::Baro(BaroSample {
-                    header: Header {
-                        sensor_time_s: t,
-                        ..Header::default()
-                    },
-                    pressure_pa: num(2, "pressure_pa")?,
-                    temperature_c,
-                    source: if name == "baro" {
-                        BARO_MOBILE
-                    } else {
-                        BARO_REFERENCE
-                    },
-                    _reserved: 0,
-                })
-            }
-            "truth" => Record::Truth(TruthSample {
-                t_s: t,
-                height_m: num(2, "height_m")?,
-            }),
-            "landmark" => {
-                let f = num(2, "floor")?;
-                if f.fract() != 0.0 || f.abs() > 1000.0 {
-                    return Err(self.err(LineProblem::BadNumber {
-                        field: "floor",
-                        text: String::from_utf8_lossy(fields[2]).into_owned(),
-                    }));
-                }
-                Record::Landmark(Landmark {
-                    t_s: t,
-                    floor: f as i32,
-                })
-            }
-            _ => Record::Step(TruthStep {
-                t_s: t,
-                rise_m: num(2, "rise_m")?,
-            }),
-        };
-        Ok(rec)
     }
 }
 
@@ -398,6 +302,234 @@ impl<R: BufRead> Iterator for RecordingReader<R> {
     fn next(&mut self) -> Option<Self::Item> {
         self.next_checked()
     }
+}
+
+/// One raw line (without or with its `\n`): `None` for blank and comment
+/// lines, else the record or the problem.
+#[inline]
+fn classify(raw: &[u8], path: &Path, line_no: u64) -> Option<Result<Record, LineError>> {
+    let mut line = raw;
+    while let [rest @ .., b'\n' | b'\r'] = line {
+        line = rest;
+    }
+    let line = trim(line);
+    if line.is_empty() || line[0] == b'#' {
+        return None;
+    }
+    if let Some(r) = fast_parse_line(line) {
+        return Some(Ok(r));
+    }
+    Some(parse_line(path, line_no, line))
+}
+
+/// The fast path for the common shape of a row: imu, baro, refbaro, truth
+/// or step, no spaces, plain decimals. `Some` only when the row is good and
+/// then exactly the record [`parse_line`] would build (the same correctly
+/// rounded numbers); any doubt is `None`, and `parse_line` decides and names
+/// the problem.
+#[inline]
+fn fast_parse_line(line: &[u8]) -> Option<Record> {
+    let comma = memchr::memchr(b',', line)?;
+    let mut rest = &line[comma + 1..];
+    let header = |t: f64| Header {
+        sensor_time_s: t,
+        ..Header::default()
+    };
+    match &line[..comma] {
+        b"imu" => {
+            let t = num_comma(&mut rest)?;
+            let mut s = ImuSample {
+                header: header(t),
+                ..ImuSample::default()
+            };
+            for v in s.accel_mps2.iter_mut().chain(s.gyro_rps.iter_mut()) {
+                *v = num_comma(&mut rest)?;
+            }
+            if rest == b",,," {
+                s.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+            } else {
+                let [w, x, y, z] = &mut s.orientation_wxyz;
+                *w = num_comma(&mut rest)?;
+                *x = num_comma(&mut rest)?;
+                *y = num_comma(&mut rest)?;
+                *z = num_last(rest)?;
+                s.has_orientation = 1;
+            }
+            Some(Record::Imu(s))
+        }
+        kind @ (b"baro" | b"refbaro") => {
+            let t = num_comma(&mut rest)?;
+            let pressure_pa = num_comma(&mut rest)?;
+            let temperature_c = if rest.is_empty() {
+                f64::NAN
+            } else {
+                num_last(rest)?
+            };
+            Some(Record::Baro(BaroSample {
+                header: header(t),
+                pressure_pa,
+                temperature_c,
+                source: if kind == b"baro" {
+                    BARO_MOBILE
+                } else {
+                    BARO_REFERENCE
+                },
+                _reserved: 0,
+            }))
+        }
+        b"truth" => {
+            let t_s = num_comma(&mut rest)?;
+            let height_m = num_last(rest)?;
+            Some(Record::Truth(TruthSample { t_s, height_m }))
+        }
+        b"step" => {
+            let t_s = num_comma(&mut rest)?;
+            let rise_m = num_last(rest)?;
+            Some(Record::Step(TruthStep { t_s, rise_m }))
+        }
+        _ => None,
+    }
+}
+
+/// A number followed by a comma; advances past both.
+#[inline]
+fn num_comma(rest: &mut &[u8]) -> Option<f64> {
+    let (v, n) = decimal::parse_partial(rest)?;
+    if rest.get(n) != Some(&b',') {
+        return None;
+    }
+    *rest = &rest[n + 1..];
+    Some(v)
+}
+
+/// A number that is all of `rest`.
+#[inline]
+fn num_last(rest: &[u8]) -> Option<f64> {
+    let (v, n) = decimal::parse_partial(rest)?;
+    (n == rest.len()).then_some(v)
+}
+
+/// The general (slow) parse of one trimmed, non-comment line: decides every
+/// line the fast path declines, and names what is wrong.
+fn parse_line(path: &Path, line_no: u64, line: &[u8]) -> Result<Record, LineError> {
+    let err = |problem: LineProblem| LineError {
+        path: path.to_path_buf(),
+        line: line_no,
+        problem,
+    };
+    let mut fields = [&[][..]; 16];
+    let mut n = 0usize;
+    let mut start = 0usize;
+    for pos in memchr::memchr_iter(b',', line) {
+        if n < fields.len() {
+            fields[n] = trim(&line[start..pos]);
+        }
+        n += 1;
+        start = pos + 1;
+    }
+    if n < fields.len() {
+        fields[n] = trim(&line[start..]);
+    }
+    n += 1;
+    let kind = fields[0];
+    let (name, expected): (&'static str, usize) = match kind {
+        b"imu" => ("imu", 12),
+        b"baro" => ("baro", 4),
+        b"refbaro" => ("refbaro", 4),
+        b"truth" => ("truth", 3),
+        b"landmark" => ("landmark", 3),
+        b"step" => ("step", 3),
+        other => {
+            return Err(err(match std::str::from_utf8(other) {
+                Ok(s) => LineProblem::UnknownType(s.chars().take(32).collect()),
+                Err(_) => LineProblem::NotUtf8,
+            }))
+        }
+    };
+    if n != expected {
+        return Err(err(LineProblem::FieldCount {
+            kind: name,
+            expected,
+            got: n,
+        }));
+    }
+    let num = |i: usize, field: &'static str| -> Result<f64, LineError> {
+        parse_f64(fields[i], field).map_err(&err)
+    };
+    let t = num(1, "t")?;
+    let rec = match name {
+        "imu" => {
+            let mut s = ImuSample {
+                header: Header {
+                    sensor_time_s: t,
+                    ..Header::default()
+                },
+                ..ImuSample::default()
+            };
+            const A: [&str; 3] = ["ax", "ay", "az"];
+            const G: [&str; 3] = ["gx", "gy", "gz"];
+            const Q: [&str; 4] = ["qw", "qx", "qy", "qz"];
+            for i in 0..3 {
+                s.accel_mps2[i] = num(2 + i, A[i])?;
+                s.gyro_rps[i] = num(5 + i, G[i])?;
+            }
+            let empty = fields[8..12].iter().filter(|f| f.is_empty()).count();
+            match empty {
+                4 => s.orientation_wxyz = [1.0, 0.0, 0.0, 0.0],
+                0 => {
+                    for (i, name) in Q.iter().enumerate() {
+                        s.orientation_wxyz[i] = num(8 + i, name)?;
+                    }
+                    s.has_orientation = 1;
+                }
+                _ => return Err(err(LineProblem::PartialQuaternion)),
+            }
+            Record::Imu(s)
+        }
+        "baro" | "refbaro" => {
+            let temperature_c = if fields[3].is_empty() {
+                f64::NAN
+            } else {
+                num(3, "temperature_c")?
+            };
+            Record::Baro(BaroSample {
+                header: Header {
+                    sensor_time_s: t,
+                    ..Header::default()
+                },
+                pressure_pa: num(2, "pressure_pa")?,
+                temperature_c,
+                source: if name == "baro" {
+                    BARO_MOBILE
+                } else {
+                    BARO_REFERENCE
+                },
+                _reserved: 0,
+            })
+        }
+        "truth" => Record::Truth(TruthSample {
+            t_s: t,
+            height_m: num(2, "height_m")?,
+        }),
+        "landmark" => {
+            let f = num(2, "floor")?;
+            if f.fract() != 0.0 || f.abs() > 1000.0 {
+                return Err(err(LineProblem::BadNumber {
+                    field: "floor",
+                    text: String::from_utf8_lossy(fields[2]).into_owned(),
+                }));
+            }
+            Record::Landmark(Landmark {
+                t_s: t,
+                floor: f as i32,
+            })
+        }
+        _ => Record::Step(TruthStep {
+            t_s: t,
+            rise_m: num(2, "rise_m")?,
+        }),
+    };
+    Ok(rec)
 }
 
 fn trim(mut s: &[u8]) -> &[u8] {
@@ -679,5 +811,57 @@ mod tests {
         };
         assert_eq!(a.pressure_pa.to_bits(), b.pressure_pa.to_bits());
         assert!(a.temperature_c.is_nan());
+    }
+
+    #[test]
+    fn fast_path_builds_exactly_what_the_general_parse_builds() {
+        for line in [
+            "imu,0.005,9.745289047826502,0.34035249141929835,-0.12513449044303468,0.0008933031701606682,-0.0030730963497651465,0.004169395852910044,-0.023860508202859895,0.7065695597823264,0.026706527137768627,0.7067367931171762",
+            "imu,1e3,0,-0,9.81,1E-5,2.5e+2,3,,,,",
+            "baro,0.03523384100176681,99494.62890625,24.99",
+            "refbaro,12,101300,",
+            "truth,0.5,3.42",
+            "step,0.5,-0.17",
+        ] {
+            let fast = fast_parse_line(line.as_bytes()).expect(line);
+            let slow = parse_line(Path::new("x"), 1, line.as_bytes()).unwrap();
+            // compare bit patterns (NaN temperature included)
+            let bits = |r: &Record| format!("{r:?}");
+            assert_eq!(bits(&fast), bits(&slow), "{line}");
+        }
+        // shapes the fast path leaves to the general parse
+        for line in [
+            "imu, 0,0,0,9.8,0,0,0,,,,",
+            "imu,0,0,0,9.8,0,0,0,1,0,,",
+            "imu,0,0,0,9.8,0,0,0,,,,,",
+            "imu,0,0,0,NaN,0,0,0,,,,",
+            "baro,0.3,101325",
+            "baro,0.3,101325,1,2",
+            "landmark,0.02,-2",
+        ] {
+            assert_eq!(fast_parse_line(line.as_bytes()), None, "{line}");
+        }
+    }
+
+    #[test]
+    fn lines_straddling_the_input_buffer_read_the_same() {
+        let text = "# altifuse recording v1\r\n\
+            imu,0.005,0.1,0.2,9.81,0.01,0.02,0.03,1,0,0,0\r\n\
+            imu,0.010,0.1,0.2,9.81,0.01,0.02,0.03,,,,\n\
+            \n\
+            baro,0.010,101325.5,21.5\n\
+            imu,0.2,0,zero,9.8,0,0,0,,,,\n\
+            truth,0.010,1.25";
+        let want = format!("{:?}", read_all(text));
+        for cap in [1, 2, 7, 13, 64] {
+            let r = RecordingReader::new(
+                io::BufReader::with_capacity(cap, text.as_bytes()),
+                Path::new("test.csv"),
+            );
+            let got: Vec<_> = r.collect();
+            assert_eq!(format!("{got:?}"), want, "capacity {cap}");
+            assert_eq!(got.len(), 5);
+            assert_eq!(got[3].as_ref().unwrap_err().line, 6);
+        }
     }
 }
