@@ -26,27 +26,37 @@ impl<W: Write> EstimateWriter<W> {
         })
     }
 
-    fn num(&mut self, v: f64) -> io::Result<()> {
-        if v.is_finite() {
-            self.out.write_all(self.fmt.format_finite(v).as_bytes())
-        } else {
-            self.out.write_all(b"NaN")
-        }
-    }
-
     pub fn write(&mut self, e: &HeightEstimate) -> io::Result<()> {
-        self.num(e.header.sensor_time_s)?;
-        for v in [
+        // The whole row goes to a stack buffer, then out in one write: one
+        // call into `out` per row instead of eleven. A shortest f64 is at
+        // most 24 bytes, so 5 × (24 + 1) + 3 fit.
+        let mut row = [0u8; 5 * 25 + 3];
+        let mut n = 0;
+        for (i, v) in [
+            e.header.sensor_time_s,
             e.height_m,
             e.velocity_mps,
             e.height_std_m,
             e.accel_bias_mps2,
-        ] {
-            self.out.write_all(b",")?;
-            self.num(v)?;
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            if i > 0 {
+                row[n] = b',';
+                n += 1;
+            }
+            let text: &[u8] = if v.is_finite() {
+                self.fmt.format_finite(v).as_bytes()
+            } else {
+                b"NaN"
+            };
+            row[n..n + text.len()].copy_from_slice(text);
+            n += text.len();
         }
-        self.out
-            .write_all(if e.stationary() { b",1\n" } else { b",0\n" })?;
+        row[n..n + 3].copy_from_slice(if e.stationary() { b",1\n" } else { b",0\n" });
+        n += 3;
+        self.out.write_all(&row[..n])?;
         self.rows += 1;
         Ok(())
     }

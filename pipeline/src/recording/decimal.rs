@@ -15,33 +15,45 @@ const POW10: [f64; 23] = [
     1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
 ];
 
-/// Eight ASCII digits at `s[i..i + 8]`, if they are all digits, as their value.
+const INT_POW10: [u64; 8] = [1, 10, 100, 1000, 10_000, 100_000, 1_000_000, 10_000_000];
+
+/// The value of eight digit bytes (each already minus b'0'), the first in the
+/// lowest byte (the SWAR conversion of fast_float).
 #[inline]
-fn eight_digits(s: &[u8], i: usize) -> Option<u64> {
-    let chunk: [u8; 8] = s.get(i..i + 8)?.try_into().ok()?;
-    let v = u64::from_le_bytes(chunk);
-    // all bytes in b'0'..=b'9' (the SWAR test of fast_float)
-    let a = v.wrapping_add(0x4646_4646_4646_4646);
-    let b = v.wrapping_sub(0x3030_3030_3030_3030);
-    if (a | b) & 0x8080_8080_8080_8080 != 0 {
-        return None;
-    }
-    let mut v = b;
-    v = (v * 10) + (v >> 8);
+fn swar_value(mut v: u64) -> u64 {
+    v = v.wrapping_mul(10).wrapping_add(v >> 8);
     let v1 = (v & 0x0000_00FF_0000_00FF).wrapping_mul(0x000F_4240_0000_0064);
     let v2 = ((v >> 16) & 0x0000_00FF_0000_00FF).wrapping_mul(0x0000_2710_0000_0001);
-    Some(((v1.wrapping_add(v2)) >> 32) as u32 as u64)
+    ((v1.wrapping_add(v2)) >> 32) as u32 as u64
 }
 
-/// Digits from `s[i..]` into `w`; returns the index after them and their count.
+/// Digits from `s[i..]` into `w`; returns the index after them and adds their count.
 #[inline]
 fn digits(s: &[u8], mut i: usize, w: &mut u64, count: &mut usize) -> usize {
     // At most 19 significant digits are kept exactly; the caller rejects more,
     // so wrapping here only ever affects values that are thrown away.
-    while let Some(d8) = eight_digits(s, i) {
-        *w = w.wrapping_mul(100_000_000).wrapping_add(d8);
-        *count += 8;
-        i += 8;
+    while let Some(chunk) = s.get(i..i + 8) {
+        let v = u64::from_le_bytes(chunk.try_into().unwrap_or([0; 8]));
+        let d = v.wrapping_sub(0x3030_3030_3030_3030);
+        // high bit of a byte set ⇔ that byte is not a digit; exact up to and
+        // including the first non-digit (digits carry and borrow nothing)
+        let non_digit = (v.wrapping_add(0x4646_4646_4646_4646) | d) & 0x8080_8080_8080_8080;
+        if non_digit == 0 {
+            *w = w.wrapping_mul(100_000_000).wrapping_add(swar_value(d));
+            *count += 8;
+            i += 8;
+            continue;
+        }
+        // k < 8 digits, then the end of the number: shift them up so that
+        // zeros lead, and convert all eight at once
+        let k = (non_digit.trailing_zeros() / 8) as usize;
+        if k > 0 {
+            let v = swar_value(d << (8 * (8 - k)));
+            *w = w.wrapping_mul(INT_POW10[k]).wrapping_add(v);
+            *count += k;
+            i += k;
+        }
+        return i;
     }
     while let Some(&c) = s.get(i) {
         let d = c.wrapping_sub(b'0');
@@ -213,6 +225,14 @@ mod tests {
             assert_eq!(v.to_bits(), want.to_bits(), "{text:?}");
             assert_eq!(n, text.len(), "{text:?} consumed {n}");
         }
+        // inside a row, the eight-byte reads run past the number's end
+        let row = format!("{text},98765432,1");
+        let inside = parse_partial(row.as_bytes());
+        assert_eq!(
+            inside.map(|(v, n)| (v.to_bits(), n)),
+            parse_partial(text.as_bytes()).map(|(v, n)| (v.to_bits(), n)),
+            "{row:?}"
+        );
     }
 
     #[test]
