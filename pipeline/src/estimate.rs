@@ -12,7 +12,16 @@ pub const ESTIMATE_HEADER: &str = "t,height_m,velocity_mps,height_std_m,accel_bi
 pub struct EstimateWriter<W: Write> {
     out: W,
     fmt: ryu::Buffer,
+    fast: zmij::Buffer,
     rows: u64,
+}
+
+/// Where zmij (faster) writes exactly what ryu writes: the same shortest
+/// digits, in plain decimal notation. Outside it (exponent notation, where
+/// zmij writes `e+16` and ryu `1e16`) ryu keeps the format as it was.
+#[inline]
+fn plain_range(v: f64) -> bool {
+    v == 0.0 || (1e-4..1e15).contains(&v.abs())
 }
 
 impl<W: Write> EstimateWriter<W> {
@@ -22,6 +31,7 @@ impl<W: Write> EstimateWriter<W> {
         Ok(Self {
             out,
             fmt: ryu::Buffer::new(),
+            fast: zmij::Buffer::new(),
             rows: 0,
         })
     }
@@ -46,10 +56,12 @@ impl<W: Write> EstimateWriter<W> {
                 row[n] = b',';
                 n += 1;
             }
-            let text: &[u8] = if v.is_finite() {
-                self.fmt.format_finite(v).as_bytes()
-            } else {
+            let text: &[u8] = if !v.is_finite() {
                 b"NaN"
+            } else if plain_range(v) {
+                self.fast.format_finite(v).as_bytes()
+            } else {
+                self.fmt.format_finite(v).as_bytes()
             };
             row[n..n + text.len()].copy_from_slice(text);
             n += text.len();
@@ -205,5 +217,46 @@ mod tests {
         assert!(e.to_string().starts_with("e.csv:3:"), "{e}");
         let e = read_estimates_from(&b"a,b\n"[..], Path::new("e.csv")).unwrap_err();
         assert!(matches!(e, EstimateReadError::Header { .. }));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200_000))]
+
+        /// The estimate file is byte for byte what it was with ryu alone.
+        #[test]
+        fn zmij_writes_what_ryu_writes_where_it_is_used(
+            mantissa in 0u64..(1 << 52),
+            exp in 1010u64..1076,
+            neg in proptest::prelude::any::<bool>(),
+        ) {
+            let v = f64::from_bits((u64::from(neg) << 63) | (exp << 52) | mantissa);
+            let mut r = ryu::Buffer::new();
+            let mut z = zmij::Buffer::new();
+            if plain_range(v) {
+                proptest::prop_assert_eq!(z.format_finite(v), r.format_finite(v));
+            }
+        }
+    }
+
+    #[test]
+    fn zmij_and_ryu_agree_at_the_edges_of_the_plain_range() {
+        let mut r = ryu::Buffer::new();
+        let mut z = zmij::Buffer::new();
+        for v in [
+            0.0,
+            -0.0,
+            1e-4,
+            1.0001e-4,
+            1.0,
+            3.0,
+            0.5,
+            123456.0,
+            1e15 - 1.0,
+            999999999999999.9,
+        ] {
+            assert!(plain_range(v), "{v}");
+            assert_eq!(z.format_finite(v), r.format_finite(v), "{v}");
+        }
+        assert!(!plain_range(1e15) && !plain_range(9.9e-5));
     }
 }
