@@ -15,20 +15,12 @@ use steps_common::*;
 
 const IPIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/ipin2023/");
 
-/// The chain's configuration for these tests.
-///
-/// NOTE for the lead / fuse: with the default innovation gate (5σ) the fused
-/// height on these recordings saws by ±1–6 m for minutes after the opening
-/// 20–40 s of arbitrary phone motion (the barometer is rejected, the gate
-/// re-opens, and again; the bias settles at −0.65 m/s² instead of ≈ −0.12),
-/// which hides most floor changes. With the gate effectively open the fused
-/// height follows the barometer and the classifier is tested on a usable
-/// estimate. Remove this override once the default filter handles the
-/// opening motion.
+/// The chain's configuration for these tests: the defaults. (An earlier
+/// filter's innovation gate locked the barometer out after the opening
+/// phone motion and these tests had to open it; the gate now rejects only
+/// jumps of the barometer series, and the defaults pass.)
 fn chain_config() -> Config {
-    let mut c = Config::default();
-    c.filter.gate_sigma = 1000.0;
-    c
+    Config::default()
 }
 
 struct Trial {
