@@ -431,8 +431,16 @@ fn reset_fallback_when_go_to_config_is_not_acknowledged() {
     // Several GoToConfig resends (every 100 ms) before the Reset.
     assert!(reset >= 3, "{mids:02X?}");
     // After the Reset, GoToConfig again, then the configuration proceeds.
+    // The rebooting device's WakeUp may arrive while GoToConfig is being
+    // retried; answering it (WakeUpAck) is allowed at any point, so it is not
+    // part of the order checked here (its timing depends on the scheduler).
+    let after: Vec<u8> = mids[reset..]
+        .iter()
+        .copied()
+        .filter(|m| *m != mid::WAKE_UP_ACK)
+        .collect();
     assert_eq!(
-        &mids[reset..],
+        &after[..],
         &[
             mid::RESET,
             mid::GO_TO_CONFIG,
