@@ -73,7 +73,7 @@ pub struct BaroSample {
 /// Output of the orientation projection stage (paper eq. 1).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("altifuse.VerticalAccel.v1")]
+#[type_name("altifuse.VerticalAccel.v2")]
 pub struct VerticalAccel {
     pub header: Header,
     /// Vertical net acceleration a = z·y_acc − g, up positive, calibration applied.
@@ -84,6 +84,11 @@ pub struct VerticalAccel {
     pub gyro_norm_rps: f64,
     /// Angle between the sensor z axis and the vertical, degrees (diagnostic).
     pub tilt_deg: f64,
+    /// The world's up direction in the sensor frame (unit vector; the z row
+    /// of the orientation): the accelerometer's bias vector projects on the
+    /// vertical along it, so fusion can tell the bias axes apart when the
+    /// sensor turns. All zero = unknown (taken as the sensor's z axis).
+    pub up_in_sensor: [f64; 3],
     /// 1 when the orientation came from the attitude filter, 0 from the AHRS.
     pub attitude_estimated: u32,
     pub _reserved: u32,
@@ -144,7 +149,7 @@ impl HeightEstimate {
 const _: () = assert!(core::mem::size_of::<Header>() == 72);
 const _: () = assert!(core::mem::size_of::<ImuSample>() == 160);
 const _: () = assert!(core::mem::size_of::<BaroSample>() == 96);
-const _: () = assert!(core::mem::size_of::<VerticalAccel>() == 112);
+const _: () = assert!(core::mem::size_of::<VerticalAccel>() == 136);
 const _: () = assert!(core::mem::size_of::<BaroHeight>() == 104);
 const _: () = assert!(core::mem::size_of::<HeightEstimate>() == 120);
 

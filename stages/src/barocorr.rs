@@ -8,19 +8,25 @@
 //! corrected with the reference samples received before it, so the daemon
 //! and an offline replay compute the same bits.
 //!
-//! The reference is smoothed on two time scales, recursively (no buffer):
-//! its trend (the weather's rate) is the slope of a straight line fitted with
-//! weights exp(−age / `reference_trend_s`), and its level is an exponential
-//! average with time constant `reference_smoothing_s` taken along that
-//! trend. The smoothing keeps the reference's own noise out of every mobile
-//! sample; following the trend keeps it from lagging a steady drift. The
-//! trend carries the reference to the mobile sample's time — between slow
-//! reference samples and past the last one. Past `reference_extrapolate_s` without a reference sample the
-//! drift is held, not extrapolated further, and `referenced` is 0.
+//! The reference is read through a small Kalman filter whose model is what
+//! weather is: an unknown level, a change since the start that follows a
+//! rate, and a rate that starts near 0 (`reference_rate_std_mps`) and wanders
+//! slowly (`reference_rate_walk`). Its noise is estimated from its own
+//! samples unless configured. What it outputs is the *change* since the
+//! start: because that change is known to be 0 at the start and to grow
+//! only as fast as weather can, the first noisy samples go into the unknown
+//! level, not into the correction — a noisy reference (1 m class, averaged
+//! to 1 Hz) no longer shakes every mobile height by its own noise, and a
+//! precise one is followed closely (the filter's bandwidth follows from the
+//! two noise levels). The rate carries the reference to the mobile sample's
+//! time — between slow reference samples and past the last one. Past
+//! `reference_extrapolate_s` without a reference sample the drift is held,
+//! not extrapolated further, and `referenced` is 0.
 
 use altifuse_pipeline::config::BarometerConfig;
 use altifuse_pipeline::wire::{BaroHeight, BaroSample, BARO_REFERENCE};
 
+use crate::fuse::noise::BaroNoiseEstimator;
 use crate::Stage;
 
 /// eq. 5: h = 44330 · (1 − (P / P0)^(1/5.255)).
@@ -28,27 +34,22 @@ pub fn pressure_to_height_m(pressure_pa: f64, p0_pa: f64) -> f64 {
     44330.0 * (1.0 - (pressure_pa / p0_pa).powf(1.0 / 5.255))
 }
 
-/// The reference's height relative to its first sample: exponentially
-/// weighted sums for the trend's line fit against u = t − t_last, and the
-/// smoothed level.
+/// The reference's filter: state [level at the start, change since the
+/// start, rate], covariance `p` (symmetric, upper triangle used).
 #[derive(Debug, Clone, Copy)]
 struct Reference {
-    first_m: f64,
     t_s: f64,
-    s0: f64,
-    s1: f64,
-    s2: f64,
-    sy: f64,
-    suy: f64,
-    /// The fitted line at `t_s`: height change (m) and its rate (m/s).
-    level_m: f64,
-    trend_mps: f64,
+    x: [f64; 3],
+    p: [[f64; 3]; 3],
+    noise: BaroNoiseEstimator,
 }
 
-/// Ridge on the slope, as a fraction of the memory: until the samples span
-/// about this fraction of `reference_trend_s`, the trend is pulled to 0,
-/// so two noisy first samples do not make a steep line.
-const TREND_RIDGE_FRACTION: f64 = 0.1;
+/// Before the reference's noise can be estimated (three samples): a guess, m².
+const REFERENCE_NOISE_GUESS_VAR: f64 = 0.1 * 0.1;
+/// Residuals before the estimated noise is used on its own.
+const REFERENCE_NOISE_SETTLE: u32 = 20;
+/// No barometer is better than 1 cm (0.12 Pa), m².
+const REFERENCE_NOISE_FLOOR_VAR: f64 = 0.01 * 0.01;
 
 #[derive(Debug, Clone)]
 pub struct BaroCorrect {
@@ -93,20 +94,30 @@ impl BaroCorrect {
         p.is_finite() && p >= self.cfg.min_pa && p <= self.cfg.max_pa
     }
 
+    fn reference_var(&self, noise: &BaroNoiseEstimator) -> f64 {
+        if self.cfg.reference_noise_m > 0.0 {
+            self.cfg.reference_noise_m.powi(2)
+        } else if noise.count() < REFERENCE_NOISE_SETTLE {
+            // A few residuals can be all 0 (a quantised, quiet reference):
+            // do not trust such an estimate while it is settling.
+            noise.variance().max(REFERENCE_NOISE_GUESS_VAR)
+        } else {
+            noise.variance().max(REFERENCE_NOISE_FLOOR_VAR)
+        }
+    }
+
     fn update_reference(&mut self, t: f64, h: f64) {
-        let tau_level = self.cfg.reference_smoothing_s;
-        let tau_trend = self.cfg.reference_trend_s;
-        let Some(r) = self.reference.as_mut() else {
+        let Some(mut r) = self.reference else {
+            let mut noise = BaroNoiseEstimator::new(REFERENCE_NOISE_GUESS_VAR);
+            noise.push(t, h);
+            let var = self.reference_var(&noise);
+            let s0 = self.cfg.reference_rate_std_mps;
+            // The first sample is the level plus noise; the change is 0 by definition.
             self.reference = Some(Reference {
-                first_m: h,
                 t_s: t,
-                s0: 1.0,
-                s1: 0.0,
-                s2: 0.0,
-                sy: 0.0,
-                suy: 0.0,
-                level_m: 0.0,
-                trend_mps: 0.0,
+                x: [h, 0.0, 0.0],
+                p: [[var, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, s0 * s0]],
+                noise,
             });
             return;
         };
@@ -115,31 +126,39 @@ impl BaroCorrect {
             self.late_reference += 1;
             return;
         }
-        let y = h - r.first_m;
         r.t_s = t;
-        // Trend: weighted straight-line fit over the long memory. Age every
-        // sum by dt and move the origin u = 0 to the new sample.
-        let d = (-dt / tau_trend).exp();
-        r.s2 = d * (r.s2 - 2.0 * dt * r.s1 + dt * dt * r.s0);
-        r.suy = d * (r.suy - dt * r.sy);
-        r.s1 = d * (r.s1 - dt * r.s0);
-        r.s0 = d * r.s0 + 1.0;
-        r.sy = d * r.sy + y;
-        let s2 = r.s2 + (TREND_RIDGE_FRACTION * tau_trend).powi(2);
-        let det = r.s0 * s2 - r.s1 * r.s1;
-        let trend = if det > 0.0 && det.is_finite() {
-            (r.s0 * r.suy - r.s1 * r.sy) / det
-        } else {
-            0.0
-        };
-        // Level: an exponential average along the trend (no lag on a steady drift).
-        let predicted = r.level_m + r.trend_mps * dt;
-        r.level_m = if tau_level > 0.0 {
-            predicted - (-dt / tau_level).exp_m1() * (y - predicted)
-        } else {
-            y
-        };
-        r.trend_mps = trend;
+        r.noise.push(t, h);
+        let var = self.reference_var(&r.noise);
+        // Predict: change += rate·dt; the rate walks (q per second).
+        let q = self.cfg.reference_rate_walk.powi(2);
+        let p = &mut r.p;
+        r.x[1] += r.x[2] * dt;
+        let (p01, p02, p11, p12, p22) = (p[0][1], p[0][2], p[1][1], p[1][2], p[2][2]);
+        p[0][1] = p01 + dt * p02;
+        p[1][1] = p11 + 2.0 * dt * p12 + dt * dt * p22 + q * dt * dt * dt / 3.0;
+        p[1][2] = p12 + dt * p22 + q * dt * dt / 2.0;
+        p[2][2] = p22 + q * dt;
+        // Update with z = level + change + noise.
+        let ph = [p[0][0] + p[0][1], p[0][1] + p[1][1], p[0][2] + p[1][2]];
+        let s = ph[0] + ph[1] + var;
+        let y = h - (r.x[0] + r.x[1]);
+        if !(s > 0.0 && s.is_finite() && y.is_finite()) {
+            self.late_reference += 1;
+            return;
+        }
+        for (xi, phi) in r.x.iter_mut().zip(ph) {
+            *xi += phi / s * y;
+        }
+        for i in 0..3 {
+            for j in i..3 {
+                p[i][j] -= ph[i] * ph[j] / s;
+            }
+        }
+        // Keep the diagonal non-negative against rounding.
+        for (i, row) in p.iter_mut().enumerate() {
+            row[i] = row[i].max(0.0);
+        }
+        self.reference = Some(r);
     }
 
     /// The reference's height change since its first sample at time `t`,
@@ -151,7 +170,7 @@ impl BaroCorrect {
                 let age = t - r.t_s;
                 let horizon = self.cfg.reference_extrapolate_s;
                 let reach = age.clamp(-horizon, horizon);
-                (r.level_m + r.trend_mps * reach, age <= horizon)
+                (r.x[1] + r.x[2] * reach, age <= horizon)
             }
         }
     }

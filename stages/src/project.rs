@@ -108,6 +108,7 @@ impl Stage for Project {
                 self.last.gyro_norm_rps
             },
             tilt_deg: tilt_deg(&up),
+            up_in_sensor: [up.x, up.y, up.z],
             attitude_estimated: estimated as u32,
             _reserved: 0,
         };

@@ -92,12 +92,16 @@ pub struct BarometerConfig {
     pub sea_level_pa: f64,
     /// Subtract the stationary reference barometer's height change when present.
     pub use_reference: bool,
-    /// Time constant of the reference barometer's level smoothing, s
-    /// (0 = none: its last sample, moved along the trend).
-    pub reference_smoothing_s: f64,
-    /// Memory of the reference's trend (weather rate) estimate, s: the slope
-    /// of a line fitted with weights exp(−age / this).
-    pub reference_trend_s: f64,
+    /// The reference barometer's height noise std, m; 0 = estimated from its
+    /// own samples (their scatter about the line through their neighbours).
+    pub reference_noise_m: f64,
+    /// Prior std of the weather's rate of height change when the reference
+    /// starts, m/s (0.005 m/s ≈ 18 m/h ≈ 210 Pa/h: a fast-moving front).
+    pub reference_rate_std_mps: f64,
+    /// How fast that rate may wander: random walk of the rate, m/s per √s
+    /// (fronts, a building's ventilation; it sets how quickly the reference
+    /// follows a change of trend and how much of its noise it lets through).
+    pub reference_rate_walk: f64,
     /// How far past its last sample the reference is extrapolated with its
     /// trend, s; beyond, its drift is held and `referenced` drops to 0.
     pub reference_extrapolate_s: f64,
@@ -111,8 +115,9 @@ impl Default for BarometerConfig {
         Self {
             sea_level_pa: 101_325.0,
             use_reference: true,
-            reference_smoothing_s: 10.0,
-            reference_trend_s: 60.0,
+            reference_noise_m: 0.0,
+            reference_rate_std_mps: 0.005,
+            reference_rate_walk: 1e-4,
             reference_extrapolate_s: 600.0,
             min_pa: 30_000.0,
             max_pa: 120_000.0,
@@ -123,11 +128,12 @@ impl Default for BarometerConfig {
 impl BarometerConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
         positive("barometer.sea_level_pa", self.sea_level_pa)?;
-        non_negative(
-            "barometer.reference_smoothing_s",
-            self.reference_smoothing_s,
+        non_negative("barometer.reference_noise_m", self.reference_noise_m)?;
+        positive(
+            "barometer.reference_rate_std_mps",
+            self.reference_rate_std_mps,
         )?;
-        positive("barometer.reference_trend_s", self.reference_trend_s)?;
+        non_negative("barometer.reference_rate_walk", self.reference_rate_walk)?;
         non_negative(
             "barometer.reference_extrapolate_s",
             self.reference_extrapolate_s,

@@ -41,6 +41,10 @@ pub struct FilterConfig {
     pub bias_random_walk: f64,
     /// Initial bias std, m/s².
     pub initial_bias_std_mps2: f64,
+    /// Acceleration error during motion as a fraction of the net vertical
+    /// acceleration (gain error, eq. 2, and tilt-coupled horizontal
+    /// acceleration), added to the accelerometer noise.
+    pub motion_accel_error: f64,
     /// Innovation gate in standard deviations; barometer samples beyond it are rejected.
     pub gate_sigma: f64,
     /// After rejecting every barometer sample for this long, the gate re-opens
@@ -74,6 +78,7 @@ impl Default for FilterConfig {
             baro_quantization_m: 0.0,
             bias_random_walk: 0.0005,
             initial_bias_std_mps2: 0.1,
+            motion_accel_error: 0.03,
             gate_sigma: 5.0,
             gate_reopen_s: 2.0,
             max_dt_s: 0.5,
@@ -94,6 +99,7 @@ impl FilterConfig {
         non_negative("filter.baro_quantization_m", self.baro_quantization_m)?;
         non_negative("filter.bias_random_walk", self.bias_random_walk)?;
         non_negative("filter.initial_bias_std_mps2", self.initial_bias_std_mps2)?;
+        non_negative("filter.motion_accel_error", self.motion_accel_error)?;
         positive("filter.gate_sigma", self.gate_sigma)?;
         positive("filter.gate_reopen_s", self.gate_reopen_s)?;
         positive("filter.max_dt_s", self.max_dt_s)?;

@@ -207,6 +207,75 @@ impl Kalman<3> {
     }
 }
 
+impl Kalman<5> {
+    /// The default model with the accelerometer bias as a vector in the
+    /// sensor frame: state [h, v, b_x, b_y, b_z], the measured vertical
+    /// acceleration a_m = a + u·b + n with u the world's up in the sensor
+    /// frame, so
+    ///   h⁺ = h + T·v + ½T²·(a_m − u·b),   v⁺ = v + T·(a_m − u·b),   b⁺ = b + random walk.
+    /// Only u·b is seen while the sensor keeps its attitude; when it turns,
+    /// the covariance knows which part of the bias is still unknown, so the
+    /// new vertical projection is learned at once instead of being mistaken
+    /// for motion. Written out with F = [[T, −g uᵀ], [0, I]], g = [½T², T]ᵀ
+    /// (the per-IMU-sample path); symmetric by construction.
+    #[inline]
+    pub fn predict_bias_vector(
+        &mut self,
+        t: f64,
+        a_m: f64,
+        var_a: f64,
+        bias_rw_var_per_s: f64,
+        u: &[f64; 3],
+    ) -> Result<(), KalmanError> {
+        let x = &self.x;
+        let ub = u[0] * x[2] + u[1] * x[3] + u[2] * x[4];
+        let c = 0.5 * t * t;
+        let net = a_m - ub;
+        let h = x[0] + t * x[1] + c * net;
+        let v = x[1] + t * net;
+        if !(h.is_finite() && v.is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        let p = &self.p;
+        let (p00, p01, p11) = (p[(0, 0)], p[(0, 1)], p[(1, 1)]);
+        let r0 = [p[(0, 2)], p[(0, 3)], p[(0, 4)]];
+        let r1 = [p[(1, 2)], p[(1, 3)], p[(1, 4)]];
+        // w = Pbb·u, m = Pkb·u, s = uᵀ·Pbb·u
+        let mut w = [0.0; 3];
+        for (i, wi) in w.iter_mut().enumerate() {
+            *wi = p[(2 + i, 2)] * u[0] + p[(2 + i, 3)] * u[1] + p[(2 + i, 4)] * u[2];
+        }
+        let m0 = r0[0] * u[0] + r0[1] * u[1] + r0[2] * u[2];
+        let m1 = r1[0] * u[0] + r1[1] * u[1] + r1[2] * u[2];
+        let sv = u[0] * w[0] + u[1] * w[1] + u[2] * w[2] + var_a;
+        let tm0 = m0 + t * m1;
+        let n00 = p00 + 2.0 * t * p01 + t * t * p11 - 2.0 * c * tm0 + sv * c * c;
+        let n01 = p01 + t * p11 - t * tm0 - c * m1 + sv * c * t;
+        let n11 = p11 - 2.0 * t * m1 + sv * t * t;
+        if !(n00 > 0.0 && n11 > 0.0 && (n00 + n01 + n11).is_finite()) {
+            return Err(KalmanError::Covariance);
+        }
+        let q = bias_rw_var_per_s * t;
+        let p = &mut self.p;
+        p[(0, 0)] = n00;
+        p[(0, 1)] = n01;
+        p[(1, 0)] = n01;
+        p[(1, 1)] = n11;
+        for i in 0..3 {
+            let k0 = r0[i] + t * r1[i] - c * w[i];
+            let k1 = r1[i] - t * w[i];
+            p[(0, 2 + i)] = k0;
+            p[(2 + i, 0)] = k0;
+            p[(1, 2 + i)] = k1;
+            p[(2 + i, 1)] = k1;
+            p[(2 + i, 2 + i)] += q;
+        }
+        self.x[0] = h;
+        self.x[1] = v;
+        Ok(())
+    }
+}
+
 /// The row `H` that measures state `i`.
 pub fn measure<const N: usize>(i: usize) -> RowSVector<f64, N> {
     let mut h = RowSVector::<f64, N>::zeros();

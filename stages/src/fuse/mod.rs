@@ -18,7 +18,7 @@ use altifuse_pipeline::wire::{
     BaroHeight, HeightEstimate, VerticalAccel, EST_BARO_FUSED, EST_BARO_REJECTED, EST_STATIONARY,
     EST_ZUPT,
 };
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::Stage;
 use gate::{GateDecision, InnovationGate};
@@ -68,9 +68,6 @@ const MAX_PLAUSIBLE_ACCEL_MPS2: f64 = 100.0;
 const UNKNOWN_ACCEL_STD_MPS2: f64 = 2.0;
 /// Vertical speed a person may reach during a timestamp gap (covariance growth), m/s.
 const GAP_SPEED_MPS: f64 = 1.5;
-/// Relative acceleration error during motion: gain (eq. 2, K = I + D) and
-/// tilt-coupled horizontal acceleration, added to the process noise.
-const MOTION_REL_ERROR: f64 = 0.03;
 /// Initial velocity std, m/s (the run may start while moving).
 const INITIAL_VELOCITY_STD_MPS: f64 = 0.5;
 /// Rest (IMU still, barometer flat, velocity small) must hold this long, s.
@@ -98,7 +95,7 @@ const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
     Paper(Kalman<2>),
-    Bias(Kalman<3>),
+    Bias(Kalman<5>),
 }
 
 const H: usize = 0;
@@ -117,24 +114,48 @@ impl Core {
             Core::Bias(k) => k.x[V],
         }
     }
-    fn bias(&self) -> f64 {
+    /// The bias along the vertical `u` (the sensor frame's up), m/s².
+    fn bias(&self, u: &[f64; 3]) -> f64 {
         match self {
             Core::Paper(_) => 0.0,
-            Core::Bias(k) => k.x[2],
+            Core::Bias(k) => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4],
+        }
+    }
+    /// Variance of that vertical bias, (m/s²)².
+    fn bias_var(&self, u: &[f64; 3]) -> f64 {
+        match self {
+            Core::Paper(_) => 0.0,
+            Core::Bias(k) => {
+                let mut s = 0.0;
+                for i in 0..3 {
+                    for j in 0..3 {
+                        s += u[i] * k.p[(2 + i, 2 + j)] * u[j];
+                    }
+                }
+                s
+            }
         }
     }
     fn var(&self, i: usize) -> f64 {
         match self {
             Core::Paper(k) if i < 2 => k.p[(i, i)],
             Core::Paper(_) => 0.0,
-            Core::Bias(k) => k.p[(i, i)],
+            Core::Bias(k) if i < 2 => k.p[(i, i)],
+            Core::Bias(_) => 0.0,
         }
     }
     #[inline]
-    fn predict(&mut self, dt: f64, a_m: f64, var_a: f64, bias_rw: f64) -> Result<(), KalmanError> {
+    fn predict(
+        &mut self,
+        dt: f64,
+        a_m: f64,
+        var_a: f64,
+        bias_rw: f64,
+        u: &[f64; 3],
+    ) -> Result<(), KalmanError> {
         match self {
             Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
-            Core::Bias(k) => k.predict_bias(dt, a_m, var_a, bias_rw),
+            Core::Bias(k) => k.predict_bias_vector(dt, a_m, var_a, bias_rw, u),
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
@@ -164,8 +185,10 @@ impl Core {
                 k.p[(1, 1)] += d[1];
             }
             Core::Bias(k) => {
-                for (i, v) in d.iter().enumerate() {
-                    k.p[(i, i)] += v;
+                k.p[(0, 0)] += d[0];
+                k.p[(1, 1)] += d[1];
+                for i in 2..5 {
+                    k.p[(i, i)] += d[2];
                 }
             }
         }
@@ -181,9 +204,10 @@ impl Core {
             }
             Core::Bias(k) => {
                 if !k.x.iter().all(|v| v.is_finite()) {
-                    k.x = Vector3::zeros();
+                    k.x = SVector::zeros();
                 }
-                k.p = Matrix3::from_diagonal(&Vector3::from(p0));
+                let d = SVector::<f64, 5>::from([p0[0], p0[1], p0[2], p0[2], p0[2]]);
+                k.p = SMatrix::from_diagonal(&d);
             }
         }
     }
@@ -214,6 +238,8 @@ pub struct Fuse {
     origin_m: Option<f64>,
     pending_flags: u32,
     counters: FuseCounters,
+    /// The world's up in the sensor frame of the last valid sample.
+    up: [f64; 3],
     // Parameters.
     motion_rel: f64,
     bias_rw_var: f64,
@@ -253,8 +279,10 @@ impl Fuse {
             ))
         } else {
             Core::Bias(Kalman::new(
-                Vector3::zeros(),
-                Matrix3::from_diagonal(&Vector3::from(p0)),
+                SVector::zeros(),
+                SMatrix::from_diagonal(&SVector::<f64, 5>::from([
+                    p0[0], p0[1], p0[2], p0[2], p0[2],
+                ])),
             ))
         };
         Self {
@@ -278,7 +306,8 @@ impl Fuse {
             origin_m: None,
             pending_flags: 0,
             counters: FuseCounters::default(),
-            motion_rel: MOTION_REL_ERROR,
+            up: [0.0, 0.0, 1.0],
+            motion_rel: cfg.motion_accel_error,
             bias_rw_var: cfg.bias_random_walk * cfg.bias_random_walk,
             initial_bias_var,
             max_dt_s: cfg.max_dt_s,
@@ -364,6 +393,15 @@ impl Fuse {
         let dt = self.time_step(t);
         let a = v.accel_up_mps2;
         let valid = a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2;
+        let [ux, uy, uz] = v.up_in_sensor;
+        let n2 = ux * ux + uy * uy + uz * uz;
+        if valid && n2 > 0.5 && n2 < 1.5 {
+            let n = n2.sqrt();
+            self.up = [ux / n, uy / n, uz / n];
+        } else if n2 == 0.0 {
+            // not given: the sensor's z axis
+            self.up = [0.0, 0.0, 1.0];
+        }
         let paper = self.mode == FilterMode::Paper;
         if t.is_finite() && self.first_t.is_none() {
             self.first_t = Some(t);
@@ -372,11 +410,11 @@ impl Fuse {
         let (a_m, var_a) = if stale {
             // No barometer to bound it: assume no acceleration, admit any.
             (
-                self.core.bias(),
+                self.core.bias(&self.up),
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         } else if valid {
-            let net = a - self.core.bias();
+            let net = a - self.core.bias(&self.up);
             let rel = self.motion_rel * net;
             let var = if paper {
                 self.noise.accel_var
@@ -388,7 +426,7 @@ impl Fuse {
             self.counters.accel_invalid += 1;
             // No acceleration known: assume none, with a wide uncertainty.
             (
-                self.core.bias(),
+                self.core.bias(&self.up),
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         };
@@ -401,15 +439,19 @@ impl Fuse {
                 };
                 // At rest the net acceleration is 0, as far as the bias is known
                 // (but a slow sway must not pass for rest while the bias is unknown).
-                let sb = self.core.var(2).max(0.0).sqrt();
+                let sb = self.core.bias_var(&self.up).max(0.0).sqrt();
                 let limit = self.rest_accel_std + sb.min(self.rest_accel_std);
-                let b = self.core.bias();
+                let b = self.core.bias(&self.up);
                 self.imu_still
                     .push(dt, a, gyro, b, limit, self.rest_gyro_rps);
             } else {
                 self.imu_still.interrupt();
             }
-            if self.core.predict(dt, a_m, var_a, self.bias_rw_var).is_err() {
+            if self
+                .core
+                .predict(dt, a_m, var_a, self.bias_rw_var, &self.up)
+                .is_err()
+            {
                 self.reset_covariance();
             }
             if stale {
@@ -419,12 +461,15 @@ impl Fuse {
         }
 
         let mut flags = core::mem::take(&mut self.pending_flags);
-        if !paper && valid && t.is_finite() && self.at_rest(t) {
+        let rest = !paper && valid && t.is_finite() && self.at_rest(t);
+        if !rest {
+            self.accel_noise.interrupt();
+        }
+        if rest {
             flags |= EST_STATIONARY;
             self.counters.stationary_samples += 1;
             if self.noise.adapt_accel && dt > 0.0 {
-                self.accel_noise
-                    .push_rest(dt, self.imu_still.raw_variance());
+                self.accel_noise.push_rest(dt, a);
             }
             if self.zupt && t - self.last_zupt_t >= ZUPT_INTERVAL_S {
                 self.last_zupt_t = t;
@@ -438,7 +483,7 @@ impl Fuse {
             }
         }
 
-        let b = self.core.bias();
+        let b = self.core.bias(&self.up);
         *out = HeightEstimate {
             header: v.header,
             height_m: self.core.height(),

@@ -138,39 +138,93 @@ impl BaroNoiseEstimator {
     }
 }
 
-/// Accelerometer noise variance from the data: the variance of the vertical
-/// acceleration over confirmed rest periods.
+/// Accelerometer noise from the data, at rest, as the filter needs it: the
+/// level of the acceleration error's spectrum near 0 Hz (what integrates into
+/// height), expressed as the per-sample variance of white noise with that
+/// level. It is measured from the differences of consecutive block means
+/// (blocks of `ACCEL_BLOCK_S`): for white noise of variance σ² over n-sample
+/// blocks, Var(m_k − m_{k−1})/2 · n = σ²; noise that the sensor low-passes
+/// internally is measured at its real low-frequency level, not at its
+/// (smaller) per-sample variance; and a standing person's slow sway, which
+/// is not sensor noise, hardly differs between neighbouring blocks. The
+/// first `ACCEL_SETTLE_S` of every rest are skipped (the motion before it
+/// still rings), and single blocks beyond 16× the estimate are clipped.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AccelNoiseEstimator {
     var: f64,
     weight_s: f64,
+    rest_s: f64,
+    block_sum: f64,
+    block_n: u32,
+    block_s: f64,
+    prev_mean: Option<f64>,
 }
 
-/// Memory of the at-rest accelerometer variance, s.
+/// Memory of the at-rest accelerometer noise, s.
 const ACCEL_MEMORY_S: f64 = 30.0;
+/// Block length of the block-mean differences, s.
+pub const ACCEL_BLOCK_S: f64 = 0.05;
+/// Skipped at the start of every rest, s.
+pub const ACCEL_SETTLE_S: f64 = 0.5;
 
 impl AccelNoiseEstimator {
     pub fn new(initial_var: f64) -> Self {
         Self {
             var: initial_var,
             weight_s: 0.0,
+            rest_s: 0.0,
+            block_sum: 0.0,
+            block_n: 0,
+            block_s: 0.0,
+            prev_mean: None,
         }
     }
 
+    /// Per-sample variance of white noise with the measured low-frequency level, (m/s²)².
     pub fn variance(&self) -> f64 {
         self.var
     }
 
     /// Seconds of rest the estimate is based on (saturates at the memory).
-    pub fn rest_s(&self) -> f64 {
+    pub fn weight_s(&self) -> f64 {
         self.weight_s
     }
 
-    /// `window_var`: the detector's variance of a over its window, at rest.
+    /// One IMU sample at rest: `dt` its time step, `accel` its vertical acceleration.
     #[inline]
-    pub fn push_rest(&mut self, dt: f64, window_var: f64) {
-        self.weight_s = (self.weight_s + dt).min(ACCEL_MEMORY_S);
-        let alpha = dt / self.weight_s.max(dt);
-        self.var += alpha * (window_var - self.var);
+    pub fn push_rest(&mut self, dt: f64, accel: f64) {
+        self.rest_s += dt;
+        if self.rest_s < ACCEL_SETTLE_S {
+            return;
+        }
+        self.block_sum += accel;
+        self.block_n += 1;
+        self.block_s += dt;
+        if self.block_s < ACCEL_BLOCK_S {
+            return;
+        }
+        let n = self.block_n as f64;
+        let mean = self.block_sum / n;
+        let span = self.block_s;
+        self.block_sum = 0.0;
+        self.block_n = 0;
+        self.block_s = 0.0;
+        if let Some(prev) = self.prev_mean.replace(mean) {
+            let d = mean - prev;
+            let sample = (0.5 * d * d * n).min(16.0 * self.var.max(1e-8));
+            self.weight_s = (self.weight_s + span).min(ACCEL_MEMORY_S);
+            let alpha = span / self.weight_s.max(span);
+            self.var += alpha * (sample - self.var);
+        }
+    }
+
+    /// The rest ended (or a sample was unusable): the next rest starts afresh.
+    #[inline]
+    pub fn interrupt(&mut self) {
+        self.rest_s = 0.0;
+        self.block_sum = 0.0;
+        self.block_n = 0;
+        self.block_s = 0.0;
+        self.prev_mean = None;
     }
 }
