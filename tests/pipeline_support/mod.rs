@@ -91,7 +91,7 @@ impl Namespace {
         let (cfg, _) = altifuse_pipeline::Config::load(Some(&self.config)).unwrap();
         let iox = altifuse_pipeline::transport::iceoryx2_config(&cfg.ipc).unwrap();
         let mut dead = 0;
-        Node::<ipc::Service>::list(&iox, |n| {
+        Node::<altifuse_pipeline::transport::service::Service>::list(&iox, |n| {
             if let NodeState::Dead(_) = n {
                 dead += 1;
             }

@@ -11,6 +11,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+use altifuse_pipeline::transport::service;
 use altifuse_pipeline::wire::monotonic_ns;
 
 use super::work::sleep_until_ns;
@@ -60,13 +61,13 @@ impl Namespace {
         Ok(c)
     }
 
-    pub fn node(&self, name: &str) -> Result<Node<ipc::Service>> {
+    pub fn node(&self, name: &str) -> Result<Node<service::Service>> {
         let cfg = self.config()?;
         NodeBuilder::new()
             .name(&NodeName::new(name).map_err(|e| anyhow!("node name {name}: {e:?}"))?)
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<service::Service>()
             .map_err(|e| anyhow!("iceoryx2 node {name}: {e:?}"))
     }
 }
@@ -78,9 +79,10 @@ fn service_name(s: &str) -> Result<ServiceName> {
 /// Opens (or creates, whoever comes first) a publish-subscribe service with
 /// the capacities every bench process asks for.
 fn pubsub<T: Debug + ZeroCopySend + Copy>(
-    node: &Node<ipc::Service>,
+    node: &Node<service::Service>,
     name: &str,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<service::Service, T, ()>>
+{
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .history_size(0)
@@ -93,9 +95,9 @@ fn pubsub<T: Debug + ZeroCopySend + Copy>(
 }
 
 fn event(
-    node: &Node<ipc::Service>,
+    node: &Node<service::Service>,
     name: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<service::Service>> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(8)
@@ -106,12 +108,12 @@ fn event(
 
 /// Publishes on `data` and wakes the listeners of `wake`.
 pub struct Out<T: Debug + ZeroCopySend + Copy + 'static> {
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
+    publisher: Publisher<service::Service, T, ()>,
+    notifier: Notifier<service::Service>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Out<T> {
-    pub fn open(node: &Node<ipc::Service>, data: &str, wake: &str) -> Result<Self> {
+    pub fn open(node: &Node<service::Service>, data: &str, wake: &str) -> Result<Self> {
         let ps = pubsub::<T>(node, data)?;
         let ev = event(node, wake)?;
         Ok(Self {
@@ -139,11 +141,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Out<T> {
 
 /// A subscriber on `data`.
 pub struct In<T: Debug + ZeroCopySend + Copy + 'static> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
+    subscriber: Subscriber<service::Service, T, ()>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> In<T> {
-    pub fn open(node: &Node<ipc::Service>, data: &str) -> Result<Self> {
+    pub fn open(node: &Node<service::Service>, data: &str) -> Result<Self> {
         let ps = pubsub::<T>(node, data)?;
         Ok(Self {
             subscriber: ps
@@ -163,11 +165,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> In<T> {
 
 /// The wake-up side: a listener on one event service.
 pub struct Wake {
-    listener: Listener<ipc::Service>,
+    listener: Listener<service::Service>,
 }
 
 impl Wake {
-    pub fn open(node: &Node<ipc::Service>, wake: &str) -> Result<Self> {
+    pub fn open(node: &Node<service::Service>, wake: &str) -> Result<Self> {
         let ev = event(node, wake)?;
         Ok(Self {
             listener: ev

@@ -14,6 +14,8 @@
 //! samples and never blocks a publisher. The chain itself stays lossless in
 //! replay by flow control (see [`Progress`] and `docs/PIPELINE.md`).
 
+pub mod pool;
+pub mod service;
 mod signals;
 mod topics;
 mod wait;
@@ -82,7 +84,7 @@ pub fn iceoryx2_config(ipc: &IpcConfig) -> Result<iceoryx2::config::Config, Tran
 pub fn remove_namespace_if_unused(ipc: &IpcConfig) -> Result<bool, TransportError> {
     let cfg = iceoryx2_config(ipc)?;
     let mut nodes = 0;
-    Node::<ipc::Service>::list(&cfg, |_| {
+    Node::<service::Service>::list(&cfg, |_| {
         nodes += 1;
         CallbackProgression::Continue
     })
@@ -92,13 +94,13 @@ pub fn remove_namespace_if_unused(ipc: &IpcConfig) -> Result<bool, TransportErro
     }
     // SAFETY: no node of this namespace exists (checked just above); a node
     // created concurrently would recreate the segment on open_or_create.
-    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&cfg) }
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<service::Service>(&cfg) }
         .map_err(|e| TransportError::new("remove the node counter segment", e))
 }
 
 /// One process's (or thread's) connection: an iceoryx2 node and the capacities.
 pub struct Transport {
-    node: Option<Node<ipc::Service>>,
+    node: Option<Node<service::Service>>,
     ipc: IpcConfig,
 }
 
@@ -124,7 +126,7 @@ impl Transport {
             .name(&node_name)
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<service::Service>()
             .map_err(|e| TransportError::new(format!("create node {name}"), e))?;
         Ok(Self {
             node: Some(node),
@@ -132,7 +134,7 @@ impl Transport {
         })
     }
 
-    fn node(&self) -> &Node<ipc::Service> {
+    fn node(&self) -> &Node<service::Service> {
         // only None inside Drop
         self.node.as_ref().expect("node present until drop")
     }
@@ -151,7 +153,7 @@ impl Transport {
     fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         topic: &Topic<T>,
-    ) -> Result<PubSubFactory<ipc::Service, T, ()>, TransportError> {
+    ) -> Result<PubSubFactory<service::Service, T, ()>, TransportError> {
         let name = self.service_name(topic.suffix)?;
         let c = topic.capacities(&self.ipc);
         self.node()
@@ -179,7 +181,7 @@ impl Transport {
     fn open_event<T>(
         &self,
         topic: &Topic<T>,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<service::Service>, TransportError>
     {
         let name = self.service_name(topic.suffix)?;
         let c = topic.capacities(&self.ipc);
@@ -287,7 +289,7 @@ pub struct Held {
 pub fn remove_dead_nodes(ipc: &IpcConfig) -> Result<usize, TransportError> {
     let cfg = iceoryx2_config(ipc)?;
     let mut removed = 0;
-    Node::<ipc::Service>::list(&cfg, |n| {
+    Node::<service::Service>::list(&cfg, |n| {
         if let NodeState::Dead(v) = n {
             if v.try_remove_stale_resources().is_ok() {
                 removed += 1;
@@ -303,9 +305,9 @@ pub fn remove_dead_nodes(ipc: &IpcConfig) -> Result<usize, TransportError> {
 /// copy into shared memory, a send and a notify; no allocation, no lock of
 /// ours, no log.
 pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
-    service: PubSubFactory<ipc::Service, T, ()>,
+    publisher: Publisher<service::Service, T, ()>,
+    notifier: Notifier<service::Service>,
+    service: PubSubFactory<service::Service, T, ()>,
     /// Samples handed to iceoryx2.
     pub sent: u64,
     /// Samples that could not be loaned or sent (counted, never logged here).
@@ -336,9 +338,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
 
 /// A subscriber and the listener it sleeps on.
 pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
-    service: PubSubFactory<ipc::Service, T, ()>,
+    subscriber: Subscriber<service::Service, T, ()>,
+    listener: Listener<service::Service>,
+    service: PubSubFactory<service::Service, T, ()>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
