@@ -13,6 +13,10 @@
 //! Safe overflow is on everywhere: a slow subscriber loses its own oldest
 //! samples and never blocks a publisher. The chain itself stays lossless in
 //! replay by flow control (see [`Progress`] and `docs/PIPELINE.md`).
+//!
+//! Every node and port is of [`service::Service`]: iceoryx2's `ipc::Service`
+//! on the wire (plain `ipc::Service` processes interoperate), with its
+//! per-loan state recycled by [`pool`] so the per-sample path allocates nothing.
 
 pub mod pool;
 pub mod service;
@@ -302,8 +306,8 @@ pub fn remove_dead_nodes(ipc: &IpcConfig) -> Result<usize, TransportError> {
 }
 
 /// A publisher and its notifier. `send` is the per-sample path: a loan, a
-/// copy into shared memory, a send and a notify; no allocation, no lock of
-/// ours, no log.
+/// copy into shared memory, a send and a notify; no allocation (the loan's
+/// state is a pooled block, see [`service`]), no lock, no log.
 pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
     publisher: Publisher<service::Service, T, ()>,
     notifier: Notifier<service::Service>,
