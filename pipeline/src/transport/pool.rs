@@ -319,4 +319,4 @@ impl<T: Send + Debug + Abandonable> ArcSyncPolicy<T> for Pooled<T> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(super) mod tests;

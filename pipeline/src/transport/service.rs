@@ -45,3 +45,28 @@ impl IoxService for Service {
 }
 
 impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
+
+#[cfg(test)]
+mod tests {
+    use core::marker::PhantomData;
+
+    use iceoryx2::port::publisher::Publisher;
+    use iceoryx2::port::subscriber::Subscriber;
+    use iceoryx2::prelude::{ipc, Node};
+
+    use super::super::pool::tests::{SendProbe, ViaAny, ViaSend};
+
+    #[test]
+    // the `&&` selects the method (see SendProbe)
+    #[allow(clippy::needless_borrow)]
+    fn ports_and_nodes_are_send_exactly_as_with_ipc_service() {
+        type P<S> = Publisher<S, u64, ()>;
+        type Sub<S> = Subscriber<S, u64, ()>;
+        assert!(!(&&SendProbe::<P<ipc::Service>>(PhantomData)).is_send());
+        assert!(!(&&SendProbe::<P<super::Service>>(PhantomData)).is_send());
+        assert!(!(&&SendProbe::<Sub<ipc::Service>>(PhantomData)).is_send());
+        assert!(!(&&SendProbe::<Sub<super::Service>>(PhantomData)).is_send());
+        assert!((&&SendProbe::<Node<ipc::Service>>(PhantomData)).is_send());
+        assert!((&&SendProbe::<Node<super::Service>>(PhantomData)).is_send());
+    }
+}

@@ -217,15 +217,16 @@ fn debug_shows_the_value() {
     assert_eq!(format!("{p:?}"), "Pooled { data: 12 }");
 }
 
-/// Autoref specialisation: `is_send` is true only for Send types.
-struct SendProbe<T>(PhantomData<T>);
-trait ViaSend {
+/// Autoref specialisation: `(&&SendProbe::<T>(PhantomData)).is_send()` is
+/// true only for Send types (both traits in scope).
+pub(crate) struct SendProbe<T>(pub(crate) PhantomData<T>);
+pub(crate) trait ViaSend {
     fn is_send(&self) -> bool {
         true
     }
 }
 impl<T: Send> ViaSend for &SendProbe<T> {}
-trait ViaAny {
+pub(crate) trait ViaAny {
     fn is_send(&self) -> bool {
         false
     }
