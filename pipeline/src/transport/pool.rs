@@ -50,10 +50,9 @@ struct FreeBlock {
 const _: () = assert!(size_of::<FreeBlock>() <= size_of::<usize>());
 const _: () = assert!(align_of::<FreeBlock>() <= align_of::<usize>());
 
-/// One free list; `size == 0` marks an unclaimed entry.
+/// One free list; `layout == None` marks an unclaimed entry.
 struct Slot {
-    size: Cell<usize>,
-    align: Cell<usize>,
+    layout: Cell<Option<Layout>>,
     head: Cell<*mut FreeBlock>,
     free: Cell<usize>,
 }
@@ -67,8 +66,7 @@ impl Pool {
         Self {
             slots: [const {
                 Slot {
-                    size: Cell::new(0),
-                    align: Cell::new(0),
+                    layout: Cell::new(None),
                     head: Cell::new(ptr::null_mut()),
                     free: Cell::new(0),
                 }
@@ -77,9 +75,7 @@ impl Pool {
     }
 
     fn slot(&self, layout: Layout) -> Option<&Slot> {
-        self.slots
-            .iter()
-            .find(|s| s.size.get() == layout.size() && s.align.get() == layout.align())
+        self.slots.iter().find(|s| s.layout.get() == Some(layout))
     }
 
     /// A free block of `layout`, if one is cached.
@@ -98,10 +94,9 @@ impl Pool {
     fn push(&self, block: NonNull<u8>, layout: Layout) -> bool {
         let slot = match self.slot(layout) {
             Some(s) => s,
-            None => match self.slots.iter().find(|s| s.size.get() == 0) {
+            None => match self.slots.iter().find(|s| s.layout.get().is_none()) {
                 Some(s) => {
-                    s.size.set(layout.size());
-                    s.align.set(layout.align());
+                    s.layout.set(Some(layout));
                     s
                 }
                 None => return false,
@@ -131,7 +126,10 @@ impl Pool {
 
     #[cfg(test)]
     fn claimed(&self) -> usize {
-        self.slots.iter().filter(|s| s.size.get() != 0).count()
+        self.slots
+            .iter()
+            .filter(|s| s.layout.get().is_some())
+            .count()
     }
 }
 
@@ -139,11 +137,9 @@ impl Drop for Pool {
     /// Thread exit: every cached block goes back to the global allocator.
     fn drop(&mut self) {
         for s in &self.slots {
-            if s.size.get() == 0 {
+            let Some(layout) = s.layout.get() else {
                 continue;
-            }
-            // SAFETY: size/align were taken from a valid `Layout`.
-            let layout = unsafe { Layout::from_size_align_unchecked(s.size.get(), s.align.get()) };
+            };
             while let Some(b) = self.pop(layout) {
                 // SAFETY: every cached block was allocated by the global
                 // allocator with exactly this layout and is unreferenced.
@@ -268,22 +264,26 @@ impl<T: Abandonable> Abandonable for Pooled<T> {
     /// place (not dropped, its block leaked); a shared one only lets go of
     /// its reference.
     unsafe fn abandon_in_place(this: NonNull<Self>) {
-        // SAFETY (all three): the caller guarantees `this` points to a valid,
-        // not yet dropped Pooled that is not used afterwards.
-        let block = unsafe { this.as_ref() }.block;
-        if unsafe { this.as_ref() }.count() == 1 {
+        // SAFETY: the caller guarantees `this` points to a valid, not yet
+        // dropped Pooled (and does not use it afterwards).
+        let this_ref = unsafe { this.as_ref() };
+        let block = this_ref.block;
+        if this_ref.count() == 1 {
             // SAFETY: the only pointer to the block, so nothing else
-            // accesses the value; it is initialised.
+            // accesses the value; it is initialised and non-null.
             unsafe {
                 T::abandon_in_place(NonNull::new_unchecked(&raw mut (*block.as_ptr()).value))
             };
         } else {
+            // SAFETY: valid and not dropped before (caller), and the caller
+            // forgets it afterwards: this is its one drop, releasing a
+            // reference that is not the last.
             unsafe { ptr::drop_in_place(this.as_ptr()) };
         }
     }
 }
 
-/// [`Pooled::lock`]'s guard: a clone, as in `SingleThreaded`.
+/// The guard of `Pooled`'s `ArcSyncPolicy::lock`: a clone, as in `SingleThreaded`.
 pub struct PooledGuard<'parent, T> {
     data: Pooled<T>,
     _lifetime: PhantomData<&'parent ()>,
