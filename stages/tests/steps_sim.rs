@@ -127,45 +127,66 @@ fn stairs_phone_every_step_two_transits_squats_ignored() {
     };
     for seed in SEEDS {
         let r = run(Scenario::Stairs, SensorKind::Phone, seed, &cfg);
-        check_stairs(&r, seed, Some(1), 0.15, false);
+        check_stairs(&r, seed, 1, 0.15, false);
     }
 }
 
-/// The MTi-G: a barometer ten times noisier. The transits and the squats
-/// hold. The step counts do NOT meet issue 6's ±1 on this sensor (measured
-/// with the current filter: up 16–23 and down 16–21 of 20 over the seeds:
-/// mid-flight the fused height stalls for a step or two, so those steps read
-/// level): they are printed here and reported by the accuracy benchmark, not
-/// asserted, and issue 6 stays open for it. The fused height itself drifts
-/// by up to ~0.8 m over a flight (seed 3), so a transit's height is held to
-/// the fused height's change of level, not to the truth.
+/// The MTi-G: a barometer ten times noisier, whose fused height cannot
+/// resolve a stair (its std 0.1–0.25 m): a step's rise then comes from the
+/// fused velocity's integral over it, and the flights still count every
+/// step (±1). (Checked on 40 seeds: two do not, both where the fused
+/// estimate itself is off — seed 14's velocity reads a second flight of
+/// 0.06 m per stair, seed 21's first level steps after the standing start
+/// read down; reported by the accuracy benchmark's steps table.) The
+/// fused height itself drifts by up to ~0.9 m over a flight, so a
+/// transit's height is held to the fused height's change of level, not to
+/// the truth.
 #[test]
-fn stairs_mtig_two_transits_squats_ignored() {
+fn stairs_mtig_every_step_two_transits_squats_ignored() {
     let cfg = StepConfig {
         floor_height_m: Some(3.42),
         ..StepConfig::default()
     };
     for seed in SEEDS {
         let r = run(Scenario::Stairs, SensorKind::Mtig, seed, &cfg);
-        check_stairs(&r, seed, None, 0.2, true);
+        check_stairs(&r, seed, 1, 0.2, true);
     }
 }
 
-fn check_stairs(r: &Run, seed: u64, count_tol: Option<i64>, rise_tol: f64, against_fused: bool) {
-    let evs = &r.events;
-    let steps = steps_of(evs);
+/// The step counts alone on further seeds, both sensors: every step up
+/// and down found (±1 of the truth).
+#[test]
+fn stairs_every_step_counted_on_more_seeds() {
+    let cfg = StepConfig {
+        floor_height_m: Some(3.42),
+        ..StepConfig::default()
+    };
+    for sensor in [SensorKind::Phone, SensorKind::Mtig] {
+        for seed in 4..=10 {
+            let r = run(Scenario::Stairs, sensor, seed, &cfg);
+            check_counts(&r, seed, 1);
+        }
+    }
+}
+
+fn check_counts(r: &Run, seed: u64, tol: i64) {
+    let steps = steps_of(&r.events);
     let (up, down) = (
         count_mode(&steps, EventMode::Up) as i64,
         count_mode(&steps, EventMode::Down) as i64,
     );
     let (up_t, down_t) = (r.truth_steps(1.0) as i64, r.truth_steps(-1.0) as i64);
     eprintln!("seed {seed}: steps up {up}/{up_t}, down {down}/{down_t}");
-    if let Some(tol) = count_tol {
-        assert!(
-            (up - up_t).abs() <= tol && (down - down_t).abs() <= tol,
-            "seed {seed}: up {up}/{up_t}, down {down}/{down_t}"
-        );
-    }
+    assert!(
+        (up - up_t).abs() <= tol && (down - down_t).abs() <= tol,
+        "seed {seed}: up {up}/{up_t}, down {down}/{down_t}"
+    );
+}
+
+fn check_stairs(r: &Run, seed: u64, count_tol: i64, rise_tol: f64, against_fused: bool) {
+    check_counts(r, seed, count_tol);
+    let evs = &r.events;
+    let steps = steps_of(evs);
     let mv = moving(evs);
     assert_eq!(mv.len(), 2, "seed {seed}: {}", describe(evs));
     assert!(mv.iter().all(|e| e.mode() == Some(EventMode::Stairs)));

@@ -34,6 +34,10 @@ pub struct StepConfig {
     pub bout_min_peaks: usize,
     /// A step changing the height by more than this is up/down, otherwise level.
     pub step_rise_min_m: f64,
+    /// Error of the fused velocity's integral over one step, m: weighs it
+    /// against the fused height's change for the step's rise (see
+    /// `detector::Level`).
+    pub step_travel_std_m: f64,
     /// Smoothing of the fused height for transit detection.
     pub height_tau_s: f64,
     /// Spacing of the height history the transit detector keeps.
@@ -84,6 +88,7 @@ impl Default for StepConfig {
             step_interval_max_s: 1.0,
             bout_min_peaks: 4,
             step_rise_min_m: 0.07,
+            step_travel_std_m: 0.05,
             height_tau_s: 0.25,
             history_dt_s: 0.1,
             plateau_band_m: 0.4,
@@ -147,6 +152,7 @@ impl StepConfig {
         positive("step_interval_min_s", self.step_interval_min_s)?;
         positive("step_interval_max_s", self.step_interval_max_s)?;
         positive("step_rise_min_m", self.step_rise_min_m)?;
+        positive("step_travel_std_m", self.step_travel_std_m)?;
         positive("height_tau_s", self.height_tau_s)?;
         positive("history_dt_s", self.history_dt_s)?;
         positive("plateau_band_m", self.plateau_band_m)?;

@@ -9,19 +9,65 @@ use super::config::{StepConfig, StepSignal, MAX_BOUT_PEAKS};
 pub struct Step {
     pub t_start_s: f64,
     pub t_end_s: f64,
-    /// Fused height change between the two peaks (same gait phase, so the
-    /// body's bobbing cancels).
+    /// Height change between the two peaks (same gait phase, so the body's
+    /// bobbing cancels): see [`Level`].
     pub rise_m: f64,
+    /// The share of the fused height's change in `rise_m` (the rest is the
+    /// velocity integral's), 0–1; NaN when the rise is unknown.
+    pub height_weight: f64,
 }
 
-/// Recent heights, every `RECENT_DT_S`, for the first step of a bout.
+impl Step {
+    /// The fused height is too noisy to resolve this step's rise: it came
+    /// mostly from the velocity integral.
+    pub fn height_blind(&self) -> bool {
+        self.height_weight < 0.5
+    }
+}
+
+/// Where the wearer is, as two estimates of the same height change.
+///
+/// Over one step the fused height carries the barometer corrections of a
+/// few samples: with a 1 m barometer (MTi-G) these are ±0.2 m, more than a
+/// stair. The fused velocity is the accelerometer's, corrected only slowly,
+/// and its integral over a step is good to a few cm, but it can be biased
+/// where the accelerometer's vertical is (a phone swinging in the hand).
+/// The step's rise is therefore both changes weighted by their variances:
+/// the height's from its std (two samples), the integral's
+/// `step_travel_std_m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Level {
+    /// Fused height, m.
+    pub height_m: f64,
+    /// Running integral of the fused velocity, m (any origin).
+    pub travel_m: f64,
+    /// Std of the fused height, m.
+    pub height_std_m: f64,
+}
+
+impl Level {
+    /// The height is not trusted: the rise of every step touching it is NaN.
+    pub const UNKNOWN: Level = Level {
+        height_m: f64::NAN,
+        travel_m: f64::NAN,
+        height_std_m: f64::NAN,
+    };
+}
+
+impl Default for Level {
+    fn default() -> Self {
+        Self::UNKNOWN
+    }
+}
+
+/// Recent levels, every `RECENT_DT_S`, for the first step of a bout.
 const RECENT_LEN: usize = 48;
 const RECENT_DT_S: f64 = 0.05;
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Peak {
     t_s: f64,
-    height_m: f64,
+    level: Level,
 }
 
 /// First-order low-pass with a time constant, for any sample spacing.
@@ -60,9 +106,9 @@ pub struct StepDetector {
     chain: usize,
     pending: [Step; MAX_BOUT_PEAKS],
     n_pending: usize,
-    /// (t, height) ring covering 2.4 s: with the first interval of a bout
+    /// (t, level) ring covering 2.4 s: with the first interval of a bout
     /// known, its first footfall's step starts one interval before it.
-    recent: [(f64, f64); RECENT_LEN],
+    recent: [(f64, Level); RECENT_LEN],
     n_recent: usize,
     cfg: DetectorParams,
 }
@@ -77,6 +123,7 @@ struct DetectorParams {
     iv_min: f64,
     iv_max: f64,
     bout: usize,
+    travel_var: f64,
 }
 
 impl StepDetector {
@@ -90,6 +137,7 @@ impl StepDetector {
             iv_min: cfg.step_interval_min_s,
             iv_max: cfg.step_interval_max_s,
             bout: cfg.bout_min_peaks,
+            travel_var: cfg.step_travel_std_m * cfg.step_travel_std_m,
         })
     }
 
@@ -107,7 +155,7 @@ impl StepDetector {
             chain: 0,
             pending: [Step::default(); MAX_BOUT_PEAKS],
             n_pending: 0,
-            recent: [(f64::NEG_INFINITY, 0.0); RECENT_LEN],
+            recent: [(f64::NEG_INFINITY, Level::UNKNOWN); RECENT_LEN],
             n_recent: 0,
             cfg,
         }
@@ -139,7 +187,7 @@ impl StepDetector {
         t_s: f64,
         dt: f64,
         accel: f64,
-        height_m: f64,
+        level: Level,
         emit: &mut impl FnMut(Step),
     ) {
         let c = self.cfg;
@@ -150,7 +198,7 @@ impl StepDetector {
         self.signal = sig;
         let last = self.recent[(self.n_recent + RECENT_LEN - 1) % RECENT_LEN].0;
         if t_s - last >= RECENT_DT_S {
-            self.recent[self.n_recent % RECENT_LEN] = (t_s, height_m);
+            self.recent[self.n_recent % RECENT_LEN] = (t_s, level);
             self.n_recent += 1;
         }
         if !self.armed {
@@ -161,7 +209,7 @@ impl StepDetector {
         }
         if sig > c.high {
             if !self.in_peak || sig > self.peak_value {
-                self.peak = Peak { t_s, height_m };
+                self.peak = Peak { t_s, level };
                 self.peak_value = sig;
             }
             self.in_peak = true;
@@ -172,14 +220,28 @@ impl StepDetector {
         }
     }
 
-    /// The height at `t` from the recent ring (nearest kept sample), if still kept.
-    fn height_at(&self, t: f64) -> Option<f64> {
+    /// The level at `t` from the recent ring (nearest kept sample), if still kept.
+    fn level_at(&self, t: f64) -> Option<Level> {
         let kept = self.n_recent.min(RECENT_LEN);
         (0..kept)
             .map(|k| self.recent[(self.n_recent - 1 - k) % RECENT_LEN])
             .find(|&(ts, _)| ts <= t + 0.5 * RECENT_DT_S)
             .filter(|&(ts, _)| t - ts <= 3.0 * RECENT_DT_S)
             .map(|(_, h)| h)
+    }
+
+    /// The step from `a` at `t0` to `b` at `t1`: its rise from both
+    /// estimates, weighted by their variances (see [`Level`]).
+    fn step(&self, t0: f64, a: &Level, t1: f64, b: &Level) -> Step {
+        let var_h = a.height_std_m * a.height_std_m + b.height_std_m * b.height_std_m;
+        let w = self.cfg.travel_var / (self.cfg.travel_var + var_h);
+        let rise = w * (b.height_m - a.height_m) + (1.0 - w) * (b.travel_m - a.travel_m);
+        Step {
+            t_start_s: t0,
+            t_end_s: t1,
+            rise_m: rise,
+            height_weight: w,
+        }
     }
 
     fn on_peak(&mut self, p: Peak, emit: &mut impl FnMut(Step)) {
@@ -200,20 +262,12 @@ impl StepDetector {
             self.n_pending = 0;
             return;
         }
-        let step = Step {
-            t_start_s: last.t_s,
-            t_end_s: p.t_s,
-            rise_m: p.height_m - last.height_m,
-        };
+        let step = self.step(last.t_s, &last.level, p.t_s, &p.level);
         self.chain += 1;
         if self.chain == 2 {
             // The bout's first footfall: its step began one interval before it.
-            if let Some(h0) = self.height_at(last.t_s - iv) {
-                self.pending[self.n_pending] = Step {
-                    t_start_s: last.t_s - iv,
-                    t_end_s: last.t_s,
-                    rise_m: last.height_m - h0,
-                };
+            if let Some(l0) = self.level_at(last.t_s - iv) {
+                self.pending[self.n_pending] = self.step(last.t_s - iv, &l0, last.t_s, &last.level);
                 self.n_pending += 1;
             }
         }

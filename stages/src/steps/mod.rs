@@ -3,8 +3,10 @@
 //!
 //! - Steps: footfall peaks of the band-limited acceleration (1–3.3 Hz, with
 //!   hysteresis and a minimum interval) that come in a rhythmic bout; each is
-//!   classified up / down / level by the fused height change between two
-//!   footfalls (same gait phase), which is also its rise (a stair: ~0.15–0.20 m).
+//!   classified up / down / level by its rise between two footfalls (same
+//!   gait phase; a stair: ~0.15–0.20 m): the fused height's change and the
+//!   fused velocity's integral over the step, weighted by their variances
+//!   (a 1 m barometer's height cannot resolve a stair, its velocity can).
 //! - Transits: a contiguous change of height between two plateaus, as
 //!   stairs (steps present), elevator (no steps, smooth acceleration, a
 //!   constant-speed cruise) or other (nothing of either, or an excursion that
@@ -23,7 +25,7 @@ use altifuse_pipeline::events::{EventMode, StepEvent};
 use altifuse_pipeline::wire::{Header, HeightEstimate, VerticalAccel};
 
 pub use config::{StepConfig, StepConfigError, StepSignal};
-pub use detector::{Step, StepDetector};
+pub use detector::{Level, Step, StepDetector};
 pub use smooth::{SmoothedStep, StepSmoother};
 pub use transit::TransitDetector;
 
@@ -40,6 +42,10 @@ pub struct StepClassifier {
     smoother: StepSmoother,
     transits: TransitDetector,
     last_t: Option<f64>,
+    /// Running integral of the fused vertical velocity, m (only its
+    /// differences over a step are used), and the last velocity.
+    travel_m: f64,
+    last_v: f64,
     steps: u64,
     skipped: u64,
 }
@@ -56,6 +62,8 @@ impl StepClassifier {
             smoother: StepSmoother::new(cfg.step_interval_max_s),
             transits: TransitDetector::new(cfg),
             last_t: None,
+            travel_m: 0.0,
+            last_v: 0.0,
             steps: 0,
             skipped: 0,
         })
@@ -103,13 +111,25 @@ impl StepClassifier {
         let mut release = |s: SmoothedStep| {
             let ev = step_event(&s, rise_min, header, floor);
             *steps += 1;
-            transits.record_step(s.step.t_end_s);
+            transits.record_step(s.step.t_end_s, step_dir(&ev), s.step.height_blind());
             emit(&ev);
         };
         let smoother = &mut self.smoother;
-        // An untrusted height makes the rise of every step touching it NaN.
-        let height = if trusted { est.height_m } else { f64::NAN };
-        self.detector.push(t, dt, accel, height, &mut |s: Step| {
+        // The velocity integral, for the step's rise (see `detector::Level`).
+        self.travel_m += 0.5 * (self.last_v + est.velocity_mps) * dt;
+        self.last_v = est.velocity_mps;
+        // An untrusted height (no barometer) has an uncorrected velocity
+        // too: the rise of every step touching it is NaN.
+        let level = if trusted {
+            Level {
+                height_m: est.height_m,
+                travel_m: self.travel_m,
+                height_std_m: est.height_std_m,
+            }
+        } else {
+            Level::UNKNOWN
+        };
+        self.detector.push(t, dt, accel, level, &mut |s: Step| {
             smoother.push(s, &mut release)
         });
         self.smoother.tick(t, &mut release);
@@ -143,7 +163,7 @@ impl StepClassifier {
         self.smoother.flush(&mut |s: SmoothedStep| {
             let ev = step_event(&s, rise_min, header, floor);
             *steps += 1;
-            transits.record_step(s.step.t_end_s);
+            transits.record_step(s.step.t_end_s, step_dir(&ev), s.step.height_blind());
             emit(&ev);
         });
         self.transits.finish(&mut |ev: StepEvent| emit(&ev));
@@ -183,6 +203,14 @@ fn step_event(s: &SmoothedStep, rise_min: f64, header: Header, floor: i32) -> St
     ev.header = header;
     ev.floor = floor;
     ev
+}
+
+fn step_dir(ev: &StepEvent) -> i8 {
+    match ev.mode() {
+        Some(EventMode::Up) => 1,
+        Some(EventMode::Down) => -1,
+        _ => 0,
+    }
 }
 
 /// Input of the classifier as a [`Stage`]: the two values of one IMU sample.

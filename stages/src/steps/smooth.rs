@@ -106,6 +106,7 @@ mod tests {
                 t_start_s: k as f64 * 0.5,
                 t_end_s: (k + 1) as f64 * 0.5,
                 rise_m: r,
+                ..Step::default()
             };
             s.push(st, &mut |x| out.push(x.rise_m));
         }
@@ -132,6 +133,7 @@ mod tests {
             t_start_s: a,
             t_end_s: a + 0.5,
             rise_m: r,
+            ..Step::default()
         };
         for x in [st(0.0, 0.17), st(0.5, 0.17), st(10.0, 0.0), st(10.5, 0.0)] {
             s.push(x, &mut |x| out.push(x.rise_m));

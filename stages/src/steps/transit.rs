@@ -78,6 +78,19 @@ impl Candidate {
         }
     }
 
+    /// One more entry within the band; entries from `late_s` after the
+    /// start also count towards the level.
+    fn add(&mut self, e: &Entry, late_s: f64) {
+        self.min_m = self.min_m.min(e.height_m);
+        self.max_m = self.max_m.max(e.height_m);
+        self.sum_all += e.height_m;
+        self.n_all += 1;
+        if e.t_s - self.t0_s >= late_s {
+            self.sum_late += e.height_m;
+            self.n_late += 1;
+        }
+    }
+
     fn level(&self) -> f64 {
         if self.n_late > 0 {
             self.sum_late / self.n_late as f64
@@ -124,6 +137,11 @@ pub struct TransitDetector {
     settled: Option<Settled>,
     step_times: Box<[f64]>,
     n_steps: u64,
+    /// Direction of the last step (+1 up, −1 down, 0 level, unknown or not
+    /// height-blind).
+    last_step_dir: i8,
+    /// End of the last step that was climbing (see `record_step`).
+    climb_t_s: f64,
     floor: i32,
 }
 
@@ -154,6 +172,8 @@ impl TransitDetector {
             settled: None,
             step_times: vec![0.0; STEP_HISTORY_LEN].into_boxed_slice(),
             n_steps: 0,
+            last_step_dir: 0,
+            climb_t_s: f64::NEG_INFINITY,
             floor: 0,
         }
     }
@@ -173,10 +193,25 @@ impl TransitDetector {
         self.smooth = Ema::default();
     }
 
-    /// Records a detected step (its end time) for the stairs test.
-    pub fn record_step(&mut self, t_end_s: f64) {
+    /// Records a detected step: its end time (for the stairs test), its
+    /// direction (+1 up, −1 down, 0 level) and whether its rise came mostly
+    /// from the accelerometer because the fused height is too noisy to
+    /// resolve a stair (`height_blind`).
+    ///
+    /// Two such steps in a row going the same way mean the wearer is on
+    /// stairs, not on a floor: a plateau can only be confirmed `settle_s`
+    /// after them. With a 1 m barometer the fused height can stall for
+    /// `settle_s` mid-flight, and the flight would split into two transits.
+    /// Where the height does resolve a stair (its std a fraction of one) it
+    /// is the better judge of a plateau, and steps do not interfere.
+    pub fn record_step(&mut self, t_end_s: f64, dir: i8, height_blind: bool) {
         self.step_times[(self.n_steps % STEP_HISTORY_LEN as u64) as usize] = t_end_s;
         self.n_steps += 1;
+        let dir = if height_blind { dir } else { 0 };
+        if dir != 0 && dir == self.last_step_dir {
+            self.climb_t_s = self.climb_t_s.max(t_end_s);
+        }
+        self.last_step_dir = dir;
     }
 
     /// One sample of fused height, velocity and band-limited acceleration.
@@ -214,7 +249,8 @@ impl TransitDetector {
             return;
         };
         let newest = self.seq.saturating_sub(1);
-        if !c.confirmed && s.left_seq.is_some() && self.at(newest).t_s - c.t0_s >= FINISH_MIN_S {
+        let still_s = self.at(newest).t_s - self.still_since(&c);
+        if !c.confirmed && s.left_seq.is_some() && still_s >= FINISH_MIN_S {
             self.decide(s, &c, newest, emit);
             self.settled = Some(Settled {
                 level_m: c.level(),
@@ -224,6 +260,18 @@ impl TransitDetector {
                 confirmed: true,
                 ..c
             });
+        }
+    }
+
+    /// Since when the candidate `c` counts as a plateau: its start, or the
+    /// last climbing step when a plateau was left before it (mid-transit;
+    /// before the first plateau there is no flight to split).
+    fn still_since(&self, c: &Candidate) -> f64 {
+        match self.settled {
+            Some(Settled {
+                left_seq: Some(_), ..
+            }) => c.t0_s.max(self.climb_t_s),
+            _ => c.t0_s,
         }
     }
 
@@ -271,21 +319,14 @@ impl TransitDetector {
             self.candidate = Some(Candidate::start(e, seq));
             return;
         }
-        c.min_m = c.min_m.min(e.height_m);
-        c.max_m = c.max_m.max(e.height_m);
-        c.sum_all += e.height_m;
-        c.n_all += 1;
-        if e.t_s - c.t0_s >= LEVEL_FROM * p.settle {
-            c.sum_late += e.height_m;
-            c.n_late += 1;
-        }
+        c.add(e, LEVEL_FROM * p.settle);
         if c.confirmed {
             if let Some(s) = self.settled.as_mut() {
                 // Follow slow drift so that it does not break the plateau.
                 let k = 1.0 - (-p.dt / LEVEL_TAU_S).exp();
                 s.level_m += k * (e.height_m - s.level_m);
             }
-        } else if e.t_s - c.t0_s >= p.settle {
+        } else if e.t_s - self.still_since(&c) >= p.settle {
             let level = c.level();
             if let Some(s) = self.settled {
                 if s.left_seq.is_some() {
