@@ -247,6 +247,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.ratio_centred
         )?;
     }
+    let steps_rows = crate::steps::table(&scenarios, args.seeds.max(1))?;
+    crate::steps::print(&mut out, &steps_rows)?;
     let tp = if args.no_throughput {
         None
     } else {
@@ -316,7 +318,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|p| serde_json::json!({"t_s": p.t_s, "empirical_std_m": p.empirical_std_m, "predicted_std_m": p.predicted_std_m}))
             .collect();
         let j = serde_json::json!({ "rows": rows, "replay_imu_samples_per_s": tp,
-            "random_walk": walk, "eq4": eq4 });
+            "random_walk": walk, "eq4": eq4, "steps": steps_rows });
         std::fs::write(p, serde_json::to_string_pretty(&j)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }

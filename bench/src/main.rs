@@ -3,6 +3,7 @@
 mod accuracy;
 mod latency;
 mod real;
+mod steps;
 
 use clap::{Parser, Subcommand};
 
