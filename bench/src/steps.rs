@@ -66,12 +66,15 @@ pub struct StepsRow {
     pub squat_floor_changes: Option<u32>,
 }
 
+/// (t, height) samples.
+type Series = Vec<(f64, f64)>;
+
 /// Runs records through the chain and the classifier (floor height set for
 /// the stairs, so that floor changes are counted).
 fn run_chain(
     records: &[Record],
     step_cfg: &StepConfig,
-) -> anyhow::Result<(Vec<StepEvent>, Vec<(f64, f64)>)> {
+) -> anyhow::Result<(Vec<StepEvent>, Series)> {
     let mut est = Estimator::new(&Config::default());
     let mut steps = StepClassifier::new(step_cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut out = HeightEstimate::default();
