@@ -417,3 +417,45 @@ fn without_a_barometer_heights_are_not_trusted() {
         .all(|s| s.mode() == Some(EventMode::Level) && s.rise_m.is_nan()));
     assert!(transits_of(&evs).is_empty(), "{}", describe(&evs));
 }
+
+/// A barometer too noisy to resolve a stair (the MTi-G's: the fused height's
+/// std 0.2 m) whose fused height stalls for 6 s mid-flight and then catches
+/// up: the steps' rises come from the velocity, every stair is counted, and
+/// the climbing steps keep the stall from being taken for a floor (one
+/// transit, not two).
+#[test]
+fn a_height_that_cannot_see_the_stairs_and_stalls_mid_flight() {
+    let rise = 3.42 / 20.0;
+    let m = motion(&[
+        Seg::Stand(8.0),
+        Seg::Walk(20, 1.6, rise),
+        Seg::Walk(3, 1.6, 0.0),
+        Seg::Stand(10.0),
+    ]);
+    let (t_a, t_b, catch_up) = (11.0, 17.0, 2.0);
+    let h_at = |t: f64| {
+        let i = ((t * FS) as usize).min(m.h.len() - 1);
+        m.h[i]
+    };
+    for seed in SEEDS {
+        let mut inp = inputs(&m, PHONE, seed);
+        for (e, _) in inp.iter_mut() {
+            let t = e.header.sensor_time_s;
+            e.height_std_m = 0.2;
+            if (t_a..t_b).contains(&t) {
+                e.height_m = h_at(t_a);
+            } else if (t_b..t_b + catch_up).contains(&t) {
+                let u = (t - t_b) / catch_up;
+                e.height_m = (1.0 - u) * h_at(t_a) + u * e.height_m;
+            }
+        }
+        let evs = classify(&cfg(), &inp);
+        let steps = steps_of(&evs);
+        let up = count_mode(&steps, EventMode::Up) as i64;
+        assert!((up - 20).abs() <= 1, "seed {seed}: {up} steps up of 20");
+        let tr = transits_of(&evs);
+        assert_eq!(tr.len(), 1, "seed {seed}: {}", describe(&evs));
+        assert_eq!(tr[0].mode(), Some(EventMode::Stairs));
+        assert!((tr[0].rise_m - 3.42).abs() < 0.2, "{}", describe(&evs));
+    }
+}
