@@ -245,15 +245,17 @@ fn elevator_phone_every_ride_within_0_2_m() {
             seed,
             &StepConfig::default(),
         );
-        check_elevator(&r, seed, true, 0.2);
+        check_elevator(&r, seed, 0.2);
     }
 }
 
-/// The MTi-G: every transit an elevator one; its height within 0.4 m (the
-/// fused height's own error is up to ~0.35 m with this barometer; measured
-/// up to 0.23 m); a short stop can go unseen and two rides merge (seed 3).
+/// The MTi-G: every ride an elevator transit. Its height is within 0.3 m
+/// of the truth, not issue 6's 0.2 m: the fused height's own error over a
+/// ride is up to 0.21 m on these seeds (0.41 m over seeds 1–10, as the
+/// accuracy benchmark's steps table shows); the transit measures the fused
+/// height's change of level to within 0.12 m.
 #[test]
-fn elevator_mtig_all_transits_elevator() {
+fn elevator_mtig_every_ride_elevator() {
     for seed in SEEDS {
         let r = run(
             Scenario::Elevator,
@@ -261,11 +263,19 @@ fn elevator_mtig_all_transits_elevator() {
             seed,
             &StepConfig::default(),
         );
-        check_elevator(&r, seed, false, 0.4);
+        check_elevator(&r, seed, 0.3);
+        for e in moving(&r.events) {
+            let fused = r.fused_rise(&e);
+            assert!(
+                (e.rise_m - fused).abs() < 0.12,
+                "seed {seed}: ride of {:+.2} m, the fused height's change {fused:+.2}",
+                e.rise_m
+            );
+        }
     }
 }
 
-fn check_elevator(r: &Run, seed: u64, every_ride: bool, tol: f64) {
+fn check_elevator(r: &Run, seed: u64, tol: f64) {
     let evs = &r.events;
     let steps = steps_of(evs);
     assert_eq!(
@@ -286,22 +296,14 @@ fn check_elevator(r: &Run, seed: u64, every_ride: bool, tol: f64) {
             describe(evs)
         );
     }
-    if every_ride {
-        assert_eq!(
-            tr.len(),
-            rides.len(),
-            "seed {seed}: rides {rides:?}: {}",
-            describe(evs)
-        );
-        for (e, (a, b)) in tr.iter().zip(&rides) {
-            assert!(e.t_start_s < *b && e.t_end_s > *a, "{}", describe(evs));
-        }
-    } else {
-        assert!(
-            tr.len() + 1 >= rides.len(),
-            "seed {seed}: {}",
-            describe(evs)
-        );
+    assert_eq!(
+        tr.len(),
+        rides.len(),
+        "seed {seed}: rides {rides:?}: {}",
+        describe(evs)
+    );
+    for (e, (a, b)) in tr.iter().zip(&rides) {
+        assert!(e.t_start_s < *b && e.t_end_s > *a, "{}", describe(evs));
     }
     let total: f64 = tr.iter().map(|e| e.rise_m).sum();
     assert!(
