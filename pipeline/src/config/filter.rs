@@ -8,9 +8,24 @@ use super::{non_negative, positive, Invalid};
 pub enum FilterMode {
     /// The paper's 2-state [h, v] filter, σ_a = 0.08 m/s², σ_baro = 1 m.
     Paper,
-    /// 3 states [h, v, bias], gating, rest detection, adapted noise.
+    /// [h, v] and the accelerometer bias (see [`BiasFrame`]), gating, rest
+    /// detection, adapted noise.
     #[default]
     Default,
+}
+
+/// How the default filter models the accelerometer bias.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BiasFrame {
+    /// A vector in the sensor frame (3 states), projected on the vertical
+    /// with the orientation, plus an error along the vertical (eq. 4's δg):
+    /// a turn of the sensor does not look like motion.
+    #[default]
+    Sensor,
+    /// One number along the vertical (the paper's proposal): re-learned
+    /// after every change of attitude.
+    Vertical,
 }
 
 /// Sensor noise profile the filter starts from.
@@ -31,6 +46,7 @@ pub enum SensorProfile {
 pub struct FilterConfig {
     pub mode: FilterMode,
     pub profile: SensorProfile,
+    pub bias_frame: BiasFrame,
     /// Accelerometer (vertical) white noise std per sample, m/s²; 0 = from profile / adapted.
     pub accel_noise_mps2: f64,
     /// Barometer height noise std, m; 0 = from profile / adapted.
@@ -39,8 +55,13 @@ pub struct FilterConfig {
     pub baro_quantization_m: f64,
     /// Bias random walk, m/s² per √s.
     pub bias_random_walk: f64,
-    /// Initial bias std, m/s².
+    /// Initial std of the accelerometer error along the vertical (eq. 4's
+    /// error in the assumed g, a common scale error; with `bias_frame =
+    /// "vertical"` all of the bias), m/s².
     pub initial_bias_std_mps2: f64,
+    /// Initial std of each axis of the sensor-frame bias vector
+    /// (`bias_frame = "sensor"`), m/s².
+    pub initial_bias_sensor_std_mps2: f64,
     /// Acceleration error during motion as a fraction of the net vertical
     /// acceleration (gain error, eq. 2, and tilt-coupled horizontal
     /// acceleration), added to the accelerometer noise.
@@ -73,11 +94,13 @@ impl Default for FilterConfig {
         Self {
             mode: FilterMode::Default,
             profile: SensorProfile::Auto,
+            bias_frame: BiasFrame::Sensor,
             accel_noise_mps2: 0.0,
             baro_noise_m: 0.0,
             baro_quantization_m: 0.0,
             bias_random_walk: 0.0005,
             initial_bias_std_mps2: 0.1,
+            initial_bias_sensor_std_mps2: 0.05,
             motion_accel_error: 0.03,
             gate_sigma: 5.0,
             gate_reopen_s: 2.0,
@@ -99,6 +122,10 @@ impl FilterConfig {
         non_negative("filter.baro_quantization_m", self.baro_quantization_m)?;
         non_negative("filter.bias_random_walk", self.bias_random_walk)?;
         non_negative("filter.initial_bias_std_mps2", self.initial_bias_std_mps2)?;
+        non_negative(
+            "filter.initial_bias_sensor_std_mps2",
+            self.initial_bias_sensor_std_mps2,
+        )?;
         non_negative("filter.motion_accel_error", self.motion_accel_error)?;
         positive("filter.gate_sigma", self.gate_sigma)?;
         positive("filter.gate_reopen_s", self.gate_reopen_s)?;

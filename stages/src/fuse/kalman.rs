@@ -207,28 +207,31 @@ impl Kalman<3> {
     }
 }
 
-impl Kalman<5> {
-    /// The default model with the accelerometer bias as a vector in the
-    /// sensor frame: state [h, v, b_x, b_y, b_z], the measured vertical
-    /// acceleration a_m = a + u·b + n with u the world's up in the sensor
-    /// frame, so
-    ///   h⁺ = h + T·v + ½T²·(a_m − u·b),   v⁺ = v + T·(a_m − u·b),   b⁺ = b + random walk.
-    /// Only u·b is seen while the sensor keeps its attitude; when it turns,
-    /// the covariance knows which part of the bias is still unknown, so the
-    /// new vertical projection is learned at once instead of being mistaken
-    /// for motion. Written out with F = [[T, −g uᵀ], [0, I]], g = [½T², T]ᵀ
-    /// (the per-IMU-sample path); symmetric by construction.
+impl Kalman<6> {
+    /// The default model with the accelerometer error split the way eq. 4
+    /// splits it: a vector bias b in the sensor frame, which projects on the
+    /// vertical along u (the world's up in the sensor frame), and an error
+    /// c along the vertical itself (the error in the assumed g, a common
+    /// scale error). State [h, v, c, b_x, b_y, b_z]; with u' = [1, u] the
+    /// measured vertical acceleration is a_m = a + u'·β + n, β = [c, b], so
+    ///   h⁺ = h + T·v + ½T²·(a_m − u'·β),   v⁺ = v + T·(a_m − u'·β),   β⁺ = β + random walk
+    /// (per component: the bias instability lives in the sensor, δg does not walk).
+    /// Only u'·β is seen while the sensor keeps its attitude; when it turns,
+    /// the covariance knows which part is still unknown, so the new vertical
+    /// error is learned at once instead of being mistaken for motion.
+    /// Written out with F = [[T, −g u'ᵀ], [0, I]], g = [½T², T]ᵀ (the
+    /// per-IMU-sample path); symmetric by construction.
     #[inline]
     pub fn predict_bias_vector(
         &mut self,
         t: f64,
         a_m: f64,
         var_a: f64,
-        bias_rw_var_per_s: f64,
-        u: &[f64; 3],
+        bias_rw_var_per_s: [f64; 4],
+        u: &[f64; 4],
     ) -> Result<(), KalmanError> {
         let x = &self.x;
-        let ub = u[0] * x[2] + u[1] * x[3] + u[2] * x[4];
+        let ub = u[0] * x[2] + u[1] * x[3] + u[2] * x[4] + u[3] * x[5];
         let c = 0.5 * t * t;
         let net = a_m - ub;
         let h = x[0] + t * x[1] + c * net;
@@ -238,16 +241,23 @@ impl Kalman<5> {
         }
         let p = &self.p;
         let (p00, p01, p11) = (p[(0, 0)], p[(0, 1)], p[(1, 1)]);
-        let r0 = [p[(0, 2)], p[(0, 3)], p[(0, 4)]];
-        let r1 = [p[(1, 2)], p[(1, 3)], p[(1, 4)]];
-        // w = Pbb·u, m = Pkb·u, s = uᵀ·Pbb·u
-        let mut w = [0.0; 3];
-        for (i, wi) in w.iter_mut().enumerate() {
-            *wi = p[(2 + i, 2)] * u[0] + p[(2 + i, 3)] * u[1] + p[(2 + i, 4)] * u[2];
+        let mut r0 = [0.0; 4];
+        let mut r1 = [0.0; 4];
+        // w = Pββ·u', m = Pkβ·u', s = u'ᵀ·Pββ·u'
+        let mut w = [0.0; 4];
+        let (mut m0, mut m1, mut sv) = (0.0, 0.0, var_a);
+        for i in 0..4 {
+            r0[i] = p[(0, 2 + i)];
+            r1[i] = p[(1, 2 + i)];
+            m0 += r0[i] * u[i];
+            m1 += r1[i] * u[i];
+            let mut acc = 0.0;
+            for (j, uj) in u.iter().enumerate() {
+                acc += p[(2 + i, 2 + j)] * uj;
+            }
+            w[i] = acc;
+            sv += u[i] * acc;
         }
-        let m0 = r0[0] * u[0] + r0[1] * u[1] + r0[2] * u[2];
-        let m1 = r1[0] * u[0] + r1[1] * u[1] + r1[2] * u[2];
-        let sv = u[0] * w[0] + u[1] * w[1] + u[2] * w[2] + var_a;
         let tm0 = m0 + t * m1;
         let n00 = p00 + 2.0 * t * p01 + t * t * p11 - 2.0 * c * tm0 + sv * c * c;
         let n01 = p01 + t * p11 - t * tm0 - c * m1 + sv * c * t;
@@ -255,20 +265,19 @@ impl Kalman<5> {
         if !(n00 > 0.0 && n11 > 0.0 && (n00 + n01 + n11).is_finite()) {
             return Err(KalmanError::Covariance);
         }
-        let q = bias_rw_var_per_s * t;
         let p = &mut self.p;
         p[(0, 0)] = n00;
         p[(0, 1)] = n01;
         p[(1, 0)] = n01;
         p[(1, 1)] = n11;
-        for i in 0..3 {
+        for i in 0..4 {
             let k0 = r0[i] + t * r1[i] - c * w[i];
             let k1 = r1[i] - t * w[i];
             p[(0, 2 + i)] = k0;
             p[(2 + i, 0)] = k0;
             p[(1, 2 + i)] = k1;
             p[(2 + i, 1)] = k1;
-            p[(2 + i, 2 + i)] += q;
+            p[(2 + i, 2 + i)] += bias_rw_var_per_s[i] * t;
         }
         self.x[0] = h;
         self.x[1] = v;

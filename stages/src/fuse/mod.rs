@@ -13,7 +13,7 @@ pub mod kalman;
 pub mod noise;
 pub mod rest;
 
-use altifuse_pipeline::config::{FilterConfig, FilterMode};
+use altifuse_pipeline::config::{BiasFrame, FilterConfig, FilterMode};
 use altifuse_pipeline::wire::{
     BaroHeight, HeightEstimate, VerticalAccel, EST_BARO_FUSED, EST_BARO_REJECTED, EST_STATIONARY,
     EST_ZUPT,
@@ -95,8 +95,11 @@ const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
     Paper(Kalman<2>),
-    Bias(Kalman<5>),
+    Bias(Kalman<6>),
 }
+
+/// `u'` of the vertical-only bias model: [1, 0, 0, 0].
+const VERTICAL_ONLY: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 const H: usize = 0;
 const V: usize = 1;
@@ -114,21 +117,22 @@ impl Core {
             Core::Bias(k) => k.x[V],
         }
     }
-    /// The bias along the vertical `u` (the sensor frame's up), m/s².
-    fn bias(&self, u: &[f64; 3]) -> f64 {
+    /// The accelerometer error along the vertical, m/s²; `u` = [1, the
+    /// world's up in the sensor frame].
+    fn bias(&self, u: &[f64; 4]) -> f64 {
         match self {
             Core::Paper(_) => 0.0,
-            Core::Bias(k) => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4],
+            Core::Bias(k) => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4] + u[3] * k.x[5],
         }
     }
     /// Variance of that vertical bias, (m/s²)².
-    fn bias_var(&self, u: &[f64; 3]) -> f64 {
+    fn bias_var(&self, u: &[f64; 4]) -> f64 {
         match self {
             Core::Paper(_) => 0.0,
             Core::Bias(k) => {
                 let mut s = 0.0;
-                for i in 0..3 {
-                    for j in 0..3 {
+                for i in 0..4 {
+                    for j in 0..4 {
                         s += u[i] * k.p[(2 + i, 2 + j)] * u[j];
                     }
                 }
@@ -151,11 +155,20 @@ impl Core {
         a_m: f64,
         var_a: f64,
         bias_rw: f64,
-        u: &[f64; 3],
+        u: &[f64; 4],
     ) -> Result<(), KalmanError> {
         match self {
             Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
-            Core::Bias(k) => k.predict_bias_vector(dt, a_m, var_a, bias_rw, u),
+            Core::Bias(k) => {
+                // The walk is the sensor's bias instability: on the sensor-frame
+                // vector, or on the one vertical number when that is all there is.
+                let q = if u == &VERTICAL_ONLY {
+                    [bias_rw, 0.0, 0.0, 0.0]
+                } else {
+                    [0.0, bias_rw, bias_rw, bias_rw]
+                };
+                k.predict_bias_vector(dt, a_m, var_a, q, u)
+            }
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
@@ -187,9 +200,22 @@ impl Core {
             Core::Bias(k) => {
                 k.p[(0, 0)] += d[0];
                 k.p[(1, 1)] += d[1];
-                for i in 2..5 {
+                for i in 2..6 {
                     k.p[(i, i)] += d[2];
                 }
+            }
+        }
+    }
+    /// The bias prior: `var_v` for the error along the vertical (δg, scale),
+    /// `var_s` for each axis of the sensor-frame bias; no correlations.
+    fn set_bias_prior(&mut self, var_v: f64, var_s: f64) {
+        if let Core::Bias(k) = self {
+            for i in 2..6 {
+                for j in 0..6 {
+                    k.p[(i, j)] = 0.0;
+                    k.p[(j, i)] = 0.0;
+                }
+                k.p[(i, i)] = if i == 2 { var_v } else { var_s };
             }
         }
     }
@@ -206,7 +232,7 @@ impl Core {
                 if !k.x.iter().all(|v| v.is_finite()) {
                     k.x = SVector::zeros();
                 }
-                let d = SVector::<f64, 5>::from([p0[0], p0[1], p0[2], p0[2], p0[2]]);
+                let d = SVector::<f64, 6>::from([p0[0], p0[1], p0[2], p0[2], p0[2], p0[2]]);
                 k.p = SMatrix::from_diagonal(&d);
             }
         }
@@ -238,12 +264,14 @@ pub struct Fuse {
     origin_m: Option<f64>,
     pending_flags: u32,
     counters: FuseCounters,
-    /// The world's up in the sensor frame of the last valid sample.
-    up: [f64; 3],
+    /// [1, the world's up in the sensor frame] of the last valid sample.
+    up: [f64; 4],
     // Parameters.
+    bias_frame: BiasFrame,
     motion_rel: f64,
     bias_rw_var: f64,
     initial_bias_var: f64,
+    sensor_bias_var: f64,
     max_dt_s: f64,
     zupt: bool,
     zupt_var: f64,
@@ -266,6 +294,11 @@ impl Fuse {
             NoiseLevels::resolve(cfg)
         };
         let initial_bias_var = cfg.initial_bias_std_mps2 * cfg.initial_bias_std_mps2;
+        let sensor_bias_var = if cfg.bias_frame == BiasFrame::Sensor {
+            cfg.initial_bias_sensor_std_mps2.powi(2).max(1e-12)
+        } else {
+            1e-12
+        };
         // Before the first barometer sample the height is 0 by definition.
         let p0 = [
             1e-6,
@@ -280,8 +313,13 @@ impl Fuse {
         } else {
             Core::Bias(Kalman::new(
                 SVector::zeros(),
-                SMatrix::from_diagonal(&SVector::<f64, 5>::from([
-                    p0[0], p0[1], p0[2], p0[2], p0[2],
+                SMatrix::from_diagonal(&SVector::<f64, 6>::from([
+                    p0[0],
+                    p0[1],
+                    p0[2],
+                    sensor_bias_var,
+                    sensor_bias_var,
+                    sensor_bias_var,
                 ])),
             ))
         };
@@ -306,10 +344,12 @@ impl Fuse {
             origin_m: None,
             pending_flags: 0,
             counters: FuseCounters::default(),
-            up: [0.0, 0.0, 1.0],
+            up: [1.0, 0.0, 0.0, 1.0],
+            bias_frame: cfg.bias_frame,
             motion_rel: cfg.motion_accel_error,
             bias_rw_var: cfg.bias_random_walk * cfg.bias_random_walk,
             initial_bias_var,
+            sensor_bias_var,
             max_dt_s: cfg.max_dt_s,
             zupt: cfg.zupt,
             zupt_var: cfg.zupt_velocity_std_mps * cfg.zupt_velocity_std_mps,
@@ -352,6 +392,8 @@ impl Fuse {
             INITIAL_VELOCITY_STD_MPS.powi(2),
             self.initial_bias_var.max(1e-12),
         ]);
+        self.core
+            .set_bias_prior(self.initial_bias_var.max(1e-12), self.sensor_bias_var);
         self.counters.filter_resets += 1;
     }
 
@@ -395,12 +437,15 @@ impl Fuse {
         let valid = a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2;
         let [ux, uy, uz] = v.up_in_sensor;
         let n2 = ux * ux + uy * uy + uz * uz;
-        if valid && n2 > 0.5 && n2 < 1.5 {
+        if self.bias_frame == BiasFrame::Vertical {
+            // one bias along whatever is vertical now
+            self.up = VERTICAL_ONLY;
+        } else if valid && n2 > 0.5 && n2 < 1.5 {
             let n = n2.sqrt();
-            self.up = [ux / n, uy / n, uz / n];
+            self.up = [1.0, ux / n, uy / n, uz / n];
         } else if n2 == 0.0 {
             // not given: the sensor's z axis
-            self.up = [0.0, 0.0, 1.0];
+            self.up = [1.0, 0.0, 0.0, 1.0];
         }
         let paper = self.mode == FilterMode::Paper;
         if t.is_finite() && self.first_t.is_none() {

@@ -105,18 +105,18 @@ fn bias_vector_model(
     a_m: f64,
     var_a: f64,
     qb: f64,
-    u: &[f64; 3],
-) -> (SMatrix<f64, 5, 5>, SVector<f64, 5>, SMatrix<f64, 5, 5>) {
+    u: &[f64; 4],
+) -> (SMatrix<f64, 6, 6>, SVector<f64, 6>, SMatrix<f64, 6, 6>) {
     let c = 0.5 * t * t;
-    let mut f = SMatrix::<f64, 5, 5>::identity();
+    let mut f = SMatrix::<f64, 6, 6>::identity();
     f[(0, 1)] = t;
-    for i in 0..3 {
+    for i in 0..4 {
         f[(0, 2 + i)] = -c * u[i];
         f[(1, 2 + i)] = -t * u[i];
     }
-    let g = SVector::<f64, 5>::from([c, t, 0.0, 0.0, 0.0]);
+    let g = SVector::<f64, 6>::from([c, t, 0.0, 0.0, 0.0, 0.0]);
     let mut q = g * g.transpose() * var_a;
-    for i in 2..5 {
+    for i in 3..6 {
         q[(i, i)] += qb * t;
     }
     (f, g * a_m, q)
@@ -134,40 +134,45 @@ fn bias_vector_predict_equals_the_generic_one_and_the_scalar_model() {
             1e-6 * n.sample(&mut rng).abs(),
         );
         let v = Vector3::from_fn(|_, _| n.sample(&mut rng)).normalize();
-        let u = [v.x, v.y, v.z];
-        let m = SMatrix::<f64, 5, 5>::from_fn(|_, _| n.sample(&mut rng));
-        let p = m * m.transpose() + SMatrix::<f64, 5, 5>::identity() * 0.01;
-        let x = SVector::<f64, 5>::from_fn(|_, _| n.sample(&mut rng));
-        let (mut g, mut w) = (Kalman::<5>::new(x, p), Kalman::<5>::new(x, p));
+        let u = [1.0, v.x, v.y, v.z];
+        let m = SMatrix::<f64, 6, 6>::from_fn(|_, _| n.sample(&mut rng));
+        let p = m * m.transpose() + SMatrix::<f64, 6, 6>::identity() * 0.01;
+        let x = SVector::<f64, 6>::from_fn(|_, _| n.sample(&mut rng));
+        let (mut g, mut w) = (Kalman::<6>::new(x, p), Kalman::<6>::new(x, p));
         let (f, bu, q) = bias_vector_model(t, a, var_a, qb, &u);
         g.predict(&f, &bu, &q).unwrap();
-        w.predict_bias_vector(t, a, var_a, qb, &u).unwrap();
+        w.predict_bias_vector(t, a, var_a, [0.0, qb, qb, qb], &u)
+            .unwrap();
         assert!((g.x - w.x).norm() < 1e-12 && (g.p - w.p).norm() < 1e-12 * p.norm());
         assert_eq!(w.p, w.p.transpose());
     }
-    // Along the sensor's z axis it is the scalar-bias model on [h, v, b_z].
+    // With the sensor-frame part fixed at 0 it is the scalar-bias model on [h, v, c].
     let p3 = Matrix3::new(0.5, 0.1, 0.02, 0.1, 0.4, -0.01, 0.02, -0.01, 0.03);
-    let mut p5 = SMatrix::<f64, 5, 5>::identity() * 0.07;
-    let at = [0, 1, 4];
+    let mut p6 = SMatrix::<f64, 6, 6>::zeros();
     for i in 0..3 {
         for j in 0..3 {
-            p5[(at[i], at[j])] = p3[(i, j)];
+            p6[(i, j)] = p3[(i, j)];
         }
     }
     let x3 = Vector3::new(0.3, -0.2, 0.05);
-    let x5 = SVector::<f64, 5>::from([0.3, -0.2, 0.0, 0.0, 0.05]);
-    let (mut k3, mut k5) = (Kalman::<3>::new(x3, p3), Kalman::<5>::new(x5, p5));
+    let x6 = SVector::<f64, 6>::from([0.3, -0.2, 0.05, 0.0, 0.0, 0.0]);
+    let (mut k3, mut k6) = (Kalman::<3>::new(x3, p3), Kalman::<6>::new(x6, p6));
     k3.predict_bias(0.005, 0.4, 0.01, 1e-6).unwrap();
-    k5.predict_bias_vector(0.005, 0.4, 0.01, 1e-6, &[0.0, 0.0, 1.0])
-        .unwrap();
-    for (i, j) in [(0, 0), (1, 1), (2, 4)] {
-        assert!(close(k3.x[i], k5.x[j], 1e-15));
-    }
-    for (i, a) in [(0, 0), (1, 1), (2, 4)] {
-        for (j, b) in [(0, 0), (1, 1), (2, 4)] {
-            assert!(close(k3.p[(i, j)], k5.p[(a, b)], 1e-15), "{i}{j}");
+    k6.predict_bias_vector(
+        0.005,
+        0.4,
+        0.01,
+        [1e-6, 0.0, 0.0, 0.0],
+        &[1.0, 0.3, -0.2, 0.93],
+    )
+    .unwrap();
+    for i in 0..3 {
+        assert!(close(k3.x[i], k6.x[i], 1e-15));
+        for j in 0..2 {
+            assert!(close(k3.p[(i, j)], k6.p[(i, j)], 1e-15), "{i}{j}");
         }
     }
+    assert!(close(k3.p[(2, 2)], k6.p[(2, 2)], 1e-15));
 }
 
 #[test]
@@ -335,11 +340,11 @@ fn elevator(t: f64) -> (f64, f64, f64) {
     }
 }
 
-fn is_spd5(p: &SMatrix<f64, 5, 5>) -> bool {
+fn is_spd6(p: &SMatrix<f64, 6, 6>) -> bool {
     *p == p.transpose() && p.cholesky().is_some()
 }
 
-fn core_p5(f: &Fuse) -> SMatrix<f64, 5, 5> {
+fn core_p6(f: &Fuse) -> SMatrix<f64, 6, 6> {
     match f.core {
         Core::Bias(k) => k.p,
         Core::Paper(_) => panic!("not the default filter"),
@@ -371,7 +376,7 @@ fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
             assert!(out.height_m.is_finite() && out.height_std_m.is_finite());
             if i % 997 == 0 {
                 match fuse.core {
-                    Core::Bias(k) => assert!(is_spd5(&k.p), "step {i}: {}", k.p),
+                    Core::Bias(k) => assert!(is_spd6(&k.p), "step {i}: {}", k.p),
                     Core::Paper(k) => {
                         assert!(k.p == k.p.transpose() && k.p.cholesky().is_some(), "{i}")
                     }
@@ -653,7 +658,7 @@ fn a_timestamp_gap_inflates_instead_of_integrating() {
         out.height_std_m
     );
     assert_eq!(fuse.counters().time_gaps, 1);
-    assert!(is_spd5(&core_p5(&fuse)));
+    assert!(is_spd6(&core_p6(&fuse)));
 }
 
 #[test]
