@@ -92,6 +92,9 @@ const MAX_VERTICAL_SPEED_MPS: f64 = 5.0;
 /// Time constant of the velocity's decay while the barometer is stale, s.
 const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 
+// One Core per filter, inline: boxing the large variant would add a
+// pointer chase to every IMU sample for no memory worth saving.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
     Paper(Kalman<2>),
