@@ -66,6 +66,16 @@ pub struct StepConfig {
     pub elevator_cruise_min_s: f64,
     pub elevator_speed_min_mps: f64,
     pub elevator_accel_rms_max_mps2: f64,
+    /// Longest pause on a landing: a walked change of level that goes on the
+    /// same way within this of its arrival (the height staying at one level
+    /// in between) is one transit with the next (a floor's two flights).
+    /// Only pauses longer than `settle_s` matter (shorter ones never settle
+    /// into a plateau); a walked transit is published this long after its
+    /// arrival when the wearer stays. A landing is crossed in a few seconds
+    /// (IPIN T51's mezzanine landings: 4.7–7.0 s from arrival to departure);
+    /// walking on between two floors takes longer (the synthetic test's 14
+    /// level steps: 8.8 s) and stays two transits. 0: never merge.
+    pub landing_max_s: f64,
     /// A time step longer than this resets the step detector (a gap in the data).
     pub gap_s: f64,
     /// When the estimate's height std exceeds this (no barometer: the height
@@ -101,6 +111,7 @@ impl Default for StepConfig {
             elevator_cruise_min_s: 1.5,
             elevator_speed_min_mps: 0.25,
             elevator_accel_rms_max_mps2: 1.0,
+            landing_max_s: 8.0,
             gap_s: 0.5,
             max_height_std_m: 0.5,
         }
@@ -166,6 +177,12 @@ impl StepConfig {
             "elevator_accel_rms_max_mps2",
             self.elevator_accel_rms_max_mps2,
         )?;
+        if !(self.landing_max_s.is_finite() && self.landing_max_s >= 0.0) {
+            return Err(StepConfigError {
+                key: "landing_max_s",
+                problem: format!("must be 0 or more, got {}", self.landing_max_s),
+            });
+        }
         positive("gap_s", self.gap_s)?;
         positive("max_height_std_m", self.max_height_std_m)?;
         if self.step_interval_max_s <= self.step_interval_min_s {

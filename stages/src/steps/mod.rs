@@ -134,7 +134,10 @@ impl StepClassifier {
         });
         self.smoother.tick(t, &mut release);
         if !trusted {
-            self.transits.suspend();
+            self.transits.suspend(&mut |mut ev: StepEvent| {
+                ev.header = header;
+                emit(&ev);
+            });
             return;
         }
         let signal = self.detector.signal();
@@ -221,7 +224,7 @@ pub struct StepInput {
 }
 
 /// Most events one sample can decide: a bout's first steps at once, plus a
-/// transit with an excursion before and after it.
+/// held transit, a transit and an excursion before and after it.
 pub const MAX_EVENTS_PER_SAMPLE: usize = 16;
 
 /// The events decided by one sample, in a fixed-size buffer.
@@ -250,7 +253,7 @@ impl EventBatch {
     }
 
     fn push(&mut self, e: &StepEvent) {
-        // Bounded by construction (≤ bout_min_peaks − 1 + 1 steps, ≤ 3 transits).
+        // Bounded by construction (≤ bout_min_peaks − 1 + 1 steps, ≤ 5 transits).
         if self.len < MAX_EVENTS_PER_SAMPLE {
             self.events[self.len] = *e;
             self.len += 1;

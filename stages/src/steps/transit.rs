@@ -9,6 +9,19 @@
 //! excursions that came back (squats, lifting the device) before or after it.
 //! Decisions therefore come `settle_s` after the height settles, which is
 //! what makes them robust to the fused height's noise.
+//!
+//! A walked change of level (stairs, or a walked half-flight below the
+//! minimum rise) is held back until it is known whether it goes on: a
+//! floor's two flights with a landing between them are one transit (issue
+//! 6: "a contiguous change of height"). If the height leaves the landing
+//! again the same way within `landing_max_s` of the arrival, with nothing
+//! else in between (no excursion: the landing stayed at one level), and
+//! that next change is walked too, the two merge (start of the first, end
+//! of the last, rise the sum). A walked transit is therefore published
+//! `landing_max_s` after its arrival when the wearer stays on the floor (at
+//! least `settle_s` after the height settles, as before), when the height
+//! leaves the other way, or, when it went on, with the part it merged into.
+//! Elevator rides, unwalked changes and excursions are never merged or held.
 
 use altifuse_pipeline::events::{EventMode, StepEvent};
 
@@ -100,6 +113,21 @@ impl Candidate {
     }
 }
 
+/// A walked change of level decided but not yet published: it may go on
+/// after a landing.
+#[derive(Debug, Clone, Copy)]
+struct Part {
+    /// Departure from the old level and arrival at the new one.
+    t0_s: f64,
+    t1_s: f64,
+    rise_m: f64,
+    /// What is published when nothing merges with it (a sub-minimum
+    /// half-flight is an `other` excursion as before, and may be none).
+    alone: Option<StepEvent>,
+    /// Two or more parts merged: published as one transit over their span.
+    merged: bool,
+}
+
 /// The last confirmed plateau.
 #[derive(Debug, Clone, Copy)]
 struct Settled {
@@ -122,6 +150,7 @@ struct Params {
     cruise_min: f64,
     speed_min: f64,
     rms_max: f64,
+    landing_max: f64,
     floor_height: Option<f64>,
 }
 
@@ -135,6 +164,8 @@ pub struct TransitDetector {
     seq: u64,
     candidate: Option<Candidate>,
     settled: Option<Settled>,
+    /// A walked change of level waiting for a possible continuation.
+    pending: Option<Part>,
     step_times: Box<[f64]>,
     n_steps: u64,
     /// Direction of the last step (+1 up, −1 down, 0 level, unknown or not
@@ -161,6 +192,7 @@ impl TransitDetector {
                 cruise_min: cfg.elevator_cruise_min_s,
                 speed_min: cfg.elevator_speed_min_mps,
                 rms_max: cfg.elevator_accel_rms_max_mps2,
+                landing_max: cfg.landing_max_s,
                 floor_height: cfg.floor_height_m,
             },
             smooth: Ema::default(),
@@ -170,6 +202,7 @@ impl TransitDetector {
             seq: 0,
             candidate: None,
             settled: None,
+            pending: None,
             step_times: vec![0.0; STEP_HISTORY_LEN].into_boxed_slice(),
             n_steps: 0,
             last_step_dir: 0,
@@ -183,10 +216,12 @@ impl TransitDetector {
         self.floor
     }
 
-    /// The height is not trusted (no barometer): forget the plateaus and the
-    /// partial history block; the floor count stays. Detection restarts on
-    /// the next plateau once heights are trusted again.
-    pub fn suspend(&mut self) {
+    /// The height is not trusted (no barometer): publish a held transit,
+    /// forget the plateaus and the partial history block; the floor count
+    /// stays. Detection restarts on the next plateau once heights are
+    /// trusted again.
+    pub fn suspend(&mut self, emit: &mut impl FnMut(StepEvent)) {
+        self.flush(emit);
         self.candidate = None;
         self.settled = None;
         self.block = Block::default();
@@ -245,22 +280,22 @@ impl TransitDetector {
         if self.block.n > 0 {
             self.close_block(emit);
         }
-        let (Some(c), Some(s)) = (self.candidate, self.settled) else {
-            return;
-        };
-        let newest = self.seq.saturating_sub(1);
-        let still_s = self.at(newest).t_s - self.still_since(&c);
-        if !c.confirmed && s.left_seq.is_some() && still_s >= FINISH_MIN_S {
-            self.decide(s, &c, newest, emit);
-            self.settled = Some(Settled {
-                level_m: c.level(),
-                left_seq: None,
-            });
-            self.candidate = Some(Candidate {
-                confirmed: true,
-                ..c
-            });
+        if let (Some(c), Some(s)) = (self.candidate, self.settled) {
+            let newest = self.seq.saturating_sub(1);
+            let still_s = self.at(newest).t_s - self.still_since(&c);
+            if !c.confirmed && s.left_seq.is_some() && still_s >= FINISH_MIN_S {
+                self.decide(s, &c, newest, emit);
+                self.settled = Some(Settled {
+                    level_m: c.level(),
+                    left_seq: None,
+                });
+                self.candidate = Some(Candidate {
+                    confirmed: true,
+                    ..c
+                });
+            }
         }
+        self.flush(emit);
     }
 
     /// Since when the candidate `c` counts as a plateau: its start, or the
@@ -300,6 +335,7 @@ impl TransitDetector {
 
     fn on_entry(&mut self, e: &Entry, seq: u64, emit: &mut impl FnMut(StepEvent)) {
         let p = self.p;
+        self.check_landing(e, emit);
         let Some(mut c) = self.candidate else {
             self.candidate = Some(Candidate::start(e, seq));
             return;
@@ -357,10 +393,6 @@ impl TransitDetector {
         let scan0 = left.saturating_sub(lookback).max(self.oldest());
         let new_level = new.level();
         let rise = new_level - old.level_m;
-        if rise.abs() < p.min_rise {
-            self.excursion(scan0, now, old.level_m, Some(rise), emit);
-            return;
-        }
         // Departure: the last time at the old level; arrival: the first time at the new one.
         let near_old = |d: &Self, i: u64| (d.at(i).height_m - old.level_m).abs() <= p.near;
         let near_new = |d: &Self, i: u64| (d.at(i).height_m - new_level).abs() <= p.near;
@@ -371,10 +403,39 @@ impl TransitDetector {
         let end = (start..=now)
             .find(|&i| near_new(self, i))
             .unwrap_or(new.seq0.max(start));
-        self.excursion(scan0, start, old.level_m, None, emit);
-
         let (t0, t1) = (self.at(start).t_s, self.at(end).t_s);
         let steps = self.steps_between(t0, t1);
+        let stairs_need = (p.stairs_per_m * rise.abs())
+            .ceil()
+            .max(p.stairs_min_steps as f64);
+        let walked = steps as f64 >= stairs_need;
+        if rise.abs() < p.min_rise {
+            let ev = self.excursion(scan0, now, old.level_m, Some(rise));
+            // A walked change of level that stayed (not a return): half a
+            // floor's flights, which may go on after the landing.
+            if walked && rise.abs() >= p.other_min {
+                self.offer(
+                    Part {
+                        t0_s: t0,
+                        t1_s: t1,
+                        rise_m: rise,
+                        alone: ev,
+                        merged: false,
+                    },
+                    emit,
+                );
+            } else if let Some(ev) = ev {
+                self.flush(emit);
+                self.publish(ev, emit);
+            }
+            return;
+        }
+        if let Some(ev) = self.excursion(scan0, start, old.level_m, None) {
+            // Something came between: the landing did not stay at one level.
+            self.flush(emit);
+            self.publish(ev, emit);
+        }
+
         let dir = rise.signum();
         let mut v_peak = 0.0f64;
         let mut a2 = 0.0;
@@ -390,52 +451,141 @@ impl TransitDetector {
             .filter(|&i| dir * self.at(i).velocity_mps >= cruise_thr)
             .count() as f64
             * p.dt;
-        let stairs_need = (p.stairs_per_m * rise.abs())
-            .ceil()
-            .max(p.stairs_min_steps as f64);
-        let mode = if steps as f64 >= stairs_need {
+        let mode = if walked {
             EventMode::Stairs
         } else if v_peak >= p.speed_min && cruise_s >= p.cruise_min && accel_rms <= p.rms_max {
             EventMode::Elevator
         } else {
             EventMode::Other
         };
-        let floor_change = match (mode, p.floor_height) {
-            (EventMode::Other, _) | (_, None) => 0,
-            (_, Some(fh)) => {
-                let n = (rise / fh).round() as i32;
+        let mut ev = StepEvent::new(mode, t0, t1, rise);
+        ev.steps = steps;
+        if mode == EventMode::Stairs {
+            self.offer(
+                Part {
+                    t0_s: t0,
+                    t1_s: t1,
+                    rise_m: rise,
+                    alone: Some(ev),
+                    merged: false,
+                },
+                emit,
+            );
+        } else {
+            self.flush(emit);
+            self.publish(ev, emit);
+        }
+
+        if let Some(ev) = self.excursion(end, now, new_level, None) {
+            self.flush(emit);
+            self.publish(ev, emit);
+        }
+    }
+
+    /// A walked change of level: merged into the held one when it goes on
+    /// the same way from its landing within `landing_max_s`; otherwise the
+    /// held one is published and this one held in turn.
+    fn offer(&mut self, part: Part, emit: &mut impl FnMut(StepEvent)) {
+        if self.p.landing_max <= 0.0 {
+            if let Some(ev) = part.alone {
+                self.publish(ev, emit);
+            }
+            return;
+        }
+        if let Some(q) = self.pending {
+            if q.rise_m.signum() == part.rise_m.signum() && part.t0_s - q.t1_s <= self.p.landing_max
+            {
+                self.pending = Some(Part {
+                    t0_s: q.t0_s,
+                    t1_s: part.t1_s,
+                    rise_m: q.rise_m + part.rise_m,
+                    alone: None,
+                    merged: true,
+                });
+                return;
+            }
+            self.flush(emit);
+        }
+        self.pending = Some(part);
+    }
+
+    /// While the plateau after a held transit holds: publish the transit
+    /// once the wearer has stayed `landing_max_s` (an arrival, not a
+    /// landing), or as soon as the height leaves the other way.
+    fn check_landing(&mut self, e: &Entry, emit: &mut impl FnMut(StepEvent)) {
+        let Some(q) = self.pending else {
+            return;
+        };
+        let level = match (self.candidate, self.settled) {
+            (
+                Some(Candidate {
+                    confirmed: true, ..
+                }),
+                Some(Settled {
+                    level_m,
+                    left_seq: None,
+                }),
+            ) => level_m,
+            // Left the landing the same way: wait for where it arrives.
+            _ => return,
+        };
+        let away = e.height_m - level;
+        let leaving_back = away.abs() > 0.5 * self.p.band && away.signum() != q.rise_m.signum();
+        if e.t_s - q.t1_s > self.p.landing_max || leaving_back {
+            self.flush(emit);
+        }
+    }
+
+    /// Publishes the held transit, if any.
+    fn flush(&mut self, emit: &mut impl FnMut(StepEvent)) {
+        let Some(q) = self.pending.take() else {
+            return;
+        };
+        let ev = if q.merged {
+            // Every part walked: stairs once the whole reaches a transit's rise.
+            let mode = if q.rise_m.abs() >= self.p.min_rise {
+                EventMode::Stairs
+            } else {
+                EventMode::Other
+            };
+            let mut ev = StepEvent::new(mode, q.t0_s, q.t1_s, q.rise_m);
+            ev.steps = self.steps_between(q.t0_s, q.t1_s);
+            Some(ev)
+        } else {
+            q.alone
+        };
+        if let Some(ev) = ev {
+            self.publish(ev, emit);
+        }
+    }
+
+    /// Emits a transit with the floor count updated by it.
+    fn publish(&mut self, mut ev: StepEvent, emit: &mut impl FnMut(StepEvent)) {
+        let floor_change = match (ev.mode(), self.p.floor_height) {
+            (Some(EventMode::Stairs | EventMode::Elevator), Some(fh)) => {
+                let n = (ev.rise_m / fh).round() as i32;
                 // Past the minimum rise it is at least one floor.
                 if n == 0 {
-                    dir as i32
+                    ev.rise_m.signum() as i32
                 } else {
                     n
                 }
             }
+            _ => 0,
         };
         self.floor += floor_change;
-        let mut ev = StepEvent::new(mode, t0, t1, rise);
-        ev.steps = steps;
         ev.floor_change = floor_change;
         ev.floor = self.floor;
         emit(ev);
-
-        self.excursion(end, now, new_level, None, emit);
     }
 
     /// Reports an excursion from `level` within entries `a..=b` that went at
     /// least `other_min` away, as an `other` transit. `rise`: the height
     /// change to report (default: between the excursion's ends).
-    fn excursion(
-        &mut self,
-        a: u64,
-        b: u64,
-        level: f64,
-        rise: Option<f64>,
-        emit: &mut impl FnMut(StepEvent),
-    ) {
+    fn excursion(&self, a: u64, b: u64, level: f64, rise: Option<f64>) -> Option<StepEvent> {
         let p = self.p;
         if b <= a {
-            return;
+            return None;
         }
         let off = |d: &Self, i: u64| (d.at(i).height_m - level).abs();
         let max = (a..=b).map(|i| off(self, i)).fold(0.0, f64::max);
@@ -444,7 +594,7 @@ impl TransitDetector {
             .map(|i| self.at(i).velocity_mps.abs())
             .fold(0.0, f64::max);
         if max < p.other_min || v_peak < p.speed_min {
-            return;
+            return None;
         }
         let first = (a..=b).find(|&i| off(self, i) > p.near).unwrap_or(a);
         let last = (a..=b).rev().find(|&i| off(self, i) > p.near).unwrap_or(b);
@@ -453,8 +603,7 @@ impl TransitDetector {
         let rise = rise.unwrap_or(self.at(e).height_m - self.at(s).height_m);
         let mut ev = StepEvent::new(EventMode::Other, t0, t1, rise);
         ev.steps = self.steps_between(t0, t1);
-        ev.floor = self.floor;
-        emit(ev);
+        Some(ev)
     }
 
     fn steps_between(&self, t0: f64, t1: f64) -> u32 {
