@@ -459,3 +459,142 @@ fn a_height_that_cannot_see_the_stairs_and_stalls_mid_flight() {
         assert!((tr[0].rise_m - 3.42).abs() < 0.2, "{}", describe(&evs));
     }
 }
+
+/// Two flights of 10 stairs with a pause on the landing long enough for the
+/// height to settle there (`settle_s`) but shorter than `landing_max_s`:
+/// one stairs transit of the whole floor (issue 6: a contiguous change of
+/// height), published within `landing_max_s` (+1 s) of its arrival; with
+/// merging off, the two half-flights. The flight back down right after
+/// (the other way) stays its own transit.
+#[test]
+fn two_flights_with_a_pause_on_the_landing_are_one_transit() {
+    let rise = 3.4 / 20.0;
+    let segs = [
+        Seg::Stand(8.0),
+        Seg::Walk(10, 1.7, rise),
+        Seg::Walk(3, 1.7, 0.0),
+        Seg::Stand(3.5), // 5.3 s on the landing
+        Seg::Walk(10, 1.7, rise),
+        Seg::Stand(7.0),
+        Seg::Walk(10, 1.7, -rise),
+        Seg::Stand(12.0),
+    ];
+    for g in GRADES {
+        for seed in SEEDS {
+            let m = motion(&segs);
+            let inp = inputs(&m, g.noise, seed);
+            let evs = classify(&cfg(), &inp);
+            let tr: Vec<_> = transits_of(&evs)
+                .into_iter()
+                .filter(|e| e.mode() != Some(EventMode::Other))
+                .collect();
+            let rises: Vec<f64> = tr.iter().map(|e| e.rise_m).collect();
+            assert_eq!(tr.len(), 2, "seed {seed}: {}", describe(&evs));
+            assert!(tr.iter().all(|e| e.mode() == Some(EventMode::Stairs)));
+            assert!(
+                (rises[0] - 3.4).abs() < g.transit_tol_m
+                    && (rises[1] + 1.7).abs() < g.transit_tol_m,
+                "seed {seed}: {}",
+                describe(&evs)
+            );
+            // Starts at the first flight, ends with the second.
+            let (first_up, last_up) = (m.boundaries[1], m.boundaries[5]);
+            assert!(
+                (tr[0].t_start_s - first_up).abs() < 1.5 && (tr[0].t_end_s - last_up).abs() < 1.5,
+                "seed {seed}: {:.1}–{:.1} s, flights {first_up:.1}–{last_up:.1} s",
+                tr[0].t_start_s,
+                tr[0].t_end_s
+            );
+            assert!(tr[0].steps >= 20, "seed {seed}: {} steps", tr[0].steps);
+            // The delay is bounded: published by landing_max_s after the arrival.
+            let published = tr[0].header.sensor_time_s;
+            assert!(
+                published <= tr[0].t_end_s + cfg().landing_max_s + 1.0,
+                "seed {seed}: published at {published:.1} s for an arrival at {:.1} s",
+                tr[0].t_end_s
+            );
+
+            let apart = StepConfig {
+                landing_max_s: 0.0,
+                ..cfg()
+            };
+            let evs = classify(&apart, &inp);
+            let n = transits_of(&evs)
+                .iter()
+                .filter(|e| e.mode() == Some(EventMode::Stairs))
+                .count();
+            assert_eq!(n, 3, "seed {seed}, merging off: {}", describe(&evs));
+        }
+    }
+}
+
+/// Squats on the landing: the height did not stay at one level between the
+/// flights, so they stay two transits even when the pause is within a
+/// (here generous) `landing_max_s`; without the squats the same pause merges.
+#[test]
+fn an_excursion_on_the_landing_keeps_the_flights_apart() {
+    let rise = 3.4 / 20.0;
+    let c = StepConfig {
+        landing_max_s: 40.0,
+        ..cfg()
+    };
+    let with_squats = |squats: bool| {
+        let mut segs = vec![Seg::Stand(8.0), Seg::Walk(10, 1.7, rise), Seg::Stand(7.0)];
+        if squats {
+            segs.push(Seg::Squats(3, 0.45, 2.5));
+        } else {
+            segs.push(Seg::Stand(7.5));
+        }
+        segs.extend([Seg::Stand(7.0), Seg::Walk(10, 1.7, rise), Seg::Stand(12.0)]);
+        motion(&segs)
+    };
+    for seed in SEEDS {
+        for squats in [true, false] {
+            let evs = classify(&c, &inputs(&with_squats(squats), PHONE, seed));
+            let stairs: Vec<f64> = transits_of(&evs)
+                .iter()
+                .filter(|e| e.mode() == Some(EventMode::Stairs))
+                .map(|e| e.rise_m)
+                .collect();
+            let want = if squats { 2 } else { 1 };
+            assert_eq!(stairs.len(), want, "seed {seed}: {}", describe(&evs));
+            let total: f64 = stairs.iter().sum();
+            assert!((total - 3.4).abs() < 0.2, "seed {seed}: {}", describe(&evs));
+            for e in transits_of(&evs) {
+                if e.mode() == Some(EventMode::Other) {
+                    assert!(e.rise_m.abs() < 0.5, "seed {seed}: {}", describe(&evs));
+                }
+            }
+        }
+    }
+}
+
+/// A lift stopping on the way the same direction: every ride its own
+/// elevator transit, never merged (nor held) whatever `landing_max_s`.
+#[test]
+fn lift_rides_the_same_way_are_never_merged() {
+    let c = StepConfig {
+        landing_max_s: 40.0,
+        ..cfg()
+    };
+    let m = motion(&[
+        Seg::Stand(8.0),
+        Seg::Elevator(7.0, 1.5, 1.5),
+        Seg::Stand(7.0),
+        Seg::Elevator(7.0, 1.5, 1.5),
+        Seg::Stand(10.0),
+    ]);
+    for seed in SEEDS {
+        let evs = classify(&c, &inputs(&m, PHONE, seed));
+        let tr = transits_of(&evs);
+        assert_eq!(tr.len(), 2, "seed {seed}: {}", describe(&evs));
+        for e in &tr {
+            assert_eq!(e.mode(), Some(EventMode::Elevator), "{}", describe(&evs));
+            assert!(
+                (e.rise_m - 7.0).abs() < 0.2,
+                "seed {seed}: {}",
+                describe(&evs)
+            );
+        }
+    }
+}

@@ -120,6 +120,9 @@ struct Part {
     /// Departure from the old level and arrival at the new one.
     t0_s: f64,
     t1_s: f64,
+    /// When the height left (by half the plateau band) the level this part
+    /// departs from: the end of the landing before it.
+    left_s: f64,
     rise_m: f64,
     /// What is published when nothing merges with it (a sub-minimum
     /// half-flight is an `other` excursion as before, and may be none).
@@ -418,6 +421,7 @@ impl TransitDetector {
                     Part {
                         t0_s: t0,
                         t1_s: t1,
+                        left_s: self.at(left).t_s,
                         rise_m: rise,
                         alone: ev,
                         merged: false,
@@ -465,6 +469,7 @@ impl TransitDetector {
                 Part {
                     t0_s: t0,
                     t1_s: t1,
+                    left_s: self.at(left).t_s,
                     rise_m: rise,
                     alone: Some(ev),
                     merged: false,
@@ -493,11 +498,14 @@ impl TransitDetector {
             return;
         }
         if let Some(q) = self.pending {
-            if q.rise_m.signum() == part.rise_m.signum() && part.t0_s - q.t1_s <= self.p.landing_max
+            // The landing as `check_landing` measures it: arrival to leaving.
+            if q.rise_m.signum() == part.rise_m.signum()
+                && part.left_s - q.t1_s <= self.p.landing_max
             {
                 self.pending = Some(Part {
                     t0_s: q.t0_s,
                     t1_s: part.t1_s,
+                    left_s: q.left_s,
                     rise_m: q.rise_m + part.rise_m,
                     alone: None,
                     merged: true,
