@@ -385,6 +385,19 @@ fn config_errors_name_the_key() {
         ..cfg()
     };
     assert_eq!(StepClassifier::new(&bad).unwrap_err().key, "floor_height_m");
+    for v in [-1.0, f64::NAN] {
+        let bad = StepConfig {
+            landing_max_s: v,
+            ..cfg()
+        };
+        assert_eq!(StepClassifier::new(&bad).unwrap_err().key, "landing_max_s");
+    }
+    // 0 turns merging off and is valid.
+    assert!(StepClassifier::new(&StepConfig {
+        landing_max_s: 0.0,
+        ..cfg()
+    })
+    .is_ok());
     assert_eq!(
         StepConfig {
             floor_height_m: Some(3.0),
