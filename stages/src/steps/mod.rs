@@ -71,7 +71,8 @@ impl StepClassifier {
 
     /// One IMU sample: the fused estimate and the vertical acceleration of
     /// the same sample. Calls `emit` for every event decided by it (a few at
-    /// most; a transit is decided `settle_s` after the height settles).
+    /// most; a transit is decided `settle_s` after the height settles, a
+    /// stairs transit up to `landing_max_s` after its arrival: see `transit`).
     pub fn push(
         &mut self,
         est: &HeightEstimate,
