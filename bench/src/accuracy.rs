@@ -148,7 +148,38 @@ pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<
 }
 
 /// Offline replay throughput (parse + fuse + write), IMU samples per second.
-pub fn throughput() -> anyhow::Result<(u64, f64)> {
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Throughput {
+    pub imu_samples: u64,
+    /// Best of the runs, wall clock.
+    pub wall_per_s: f64,
+    /// Best of the runs, the replaying thread's CPU time: what one core
+    /// does, without the time the thread waited for a core on a busy machine.
+    pub cpu_per_s: f64,
+    /// 1-minute load average when the measurement ended.
+    pub load_avg_1min: f64,
+    pub runs: u32,
+}
+
+/// The calling thread's CPU time, seconds.
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime only writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+fn load_avg_1min() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+pub fn throughput() -> anyhow::Result<Throughput> {
     let dir = std::env::temp_dir().join(format!("altifuse-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let rec = dir.join("office.csv");
@@ -174,12 +205,18 @@ pub fn throughput() -> anyhow::Result<(u64, f64)> {
         w.flush()?;
     }
     let cfg = Config::default();
-    let mut best = 0.0f64;
-    let mut imu = 0;
-    for _ in 0..3 {
+    const RUNS: u32 = 5;
+    let mut t = Throughput {
+        imu_samples: 0,
+        wall_per_s: 0.0,
+        cpu_per_s: 0.0,
+        load_avg_1min: f64::NAN,
+        runs: RUNS,
+    };
+    for _ in 0..RUNS {
         let out = std::fs::File::create(dir.join("est.csv"))?;
         let mut w = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out))?;
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), thread_cpu_s());
         let s = replay::replay(
             &rec,
             &cfg,
@@ -187,12 +224,14 @@ pub fn throughput() -> anyhow::Result<(u64, f64)> {
             &mut w,
             None::<&mut replay::EventsOut<std::io::Sink>>,
         )?;
-        let secs = t0.elapsed().as_secs_f64();
-        imu = s.imu;
-        best = best.max(s.imu as f64 / secs);
+        let (secs, cpu) = (t0.elapsed().as_secs_f64(), thread_cpu_s() - c0);
+        t.imu_samples = s.imu;
+        t.wall_per_s = t.wall_per_s.max(s.imu as f64 / secs);
+        t.cpu_per_s = t.cpu_per_s.max(s.imu as f64 / cpu);
     }
+    t.load_avg_1min = load_avg_1min();
     let _ = std::fs::remove_dir_all(&dir);
-    Ok((imu, best))
+    Ok(t)
 }
 
 fn shift(r: &mut Record, dt: f64) {
@@ -250,13 +289,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let tp = if args.no_throughput {
         None
     } else {
-        let (n, rate) = throughput()?;
+        let t = throughput()?;
         writeln!(
             out,
-            "\nOffline replay throughput (parse + fuse + write, one core): {:.2} M IMU samples/s over {n} samples (target ≥ 2 M/s)",
-            rate / 1e6
+            "\nOffline replay throughput (parse + fuse + write, one core): {:.2} M IMU samples/s wall clock, {:.2} M/s per CPU second of the replaying thread, over {} samples, best of {} runs, load average {:.2} (target ≥ 2 M/s)",
+            t.wall_per_s / 1e6,
+            t.cpu_per_s / 1e6,
+            t.imu_samples,
+            t.runs,
+            t.load_avg_1min
         )?;
-        Some(rate)
+        Some(t)
     };
     // the paper's error analysis (section II), verified on the simulator's noise model
     let rw = altifuse_stages::sim::analysis::random_walk(0.028, 200.0, &[1.0, 10.0, 30.0], 2000, 7);
@@ -315,7 +358,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .map(|p| serde_json::json!({"t_s": p.t_s, "empirical_std_m": p.empirical_std_m, "predicted_std_m": p.predicted_std_m}))
             .collect();
-        let j = serde_json::json!({ "rows": rows, "replay_imu_samples_per_s": tp,
+        let j = serde_json::json!({ "rows": rows,
+            "replay_imu_samples_per_s": tp.map(|t| t.wall_per_s),
+            "replay_imu_samples_per_cpu_s": tp.map(|t| t.cpu_per_s),
+            "replay_throughput": tp,
             "random_walk": walk, "eq4": eq4 });
         std::fs::write(p, serde_json::to_string_pretty(&j)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
