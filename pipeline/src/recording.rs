@@ -196,6 +196,21 @@ impl<R: BufRead> RecordingReader<R> {
     /// The next record; `None` at the end. A bad line is `Some(Err)`, and
     /// reading may go on after it (nothing already good is lost).
     pub fn next_record(&mut self) -> Option<Result<Record, LineError>> {
+        let mut rec = Record::Step(TruthStep {
+            t_s: 0.0,
+            rise_m: 0.0,
+        });
+        match self.read_into(&mut rec)? {
+            Ok(()) => Some(Ok(rec)),
+            Err(e) => Some(Err(e)),
+        }
+    }
+
+    /// [`next_record`](Self::next_record) into `out` (unspecified after an
+    /// error or at the end): the common rows are parsed straight into it,
+    /// not built and then moved through the layers (a record is 168 bytes).
+    #[inline]
+    fn read_into(&mut self, out: &mut Record) -> Option<Result<(), LineError>> {
         loop {
             if self.done {
                 return None;
@@ -214,12 +229,17 @@ impl<R: BufRead> RecordingReader<R> {
                 self.done = true;
                 return None;
             }
+            if let Some(n) = fast_line(avail, out) {
+                self.line_no += 1;
+                self.input.consume(n);
+                return Some(Ok(()));
+            }
             if let Some(i) = memchr::memchr(b'\n', avail) {
                 self.line_no += 1;
-                let out = classify(&avail[..i], &self.path, self.line_no);
+                let r = classify(&avail[..i], &self.path, self.line_no);
                 self.input.consume(i + 1);
-                match out {
-                    Some(r) => return Some(r),
+                match r {
+                    Some(r) => return Some(r.map(|r| *out = r)),
                     None => continue,
                 }
             }
@@ -237,7 +257,7 @@ impl<R: BufRead> RecordingReader<R> {
             }
             self.line_no += 1;
             if let Some(r) = classify(&self.buf, &self.path, self.line_no) {
-                return Some(r);
+                return Some(r.map(|r| *out = r));
             }
         }
     }
@@ -255,10 +275,26 @@ impl<R: BufRead> RecordingReader<R> {
     /// Like [`next_record`](Self::next_record), and also checks time order
     /// and notes gaps. Use this one; `next_record` is the raw parse.
     pub fn next_checked(&mut self) -> Option<Result<Record, LineError>> {
-        let rec = match self.next_record()? {
-            Ok(r) => r,
-            Err(e) => return Some(Err(e)),
-        };
+        let mut rec = Record::Step(TruthStep {
+            t_s: 0.0,
+            rise_m: 0.0,
+        });
+        match self.next_checked_into(&mut rec)? {
+            Ok(()) => Some(Ok(rec)),
+            Err(e) => Some(Err(e)),
+        }
+    }
+
+    /// [`next_checked`](Self::next_checked) into `out`, for a caller that
+    /// reads many records through one value (replay): `Some(Ok(()))` when
+    /// `out` holds the next record; after an error or at the end what `out`
+    /// holds is unspecified.
+    #[inline]
+    pub fn next_checked_into(&mut self, out: &mut Record) -> Option<Result<(), LineError>> {
+        if let Err(e) = self.read_into(out)? {
+            return Some(Err(e));
+        }
+        let rec = &*out;
         let t = rec.t_s();
         if t < self.last_t {
             return Some(Err(self.err(LineProblem::TimeBackwards {
@@ -272,7 +308,7 @@ impl<R: BufRead> RecordingReader<R> {
             Record::Baro(b) if b.source == BARO_MOBILE => (1, "baro"),
             Record::Baro(_) => (2, "refbaro"),
             Record::Truth(_) => (3, "truth"),
-            Record::Landmark(_) | Record::Step(_) => return Some(Ok(rec)),
+            Record::Landmark(_) | Record::Step(_) => return Some(Ok(())),
         };
         let prev = self.last_stream_t[idx];
         // The reference barometer may legitimately be slow (0.1 Hz).
@@ -293,7 +329,7 @@ impl<R: BufRead> RecordingReader<R> {
             }
         }
         self.last_stream_t[idx] = t;
-        Some(Ok(rec))
+        Some(Ok(()))
     }
 }
 
@@ -322,6 +358,16 @@ fn classify(raw: &[u8], path: &Path, line_no: u64) -> Option<Result<Record, Line
     Some(parse_line(path, line_no, line))
 }
 
+/// The row types the fast path takes.
+#[derive(Clone, Copy)]
+enum FastKind {
+    Imu,
+    Baro,
+    RefBaro,
+    Truth,
+    Step,
+}
+
 /// The fast path for the common shape of a row: imu, baro, refbaro, truth
 /// or step, no spaces, plain decimals. `Some` only when the row is good and
 /// then exactly the record [`parse_line`] would build (the same correctly
@@ -330,83 +376,132 @@ fn classify(raw: &[u8], path: &Path, line_no: u64) -> Option<Result<Record, Line
 #[inline]
 fn fast_parse_line(line: &[u8]) -> Option<Record> {
     let comma = memchr::memchr(b',', line)?;
-    let mut rest = &line[comma + 1..];
+    let kind = match &line[..comma] {
+        b"imu" => FastKind::Imu,
+        b"baro" => FastKind::Baro,
+        b"refbaro" => FastKind::RefBaro,
+        b"truth" => FastKind::Truth,
+        b"step" => FastKind::Step,
+        _ => return None,
+    };
+    let mut rec = Record::Step(TruthStep {
+        t_s: 0.0,
+        rise_m: 0.0,
+    });
+    let end = fast_fields(line, comma + 1, kind, &mut rec)?;
+    (end == line.len()).then_some(rec)
+}
+
+/// The fast path straight on the input buffer: a whole row at the start of
+/// `buf`, ended by `\n` (or `\r\n`), without searching for the line's end
+/// first. Returns the record and the bytes it took with its line end; `None`
+/// for any other line (or one not wholly in `buf`): the line-splitting path
+/// reads it then, exactly as before.
+#[inline]
+fn fast_line(buf: &[u8], out: &mut Record) -> Option<usize> {
+    let (kind, start) = match buf.first_chunk::<8>()? {
+        [b'i', b'm', b'u', b',', ..] => (FastKind::Imu, 4),
+        [b'b', b'a', b'r', b'o', b',', ..] => (FastKind::Baro, 5),
+        b"refbaro," => (FastKind::RefBaro, 8),
+        [b't', b'r', b'u', b't', b'h', b',', ..] => (FastKind::Truth, 6),
+        [b's', b't', b'e', b'p', b',', ..] => (FastKind::Step, 5),
+        _ => return None,
+    };
+    let end = fast_fields(buf, start, kind, out)?;
+    match buf.get(end..end + 2) {
+        Some([b'\n', _]) => Some(end + 1),
+        Some(b"\r\n") => Some(end + 2),
+        None if buf.get(end) == Some(&b'\n') => Some(end + 1),
+        _ => None,
+    }
+}
+
+/// The fields of a `kind` row from `buf[i..]` on, into `out` (which they
+/// may leave half written when the row is not of the fast shape); returns
+/// where the last field ends (the caller checks what follows).
+#[inline]
+fn fast_fields(buf: &[u8], mut i: usize, kind: FastKind, out: &mut Record) -> Option<usize> {
     let header = |t: f64| Header {
         sensor_time_s: t,
         ..Header::default()
     };
-    match &line[..comma] {
-        b"imu" => {
-            let t = num_comma(&mut rest)?;
-            let mut s = ImuSample {
+    match kind {
+        FastKind::Imu => {
+            let t = num_comma(buf, &mut i)?;
+            // built in place: `out` is where the caller keeps it
+            *out = Record::Imu(ImuSample {
                 header: header(t),
                 ..ImuSample::default()
+            });
+            let Record::Imu(s) = out else {
+                return None;
             };
             for v in s.accel_mps2.iter_mut().chain(s.gyro_rps.iter_mut()) {
-                *v = num_comma(&mut rest)?;
+                *v = num_comma(buf, &mut i)?;
             }
-            if rest == b",,," {
+            if buf.get(i..i + 3) == Some(b",,,") {
                 s.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+                i += 3;
             } else {
                 let [w, x, y, z] = &mut s.orientation_wxyz;
-                *w = num_comma(&mut rest)?;
-                *x = num_comma(&mut rest)?;
-                *y = num_comma(&mut rest)?;
-                *z = num_last(rest)?;
+                *w = num_comma(buf, &mut i)?;
+                *x = num_comma(buf, &mut i)?;
+                *y = num_comma(buf, &mut i)?;
+                *z = num_end(buf, &mut i)?;
                 s.has_orientation = 1;
             }
-            Some(Record::Imu(s))
         }
-        kind @ (b"baro" | b"refbaro") => {
-            let t = num_comma(&mut rest)?;
-            let pressure_pa = num_comma(&mut rest)?;
-            let temperature_c = if rest.is_empty() {
-                f64::NAN
-            } else {
-                num_last(rest)?
+        FastKind::Baro | FastKind::RefBaro => {
+            let t = num_comma(buf, &mut i)?;
+            let pressure_pa = num_comma(buf, &mut i)?;
+            // an empty temperature: the row ends right after the comma
+            let temperature_c = match buf.get(i) {
+                None | Some(b'\n' | b'\r') => f64::NAN,
+                Some(_) => num_end(buf, &mut i)?,
             };
-            Some(Record::Baro(BaroSample {
+            *out = Record::Baro(BaroSample {
                 header: header(t),
                 pressure_pa,
                 temperature_c,
-                source: if kind == b"baro" {
+                source: if matches!(kind, FastKind::Baro) {
                     BARO_MOBILE
                 } else {
                     BARO_REFERENCE
                 },
                 _reserved: 0,
-            }))
+            });
         }
-        b"truth" => {
-            let t_s = num_comma(&mut rest)?;
-            let height_m = num_last(rest)?;
-            Some(Record::Truth(TruthSample { t_s, height_m }))
+        FastKind::Truth => {
+            let t_s = num_comma(buf, &mut i)?;
+            let height_m = num_end(buf, &mut i)?;
+            *out = Record::Truth(TruthSample { t_s, height_m });
         }
-        b"step" => {
-            let t_s = num_comma(&mut rest)?;
-            let rise_m = num_last(rest)?;
-            Some(Record::Step(TruthStep { t_s, rise_m }))
+        FastKind::Step => {
+            let t_s = num_comma(buf, &mut i)?;
+            let rise_m = num_end(buf, &mut i)?;
+            *out = Record::Step(TruthStep { t_s, rise_m });
         }
-        _ => None,
     }
+    Some(i)
 }
 
-/// A number followed by a comma; advances past both.
+/// A number at `buf[*i..]` followed by a comma; advances past both.
 #[inline]
-fn num_comma(rest: &mut &[u8]) -> Option<f64> {
-    let (v, n) = decimal::parse_partial(rest)?;
-    if rest.get(n) != Some(&b',') {
+fn num_comma(buf: &[u8], i: &mut usize) -> Option<f64> {
+    let (v, n) = decimal::parse_partial(buf.get(*i..)?)?;
+    if buf.get(*i + n) != Some(&b',') {
         return None;
     }
-    *rest = &rest[n + 1..];
+    *i += n + 1;
     Some(v)
 }
 
-/// A number that is all of `rest`.
+/// A number at `buf[*i..]` (the row's last); advances past it.
 #[inline]
-fn num_last(rest: &[u8]) -> Option<f64> {
-    let (v, n) = decimal::parse_partial(rest)?;
-    (n == rest.len()).then_some(v)
+fn num_end(buf: &[u8], i: &mut usize) -> Option<f64> {
+    let (v, n) = decimal::parse_partial(buf.get(*i..)?)?;
+    *i += n;
+    Some(v)
 }
 
 /// The general (slow) parse of one trimmed, non-comment line: decides every
@@ -841,6 +936,50 @@ mod tests {
         ] {
             assert_eq!(fast_parse_line(line.as_bytes()), None, "{line}");
         }
+    }
+
+    #[test]
+    fn rows_read_straight_from_the_buffer_equal_the_line_splitting_path() {
+        // shapes at the edges of the fast path: line ends, empty fields,
+        // spaces, exponents, bad rows; a reader with a 4-byte buffer never
+        // holds a whole row, so it reads every line through the split path
+        let text = "imu,0.005,0.1,0.2,9.81,0.01,0.02,0.03,1,0,0,0\r\n\
+            imu,0.010,0.1,0.2,9.81,0.01,0.02,0.03,,,,\n\
+            imu,0.015,0.1,0.2,9.81,0.01,0.02,0.03,,,,\r\n\
+            imu,0.016,0.1,0.2,9.81,0.01,0.02,0.03,,,,,\n\
+            imu,0.017,0.1,0.2,9.81,0.01,0.02,0.03,1,0,0,\n\
+            imu,0.018,1e-3,0.2,9.81,0.01,0.02,0.03,1,0,0,0 \n\
+            imu,0.019,0.1,0.2,9.81,0.01,0.02,0.03,1,0,0,0\r\r\n\
+            baro,0.020,101325.5,\r\n\
+            baro,0.021,101325.5,\n\
+            baro,0.022,101325.5,21.5\r\n\
+            baro,0.023,101325.5\n\
+            refbaro,0.024,101300,20\n\
+            refbaro,0.025,101300,\n\
+            truth,0.026,1.25\r\n\
+            truth,0.027,-0.000123456789012345678\n\
+            step,0.028,0.17\n\
+            landmark,0.029,-2\n\
+            step,0.030,0.17x\n\
+            imu ,0.031,0.1,0.2,9.81,0.01,0.02,0.03,,,,\n\
+            imu,0.032,0.1,0.2,9.81,0.01,0.02,0.03,,,,";
+        let fast = format!("{:?}", read_all(text));
+        let split = RecordingReader::new(
+            io::BufReader::with_capacity(4, text.as_bytes()),
+            Path::new("test.csv"),
+        );
+        assert_eq!(format!("{:?}", split.collect::<Vec<_>>()), fast);
+        let out = read_all(text);
+        assert_eq!(out.len(), 20);
+        let bad: Vec<u64> = out
+            .iter()
+            .filter_map(|r| r.as_ref().err().map(|e| e.line))
+            .collect();
+        assert_eq!(bad, [4, 5, 11, 18]);
+        let Record::Baro(b) = out[7].as_ref().unwrap() else {
+            panic!("{:?}", out[7])
+        };
+        assert!(b.temperature_c.is_nan());
     }
 
     #[test]

@@ -211,13 +211,18 @@ pub fn replay<W: Write, V: Write>(
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
     let mut n = 0u64;
-    for item in reader.by_ref() {
+    // every record is read into this one value and stamped in place
+    let mut rec = Record::Step(altifuse_pipeline::recording::TruthStep {
+        t_s: 0.0,
+        rise_m: 0.0,
+    });
+    while let Some(item) = reader.next_checked_into(&mut rec) {
         n += 1;
         if n.is_multiple_of(65536) {
             progress.tick();
         }
-        let rec = match item {
-            Ok(r) => r,
+        match item {
+            Ok(()) => {}
             Err(err) if opts.skip_bad_lines => {
                 s.skipped += 1;
                 if s.first_skipped.len() < 5 {
@@ -233,9 +238,9 @@ pub fn replay<W: Write, V: Write>(
                 }
                 bail!("{err} (use --skip-bad-lines to skip bad lines)");
             }
-        };
+        }
         count(&mut s, &rec);
-        if est.push(&rec, &mut e) {
+        if est.push_stamping(&mut rec, &mut e) {
             out.write(&e).context("cannot write estimates")?;
             s.estimates += 1;
             if let Some(ev) = events.as_deref_mut() {

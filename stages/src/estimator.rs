@@ -37,17 +37,24 @@ impl Estimator {
     /// Feeds one record; returns `true` when `out` holds a new estimate
     /// (once per IMU sample). Truth and landmark rows are ignored.
     pub fn push(&mut self, rec: &Record, out: &mut HeightEstimate) -> bool {
+        let mut rec = *rec;
+        self.push_stamping(&mut rec, out)
+    }
+
+    /// [`push`](Self::push) that stamps the acquisition order into `rec`'s
+    /// header itself instead of into a copy (replay, which reads every
+    /// record into one value, saves the copy).
+    #[inline]
+    pub fn push_stamping(&mut self, rec: &mut Record, out: &mut HeightEstimate) -> bool {
         match rec {
             Record::Imu(s) => {
-                let mut s = *s;
-                self.sequencer.stamp_imu(&mut s);
-                self.project.process(&s, &mut self.vertical)
+                self.sequencer.stamp_imu(s);
+                self.project.process(s, &mut self.vertical)
                     && self.fuse.process(&FuseInput::Vertical(self.vertical), out)
             }
             Record::Baro(s) => {
-                let mut s = *s;
-                self.sequencer.stamp_baro(&mut s);
-                if self.barocorr.process(&s, &mut self.height) {
+                self.sequencer.stamp_baro(s);
+                if self.barocorr.process(s, &mut self.height) {
                     self.fuse.process(&FuseInput::Baro(self.height), out);
                 }
                 false
