@@ -982,6 +982,106 @@ mod tests {
         assert!(b.temperature_c.is_nan());
     }
 
+    use proptest::prelude::Strategy;
+
+    fn shortest_f64() -> impl Strategy<Value = String> {
+        proptest::prelude::any::<f64>().prop_map(|v| {
+            let mut b = ryu::Buffer::new();
+            b.format(v).to_string()
+        })
+    }
+
+    fn finite_f64() -> impl Strategy<Value = String> {
+        proptest::prelude::any::<f64>()
+            .prop_filter("finite", |v| v.is_finite())
+            .prop_map(|v| {
+                let mut b = ryu::Buffer::new();
+                b.format_finite(v).to_string()
+            })
+    }
+
+    fn any_field() -> impl Strategy<Value = String> {
+        proptest::prop_oneof![
+            shortest_f64(),
+            (-1e6f64..1e6).prop_map(|v| format!("{v}")),
+            "-?[0-9]{0,4}(\\.[0-9]{0,22})?([eE][+-]?[0-9]{0,3})?",
+            proptest::prelude::Just(String::new()),
+            "[ a-z.,+-]{0,3}",
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(3000))]
+
+        /// Random rows (good, bad and odd fields, all line ends) read the
+        /// same through the straight-from-the-buffer path and the
+        /// line-splitting one.
+        #[test]
+        fn straight_and_split_paths_agree_on_random_rows(
+            rows in proptest::collection::vec(
+                (
+                    proptest::prop_oneof![
+                        // fields of any kind and count
+                        (0usize..6, proptest::collection::vec(any_field(), 0..13)),
+                        // well-formed: the count each kind has, finite
+                        // numbers, optional fields left empty
+                        (0usize..6).prop_flat_map(|k| (
+                            proptest::prelude::Just(k),
+                            proptest::collection::vec(finite_f64(), [11, 3, 3, 2, 2, 2][k]),
+                            proptest::prelude::any::<bool>(),
+                        )).prop_map(|(k, mut f, empty)| {
+                            if empty && k == 0 {
+                                f[7..].iter_mut().for_each(String::clear);
+                            }
+                            if empty && (k == 1 || k == 2) {
+                                f[2].clear();
+                            }
+                            if k == 5 {
+                                f[1] = "-3".into(); // a landmark's floor
+                            }
+                            (k, f)
+                        }),
+                    ],
+                    proptest::prop_oneof![
+                        proptest::prelude::Just("\n"),
+                        proptest::prelude::Just("\r\n"),
+                        proptest::prelude::Just(" \n"),
+                        proptest::prelude::Just("\r\r\n"),
+                        proptest::prelude::Just(""),
+                    ],
+                ),
+                1..8,
+            )
+        ) {
+            let mut text = String::new();
+            for (i, ((kind, fields), end)) in rows.iter().enumerate() {
+                text.push_str(["imu", "baro", "refbaro", "truth", "step", "landmark"][*kind]);
+                for (j, f) in fields.iter().enumerate() {
+                    // time runs forward, so that the rows' values are compared
+                    let f = if j == 0 { format!("{i}") } else { f.clone() };
+                    text.push(',');
+                    text.push_str(&f);
+                }
+                text.push_str(end);
+            }
+            let fast = format!("{:?}", read_all(&text));
+            let split = RecordingReader::new(
+                io::BufReader::with_capacity(4, text.as_bytes()),
+                Path::new("test.csv"),
+            );
+            proptest::prop_assert_eq!(format!("{:?}", split.collect::<Vec<_>>()), fast);
+            // and each row the straight path takes is what the general parse builds
+            for line in text.split_inclusive('\n') {
+                let mut rec = Record::Step(TruthStep { t_s: 0.0, rise_m: 0.0 });
+                if let Some(n) = fast_line(line.as_bytes(), &mut rec) {
+                    proptest::prop_assert_eq!(n, line.len());
+                    let general = parse_line(Path::new("x"), 1, trim(line.trim_end_matches(['\r', '\n']).as_bytes()));
+                    proptest::prop_assert_eq!(format!("{:?}", Ok::<_, LineError>(rec)), format!("{general:?}"), "{:?}", line);
+                }
+            }
+        }
+    }
+
     #[test]
     fn lines_straddling_the_input_buffer_read_the_same() {
         let text = "# altifuse recording v1\r\n\
