@@ -68,7 +68,9 @@ fn digits(s: &[u8], mut i: usize, w: &mut u64, count: &mut usize) -> usize {
 }
 
 /// A number at the start of `s`: its value and how many bytes it took.
-#[inline]
+// always inlined into the row parser: the call and the returned pair cost
+// more than the body's common path
+#[inline(always)]
 pub fn parse_partial(s: &[u8]) -> Option<(f64, usize)> {
     let mut i = 0;
     let negative = s.first() == Some(&b'-');
