@@ -1,0 +1,139 @@
+//! Where offline replay's time goes, per IMU sample: reading (parse),
+//! the estimator chain, and writing, each alone, in memory (no file I/O),
+//! timed by the thread's CPU clock (which does not count the time the thread
+//! waits for a core on a busy machine). Complements `altifuse-bench accuracy`,
+//! which times the whole replay from and to files.
+//!
+//! `cargo bench -p altifuse-bench --bench replay_parts`
+//!
+//! The recording is the throughput benchmark's: the office scenario, phone,
+//! sensor rows only, seeds 1–3 one after the other.
+
+use std::hint::black_box;
+use std::path::Path;
+
+use altifuse_pipeline::estimate::EstimateWriter;
+use altifuse_pipeline::recording::{Record, RecordingReader, RecordingWriter};
+use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::Config;
+use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
+use altifuse_stages::Estimator;
+
+const RUNS: usize = 5;
+
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime only writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// The least CPU time of `RUNS` runs of `f`, seconds.
+fn best(mut f: impl FnMut()) -> f64 {
+    (0..RUNS)
+        .map(|_| {
+            let c0 = thread_cpu_s();
+            f();
+            thread_cpu_s() - c0
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn recording() -> Vec<u8> {
+    let mut w = RecordingWriter::new(Vec::new()).expect("writing to memory");
+    for seed in 1..=3 {
+        let spec = SimSpec {
+            scenario: Scenario::Office,
+            sensor: SensorKind::Phone,
+            seed,
+            imu_rate_hz: 200.0,
+        };
+        let offset = (seed - 1) as f64 * 1e5;
+        for mut r in Simulator::new(&spec).expect("simulator") {
+            match &mut r {
+                Record::Imu(s) => s.header.sensor_time_s += offset,
+                Record::Baro(s) => s.header.sensor_time_s += offset,
+                _ => continue,
+            }
+            w.write(&r).expect("writing to memory");
+        }
+    }
+    w.into_inner()
+}
+
+fn main() {
+    let text = recording();
+    let cfg = Config::default();
+    let records: Vec<Record> = RecordingReader::new(&text[..], Path::new("office.csv"))
+        .map(|r| r.expect("the simulator writes good rows"))
+        .collect();
+    let imu = records
+        .iter()
+        .filter(|r| matches!(r, Record::Imu(_)))
+        .count() as f64;
+    let mut estimates = Vec::with_capacity(imu as usize);
+    {
+        let mut est = Estimator::new(&cfg);
+        let mut e = HeightEstimate::default();
+        for r in &records {
+            if est.push(r, &mut e) {
+                estimates.push(e);
+            }
+        }
+    }
+
+    let read = best(|| {
+        let mut rec = Record::Imu(Default::default());
+        let mut reader = RecordingReader::new(&text[..], Path::new("office.csv"));
+        while let Some(r) = reader.next_checked_into(&mut rec) {
+            black_box((&r, &rec));
+        }
+    });
+    let chain = best(|| {
+        let mut est = Estimator::new(&cfg);
+        let mut e = HeightEstimate::default();
+        for r in &records {
+            let mut r = *r;
+            black_box(est.push_stamping(&mut r, &mut e));
+        }
+    });
+    let write = best(|| {
+        let mut w = EstimateWriter::new(std::io::sink()).expect("sink");
+        for e in &estimates {
+            w.write(black_box(e)).expect("sink");
+        }
+    });
+    let all = best(|| {
+        let mut reader = RecordingReader::new(&text[..], Path::new("office.csv"));
+        let mut est = Estimator::new(&cfg);
+        let mut w = EstimateWriter::new(std::io::sink()).expect("sink");
+        let mut rec = Record::Imu(Default::default());
+        let mut e = HeightEstimate::default();
+        while let Some(r) = reader.next_checked_into(&mut rec) {
+            if r.is_ok() && est.push_stamping(&mut rec, &mut e) {
+                w.write(&e).expect("sink");
+            }
+        }
+    });
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "replay parts, {imu} IMU samples, {} bytes, best of {RUNS} by thread CPU time (load average {}):",
+        text.len(),
+        load.split_whitespace().next().unwrap_or("?")
+    );
+    for (name, s) in [
+        ("read (parse, time order, gaps)", read),
+        ("estimator chain", chain),
+        ("write estimates", write),
+        ("all three, in memory", all),
+    ] {
+        println!(
+            "  {name:32} {:7.1} ns per IMU sample  ({:.2} M IMU samples/s)",
+            s / imu * 1e9,
+            imu / s / 1e6
+        );
+    }
+}
