@@ -84,7 +84,10 @@ pub fn parse_partial(s: &[u8]) -> Option<(f64, usize)> {
     }
     let mut w = 0u64;
     let mut n_sig = 0usize;
-    i = digits(s, i, &mut w, &mut n_sig);
+    // "0.…": no digit run to read before the dot
+    if s.get(i) != Some(&b'.') {
+        i = digits(s, i, &mut w, &mut n_sig);
+    }
     if i == int_start {
         return None; // no integer digit (".5", "-", "", "inf", …)
     }
@@ -93,6 +96,18 @@ pub fn parse_partial(s: &[u8]) -> Option<(f64, usize)> {
         i += 1;
         let frac_start = i;
         if n_sig == 0 {
+            // the fraction's leading zeros, eight at a time: their count
+            // varies from number to number, so a loop by byte mispredicts
+            while let Some(c) = s.get(i..i + 8) {
+                let zeros = (u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))
+                    ^ 0x3030_3030_3030_3030)
+                    .trailing_zeros()
+                    / 8;
+                i += zeros as usize;
+                if zeros < 8 {
+                    break;
+                }
+            }
             while s.get(i) == Some(&b'0') {
                 i += 1;
             }
