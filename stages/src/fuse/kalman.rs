@@ -126,6 +126,45 @@ impl<const N: usize> Kalman<N> {
         Ok(inn)
     }
 
+    /// The innovation of a measurement of state `i` itself (H = eᵢ), without updating.
+    #[inline]
+    pub fn innovation_of_state(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+        if !(r >= 0.0 && r.is_finite()) {
+            return Err(KalmanError::MeasurementVariance(r));
+        }
+        let y = z - self.x[i];
+        let s = self.p[(i, i)] + r;
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(KalmanError::InnovationVariance(s));
+        }
+        if !y.is_finite() {
+            return Err(KalmanError::NonFinite);
+        }
+        Ok(Innovation { y, s })
+    }
+
+    /// [`Kalman::update`] for a measurement of state `i` itself (H = eᵢ: the
+    /// barometer measures h, a ZUPT measures v), written out: K = P·eᵢ / s,
+    /// P ← P − K·Kᵀ·s (with the optimal gain the Joseph form reduces to it;
+    /// K·Kᵀ is symmetric to the bit). N² work instead of the Joseph form's N³.
+    #[inline]
+    pub fn update_state(&mut self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+        let inn = self.innovation_of_state(i, z, r)?;
+        let col: SVector<f64, N> = self.p.column(i).into_owned();
+        let g = inn.y / inn.s;
+        let x = self.x + col * g;
+        let p = self.p - col * col.transpose() / inn.s;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        if !diagonal_positive(&p) {
+            return Err(KalmanError::Covariance);
+        }
+        self.x = x;
+        self.p = p;
+        Ok(inn)
+    }
+
     /// Symmetric positive definite (Cholesky succeeds).
     pub fn positive_definite(p: &SMatrix<f64, N, N>) -> bool {
         diagonal_positive(p) && p.cholesky().is_some()

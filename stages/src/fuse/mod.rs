@@ -22,7 +22,7 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::Stage;
 use gate::{GateDecision, InnovationGate};
-use kalman::{measure, Innovation, Kalman, KalmanError};
+use kalman::{Innovation, Kalman, KalmanError};
 use noise::{AccelNoiseEstimator, BaroNoiseEstimator, NoiseLevels};
 use rest::{BaroRate, ImuStillness};
 
@@ -176,14 +176,14 @@ impl Core {
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
         match self {
-            Core::Paper(k) => k.innovation(&measure(i), z, r),
-            Core::Bias(k) => k.innovation(&measure(i), z, r),
+            Core::Paper(k) => k.innovation_of_state(i, z, r),
+            Core::Bias(k) => k.innovation_of_state(i, z, r),
         }
     }
     fn update(&mut self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
         match self {
-            Core::Paper(k) => k.update(&measure(i), z, r),
-            Core::Bias(k) => k.update(&measure(i), z, r),
+            Core::Paper(k) => k.update_state(i, z, r),
+            Core::Bias(k) => k.update_state(i, z, r),
         }
     }
     /// Scales the velocity (its decay while the barometer is stale).

@@ -1,4 +1,4 @@
-use super::kalman::{bias_model, paper_model};
+use super::kalman::{bias_model, measure, paper_model};
 use super::*;
 use altifuse_pipeline::config::SensorProfile;
 use altifuse_pipeline::wire::Header;
@@ -173,6 +173,28 @@ fn bias_vector_predict_equals_the_generic_one_and_the_scalar_model() {
         }
     }
     assert!(close(k3.p[(2, 2)], k6.p[(2, 2)], 1e-15));
+}
+
+#[test]
+fn state_update_equals_the_joseph_form() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let n = Normal::<f64>::new(0.0, 1.0).unwrap();
+    for _ in 0..1000 {
+        let m = SMatrix::<f64, 6, 6>::from_fn(|_, _| n.sample(&mut rng));
+        let p = m * m.transpose() + SMatrix::<f64, 6, 6>::identity() * 0.01;
+        let x = SVector::<f64, 6>::from_fn(|_, _| n.sample(&mut rng));
+        let (z, r) = (n.sample(&mut rng), 0.01 + n.sample(&mut rng).abs());
+        for i in [0, 1] {
+            let (mut j, mut w) = (Kalman::<6>::new(x, p), Kalman::<6>::new(x, p));
+            let a = j.update(&measure(i), z, r).unwrap();
+            let b = w.update_state(i, z, r).unwrap();
+            assert_eq!(a.y, b.y);
+            assert!(close(a.s, b.s, 1e-12));
+            assert!((j.x - w.x).norm() < 1e-12 * (1.0 + x.norm()));
+            assert!((j.p - w.p).norm() < 1e-10 * p.norm());
+            assert_eq!(w.p, w.p.transpose());
+        }
+    }
 }
 
 #[test]
