@@ -10,6 +10,7 @@ pub mod recording;
 pub mod source;
 pub mod sources;
 pub mod transport;
+pub mod wait;
 pub mod wire;
 pub mod xsens;
 

@@ -1,7 +1,13 @@
 //! The four stage processes: each opens its services, then loops
-//! wait → drain → process → publish. Every input wait is event-driven
-//! (epoll on iceoryx2 listeners); the loop wakes on its own only for the
-//! once-a-second report, a merge timeout, or a signal.
+//! wait → drain → process → publish. The wait is `[stages] wait`
+//! (`altifuse_pipeline::wait`): event-driven (epoll on the iceoryx2
+//! listeners; the loop wakes on its own only for the once-a-second report,
+//! a merge timeout, or a signal), or the hybrid, which is awake and
+//! spinning when the next sample is due and falls back to the event.
+//!
+//! A drain is: receive everything, clear the listener, receive again — the
+//! clear is off the sample's path, and a sample published between the two
+//! still has its notification pending for the next wait.
 //!
 //! Per-sample path: receive (copy out of shared memory), the stage's
 //! `process`, a header stamp, send + notify, integer counters. Nothing
@@ -15,6 +21,7 @@ use altifuse_pipeline::transport::{
     WaitOutcome, Waiter, BARO, ESTIMATE, HEIGHT, IMU, PROGRESS, STAGE_ACQUIRE, STAGE_BAROCORR,
     STAGE_FUSE, STAGE_NAMES, STAGE_PROJECT, STAGE_RECORDER, STATUS, VERTICAL,
 };
+use altifuse_pipeline::wait::StageWait;
 use altifuse_pipeline::wire::{
     monotonic_ns, BaroHeight, BaroSample, HeightEstimate, ImuSample, VerticalAccel, BARO_MOBILE,
     HOP_ACQUIRE, HOP_BAROCORR, HOP_FUSE, HOP_PROJECT,
@@ -118,11 +125,29 @@ impl Reporter {
     }
 }
 
+/// The stage's wait per `[stages] wait`, with its process settings applied.
+fn stage_wait(cfg: &Config) -> StageWait {
+    let w = StageWait::new(&cfg.stages, super::source::speed(&cfg.source));
+    if !w.apply_process_settings() {
+        tracing::warn!("cannot set the timer slack to 1 ns; hybrid wake-ups may come late");
+    }
+    w
+}
+
+/// The wait's own figures, once, when the stage stops (hybrid only).
+fn log_wait(name: &str, w: &StageWait) {
+    if w.mode() == altifuse_pipeline::config::WaitMode::Hybrid {
+        tracing::info!(stage = name, "{}", w.summary());
+    }
+}
+
 fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let input: Inlet<ImuSample> = t.subscriber(&IMU)?;
     let mut out: Outlet<VerticalAccel> = t.publisher(&VERTICAL)?;
     let mut rep = Reporter::new(t, STAGE_PROJECT)?;
-    let waiter = Waiter::new(&[input.fd()])?;
+    let fds = [input.fd()];
+    let waiter = Waiter::new(&fds)?;
+    let mut w = stage_wait(cfg);
     let mut stage = Project::new(&cfg.calibration, &cfg.orientation);
     let mut gaps = GapCounter::default();
     let mut v = VerticalAccel::default();
@@ -130,30 +155,37 @@ fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     while !stop_requested() {
         let now = monotonic_ns();
         rep.tick(now);
-        if waiter.wait(rep.timeout_ms(now)) == WaitOutcome::Interrupted {
+        let timeout = rep.timeout_ms(now);
+        if w.wait(&waiter, &fds, timeout, || input.has_samples()) == WaitOutcome::Interrupted {
             continue;
         }
-        input.clear_events();
-        while let Some(s) = input.receive() {
-            rep.counters.samples_in += 1;
-            if is_eos(&s.header) {
-                let mut e = VerticalAccel {
-                    header: s.header,
-                    ..VerticalAccel::default()
-                };
-                e.header.hop_ns[HOP_PROJECT] = monotonic_ns();
-                out.send(&e);
-                continue;
+        for pass in 0..2 {
+            if pass == 1 {
+                input.clear_events();
             }
-            rep.counters.dropped += gaps.observe(s.header.imu_count).0;
-            if stage.process(&s, &mut v) {
-                let now = monotonic_ns();
-                v.header.hop_ns[HOP_PROJECT] = now;
-                out.send(&v);
-                rep.counters.output(v.header.acquired_ns, now);
+            while let Some(s) = input.receive() {
+                rep.counters.samples_in += 1;
+                if is_eos(&s.header) {
+                    let mut e = VerticalAccel {
+                        header: s.header,
+                        ..VerticalAccel::default()
+                    };
+                    e.header.hop_ns[HOP_PROJECT] = monotonic_ns();
+                    out.send(&e);
+                    continue;
+                }
+                rep.counters.dropped += gaps.observe(s.header.imu_count).0;
+                if stage.process(&s, &mut v) {
+                    let now = monotonic_ns();
+                    v.header.hop_ns[HOP_PROJECT] = now;
+                    out.send(&v);
+                    rep.counters.output(v.header.acquired_ns, now);
+                }
+                w.observe(&s.header);
             }
         }
     }
+    log_wait("project", &w);
     Ok(())
 }
 
@@ -161,7 +193,9 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let input: Inlet<BaroSample> = t.subscriber(&BARO)?;
     let mut out: Outlet<BaroHeight> = t.publisher(&HEIGHT)?;
     let mut rep = Reporter::new(t, STAGE_BAROCORR)?;
-    let waiter = Waiter::new(&[input.fd()])?;
+    let fds = [input.fd()];
+    let waiter = Waiter::new(&fds)?;
+    let mut w = stage_wait(cfg);
     let mut stage = BaroCorrect::new(&cfg.barometer);
     let mut gaps = GapCounter::default();
     let mut h = BaroHeight::default();
@@ -169,23 +203,34 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     while !stop_requested() {
         let now = monotonic_ns();
         rep.tick(now);
-        if waiter.wait(rep.timeout_ms(now)) == WaitOutcome::Interrupted {
+        let timeout = rep.timeout_ms(now);
+        if w.wait(&waiter, &fds, timeout, || input.has_samples()) == WaitOutcome::Interrupted {
             continue;
         }
-        input.clear_events();
-        while let Some(s) = input.receive() {
-            rep.counters.samples_in += 1;
-            if s.source == BARO_MOBILE {
-                rep.counters.dropped += gaps.observe(s.header.baro_count).0;
+        for pass in 0..2 {
+            if pass == 1 {
+                input.clear_events();
             }
-            if stage.process(&s, &mut h) {
-                let now = monotonic_ns();
-                h.header.hop_ns[HOP_BAROCORR] = now;
-                out.send(&h);
-                rep.counters.output(h.header.acquired_ns, now);
+            while let Some(s) = input.receive() {
+                rep.counters.samples_in += 1;
+                if s.source == BARO_MOBILE {
+                    rep.counters.dropped += gaps.observe(s.header.baro_count).0;
+                }
+                if stage.process(&s, &mut h) {
+                    let now = monotonic_ns();
+                    h.header.hop_ns[HOP_BAROCORR] = now;
+                    out.send(&h);
+                    rep.counters.output(h.header.acquired_ns, now);
+                }
+                // the mobile barometer is the scheduled stream; the reference
+                // comes rarely and is left to the event
+                if s.source == BARO_MOBILE {
+                    w.observe(&s.header);
+                }
             }
         }
     }
+    log_wait("barocorr", &w);
     Ok(())
 }
 
@@ -286,7 +331,9 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
         None
     };
     let mut rep = Reporter::new(t, STAGE_FUSE)?;
-    let waiter = Waiter::new(&[vin.fd(), hin.fd()])?;
+    let fds = [vin.fd(), hin.fd()];
+    let waiter = Waiter::new(&fds)?;
+    let mut w = stage_wait(cfg);
     let mut stage = Fuse::new(&cfg.filter);
     let capacity = 2 * cfg.ipc.subscriber_buffer;
     let mut m = FuseMerge::new(capacity);
@@ -304,11 +351,11 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
         if !replay && m.pending() > 0 {
             timeout = timeout.min(ms_until(now, last_release_ns + merge_timeout_ns));
         }
-        if waiter.wait(timeout) == WaitOutcome::Interrupted {
+        let ready = || vin.has_samples() || hin.has_samples();
+        if w.wait(&waiter, &fds, timeout, ready) == WaitOutcome::Interrupted {
             continue;
         }
-        vin.clear_events();
-        hin.clear_events();
+        let mut cleared = false;
         loop {
             let mut got = false;
             if let Some(v) = vin.receive() {
@@ -321,6 +368,7 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                         m = FuseMerge::new(capacity);
                         m.restarted_a(v.header.imu_count);
                     }
+                    w.observe(&v.header);
                 }
                 m.push_a(v);
             }
@@ -369,7 +417,12 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                 }
             }
             if !got {
-                break;
+                if cleared {
+                    break;
+                }
+                vin.clear_events();
+                hin.clear_events();
+                cleared = true;
             }
         }
         if let Some(p) = progress.as_mut() {
@@ -383,6 +436,7 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
             }
         }
     }
+    log_wait("fuse", &w);
     Ok(())
 }
 
@@ -515,6 +569,7 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
     tracing::info!(pid = std::process::id(), source = %source.describe(), "acquire running");
     let mut pacer = Pacer::new(super::source::speed(&cfg.source));
     let pace = source.needs_pacing();
+    let mut w = stage_wait(cfg);
     let mut seq = Sequencer::new();
     let mut next_seq = 1u64;
     let (mut n_imu, mut n_baro, mut last_t) = (0u64, 0u64, 0.0f64);
@@ -559,7 +614,7 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
         };
         match rec {
             Record::Imu(mut s) => {
-                if pace && !pacer.wait_for(s.header.sensor_time_s) {
+                if pace && !pace_to(&mut pacer, &mut w, s.header.sensor_time_s, &mut rep) {
                     continue;
                 }
                 if let Some(f) = flow.as_mut() {
@@ -580,7 +635,7 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
                 }
             }
             Record::Baro(mut s) => {
-                if pace && !pacer.wait_for(s.header.sensor_time_s) {
+                if pace && !pace_to(&mut pacer, &mut w, s.header.sensor_time_s, &mut rep) {
                     continue;
                 }
                 if let Some(f) = flow.as_mut() {
@@ -603,7 +658,23 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
             _ => {}
         }
     }
+    log_wait("acquire", &w);
     Ok(())
+}
+
+/// Sleeps until sample `t_s` is due; false on a signal. The hybrid wakes
+/// early and spins to the deadline (so its lateness is what it reports).
+fn pace_to(pacer: &mut Pacer, w: &mut StageWait, t_s: f64, rep: &mut Reporter) -> bool {
+    if w.mode() == altifuse_pipeline::config::WaitMode::Event {
+        return pacer.wait_for(t_s);
+    }
+    match w.pace_until(pacer.deadline_ns(t_s)) {
+        Some(late) => {
+            rep.counters.jitter_max_ns = rep.counters.jitter_max_ns.max(late);
+            true
+        }
+        None => false,
+    }
 }
 
 #[cfg(test)]

@@ -32,6 +32,11 @@ pub enum Placement {
     OneCore,
     /// Every hop of the IMU path crosses cores (acquire 0, project 1, fuse 0, consumer 1).
     Spread,
+    /// acquire alone on core 0, every receiver (project, barocorr, fuse, the
+    /// consumer) on core 1: with the hybrid the receivers are awake on the
+    /// other core when acquire publishes, and no receiver's spin ever
+    /// competes with acquire's timer.
+    Split,
 }
 
 /// Roles in a chain, for placement.
@@ -50,6 +55,7 @@ impl Placement {
             Placement::Free => "free",
             Placement::OneCore => "one-core",
             Placement::Spread => "spread",
+            Placement::Split => "split",
         }
     }
 
@@ -62,6 +68,10 @@ impl Placement {
             Placement::Free => None,
             Placement::OneCore => Some(0),
             Placement::Spread => Some(spread),
+            Placement::Split => Some(match role {
+                Role::Acquire => 0,
+                _ => 1,
+            }),
         }
     }
 }

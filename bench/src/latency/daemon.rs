@@ -8,14 +8,17 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 
-use altifuse_pipeline::config::SourceKind;
-use altifuse_pipeline::transport::{is_eos, Inlet, Transport, ESTIMATE, STAGE_NAMES, STATUS};
+use altifuse_pipeline::config::{SourceKind, WaitMode};
+use altifuse_pipeline::transport::{
+    is_eos, Inlet, Transport, Waiter, ESTIMATE, STAGE_NAMES, STATUS,
+};
+use altifuse_pipeline::wait::StageWait;
 use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate};
 use altifuse_pipeline::Config;
 
 use super::chains::{Children, Role};
 use super::cpu::{CpuAccount, Target};
-use super::iox::Namespace;
+use super::iox::{Namespace, WaitStrategy};
 use super::measure::{Measure, Slice};
 use super::report::{Kind, Summary, VariantReport};
 use super::stats::Recorder;
@@ -103,6 +106,46 @@ fn drain_estimates(
     }
 }
 
+/// Waits per `w` (the stages' own strategy), then hands every queued
+/// estimate to `on`, stamped with its arrival time (drain, clear, drain:
+/// the clear is off the estimate's path).
+fn wait_estimates(
+    inlet: &Inlet<HeightEstimate>,
+    w: &mut StageWait,
+    waiter: &Waiter,
+    timeout_ms: i32,
+    mut on: impl FnMut(&HeightEstimate, u64),
+) {
+    let fds = [inlet.fd()];
+    w.wait(waiter, &fds, timeout_ms, || inlet.has_samples());
+    for pass in 0..2 {
+        if pass == 1 {
+            inlet.clear_events();
+        }
+        while let Some(e) = inlet.receive() {
+            let t = monotonic_ns();
+            if !is_eos(&e.header) {
+                on(&e, t);
+                w.observe(&e.header);
+            }
+        }
+    }
+}
+
+/// SCHED_FIFO priority of every stage (and the consumer) in `+fifo` variants.
+pub const FIFO_PRIORITY: i32 = 10;
+
+/// The calling thread under SCHED_FIFO at `prio`, or back to normal (None).
+pub fn set_fifo(prio: Option<i32>) -> bool {
+    let (policy, p) = match prio {
+        Some(p) => (libc::SCHED_FIFO, p),
+        None => (libc::SCHED_OTHER, 0),
+    };
+    let sp = libc::sched_param { sched_priority: p };
+    // SAFETY: plain syscall on the calling thread with a valid sched_param.
+    unsafe { libc::sched_setscheduler(0, policy, &sp) == 0 }
+}
+
 /// Longest the daemon may take to deliver its first estimate.
 const DAEMON_STARTUP_MAX_NS: u64 = 20_000_000_000;
 
@@ -180,6 +223,20 @@ fn daemon_slice_in(
     cfg.stages.project.core = p.core(Role::Project);
     cfg.stages.barocorr.core = p.core(Role::Barocorr);
     cfg.stages.fuse.core = p.core(Role::Fuse);
+    cfg.stages.wait = match spec.wait {
+        WaitStrategy::Event => WaitMode::Event,
+        WaitStrategy::Hybrid => WaitMode::Hybrid,
+    };
+    if spec.fifo {
+        for st in [
+            &mut cfg.stages.acquire,
+            &mut cfg.stages.project,
+            &mut cfg.stages.barocorr,
+            &mut cfg.stages.fuse,
+        ] {
+            st.fifo_priority = Some(FIFO_PRIORITY);
+        }
+    }
     std::fs::create_dir_all(&ns.root).with_context(|| format!("creating {}", ns.root))?;
     let cfg_path = PathBuf::from(&ns.root).join("daemon.toml");
     std::fs::write(&cfg_path, toml::to_string(&cfg).context("config to TOML")?)
@@ -195,7 +252,8 @@ fn daemon_slice_in(
         .arg("daemon")
         .arg("--config")
         .arg(&cfg_path)
-        .env("RUST_LOG", "warn")
+        // the stages' exit line has the hybrid wait's own figures
+        .env("RUST_LOG", "warn,altifuse::pipeline::stages=info")
         .stdin(Stdio::null())
         .stdout(log.try_clone().context("daemon log")?)
         .stderr(log)
@@ -263,15 +321,30 @@ fn daemon_slice_in(
     }
     let first_pids: Vec<(String, Target)> = stages.clone();
     pin_current(p.core(Role::Consumer));
+    // the consumer waits as the stages do
+    let mut w = StageWait::new(&cfg.stages, 1.0);
+    w.apply_process_settings();
+    let waiter = Waiter::new(&[inlet.fd()]).context("consumer epoll")?;
+    if spec.fifo && !set_fifo(Some(FIFO_PRIORITY)) {
+        notes.push("the consumer could not switch to SCHED_FIFO".into());
+    }
     let mut meas = Measure::new(rec, cpu, slice, stages);
     while !meas.over(monotonic_ns(), 300_000_000) {
-        drain_estimates(&inlet, 50, |e, t| {
+        wait_estimates(&inlet, &mut w, &waiter, 50, |e, t| {
             meas.sample(&e.header, e.header.imu_count, t)
         });
         meas.tick(monotonic_ns());
     }
     meas.finish();
+    if spec.fifo {
+        set_fifo(None);
+    }
+    // SAFETY: plain prctl; 0 restores the thread's default timer slack.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 0 as libc::c_ulong, 0, 0, 0) };
     pin_current(None);
+    if w.mode() == WaitMode::Hybrid {
+        notes.push(format!("consumer {}", w.summary()));
+    }
     if stage_processes(Some(daemon_pid)) != first_pids {
         notes.push("a stage process was restarted during the slice".into());
     }
@@ -279,6 +352,8 @@ fn daemon_slice_in(
     unsafe { libc::kill(daemon_pid as i32, libc::SIGTERM) };
     notes.extend(kids.wait_all(Duration::from_secs(5)));
     drop((inlet, t));
+    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    notes.extend(wait_lines(&log));
     if notes
         .iter()
         .any(|n| n.contains("exited") || n.contains("killed"))
@@ -288,6 +363,32 @@ fn daemon_slice_in(
         notes.push(format!("daemon log: {tail}"));
     }
     Ok(notes)
+}
+
+/// The stages' "wait hybrid: …" exit lines of a daemon log, ANSI colours removed.
+pub fn wait_lines(log: &str) -> Vec<String> {
+    log.lines()
+        .filter_map(|l| {
+            let mut plain = String::with_capacity(l.len());
+            let mut esc = false;
+            for c in l.chars() {
+                match (esc, c) {
+                    (false, '\u{1b}') => esc = true,
+                    (true, 'm') => esc = false,
+                    (true, _) => {}
+                    (false, c) => plain.push(c),
+                }
+            }
+            let i = plain.find("wait hybrid:")?;
+            let stage = plain
+                .split("stage=")
+                .nth(1)
+                .map(|s| s.trim_matches('"').to_string())
+                .unwrap_or_default();
+            let body = plain[i..].split(" stage=").next().unwrap_or("").trim();
+            Some(format!("{stage} {body}"))
+        })
+        .collect()
 }
 
 /// `--attach`: one more consumer of a running daemon (its config names the
@@ -390,6 +491,15 @@ mod tests {
         assert_eq!(stage_of_cmdline(b"altifuse-bench\0stage\0fuse\0"), None);
         assert_eq!(stage_of_cmdline(b"altifuse\0stage\0"), None);
         assert_eq!(stage_of_cmdline(b""), None);
+    }
+
+    #[test]
+    fn wait_lines_are_found_without_colours() {
+        let log = "\u{1b}[2m2026\u{1b}[0m \u{1b}[32m INFO\u{1b}[0m x: wait hybrid: 3 timer wakes \u{1b}[3mstage\u{1b}[0m\u{1b}[2m=\u{1b}[0m\"fuse\"\nother line\n";
+        assert_eq!(
+            wait_lines(log),
+            vec!["fuse wait hybrid: 3 timer wakes".to_string()]
+        );
     }
 
     #[test]

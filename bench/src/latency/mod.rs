@@ -77,6 +77,8 @@ pub struct Spec {
     pub wait: WaitStrategy,
     pub placement: Placement,
     pub dma: bool,
+    /// Every stage (and the consumer) under SCHED_FIFO (`[stages.*] fifo_priority`).
+    pub fifo: bool,
 }
 
 impl Spec {
@@ -94,8 +96,9 @@ impl Spec {
             _ => self.wait.name(),
         };
         format!(
-            "{kind}/{wait}/{}{}",
+            "{kind}/{wait}/{}{}{}",
             self.placement.name(),
+            if self.fifo { "+fifo" } else { "" },
             if self.dma { "+dma" } else { "" }
         )
     }
@@ -111,6 +114,11 @@ pub fn default_specs(daemon: bool, dma: bool) -> Vec<Spec> {
         wait,
         placement,
         dma: false,
+        fifo: false,
+    };
+    let fifo = |kind, wait, placement| Spec {
+        fifo: true,
+        ..s(kind, wait, placement)
     };
     let mut v = vec![
         s(IoxHop, Event, OneCore),
@@ -122,6 +130,11 @@ pub fn default_specs(daemon: bool, dma: bool) -> Vec<Spec> {
             s(Daemon, Event, Free),
             s(Daemon, Event, OneCore),
             s(Daemon, Event, Spread),
+            s(Daemon, Hybrid, OneCore),
+            s(Daemon, Hybrid, Spread),
+            s(Daemon, Hybrid, Split),
+            fifo(Daemon, Hybrid, Spread),
+            fifo(Daemon, Hybrid, Split),
         ]);
     }
     v.extend([
@@ -142,6 +155,7 @@ pub fn default_specs(daemon: bool, dma: bool) -> Vec<Spec> {
                 matches!(x.kind, Daemon | IoxChain | UdsChain)
                     && x.placement != Spread
                     && x.wait == Event
+                    && !x.fifo
             })
             .map(|x| Spec {
                 dma: true,
@@ -255,7 +269,7 @@ pub fn run(args: Args) -> Result<()> {
     let variants: Vec<VariantReport> = running
         .iter()
         .map(|r| {
-            VariantReport::from_recorder(
+            let mut v = VariantReport::from_recorder(
                 &r.spec.name(),
                 r.spec.kind,
                 match r.spec.kind {
@@ -270,7 +284,9 @@ pub fn run(args: Args) -> Result<()> {
                 &r.rec,
                 &r.cpu,
                 r.notes.clone(),
-            )
+            );
+            v.sched_fifo = r.spec.fifo;
+            v
         })
         .collect();
     let max_rate = if args.no_max_rate {

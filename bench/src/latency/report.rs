@@ -39,6 +39,8 @@ pub struct VariantReport {
     pub wait: String,
     pub placement: String,
     pub cpu_dma_latency_zero: bool,
+    /// Every stage and the consumer ran under SCHED_FIFO.
+    pub sched_fifo: bool,
     pub rate_hz: f64,
     pub rounds: u32,
     pub measured_s: f64,
@@ -92,6 +94,7 @@ impl VariantReport {
             wait: wait.into(),
             placement: placement.into(),
             cpu_dma_latency_zero: dma,
+            sched_fifo: false,
             rate_hz,
             rounds,
             measured_s,

@@ -159,17 +159,85 @@ impl RealtimeConfig {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+/// How a stage waits for its next input (`[stages] wait`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitMode {
+    /// Sleep on the iceoryx2 event until the publisher notifies (no CPU while idle).
+    #[default]
+    Event,
+    /// Sleep until just before the next sample is due (learned from the
+    /// samples' schedule), spin on the subscriber for a bounded time, then
+    /// fall back to the event: lower latency for a little CPU.
+    Hybrid,
+}
+
+impl WaitMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            WaitMode::Event => "event",
+            WaitMode::Hybrid => "hybrid",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StagesConfig {
+    /// The wait strategy of every stage.
+    pub wait: WaitMode,
+    /// hybrid: wake this long before the next sample is due, µs (on top of
+    /// the learned wake-up lateness when `hybrid_adaptive`).
+    pub hybrid_margin_us: u64,
+    /// hybrid: spin at most this long past the due time, µs, then fall back
+    /// to the event.
+    pub hybrid_spin_limit_us: u64,
+    /// hybrid: add the learned lateness of this stage's timer wake-ups to the margin.
+    pub hybrid_adaptive: bool,
     pub acquire: RealtimeConfig,
     pub project: RealtimeConfig,
     pub barocorr: RealtimeConfig,
     pub fuse: RealtimeConfig,
 }
 
+impl Default for StagesConfig {
+    fn default() -> Self {
+        Self {
+            wait: WaitMode::Event,
+            hybrid_margin_us: 20,
+            hybrid_spin_limit_us: 300,
+            hybrid_adaptive: true,
+            acquire: RealtimeConfig::default(),
+            project: RealtimeConfig::default(),
+            barocorr: RealtimeConfig::default(),
+            fuse: RealtimeConfig::default(),
+        }
+    }
+}
+
+/// Longest margin or spin limit accepted, µs (one period at 200 Hz).
+pub const HYBRID_MAX_US: u64 = 5_000;
+
 impl StagesConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
+        if self.hybrid_margin_us > HYBRID_MAX_US {
+            return Err(Invalid::new(
+                "stages.hybrid_margin_us",
+                format!(
+                    "must be at most {HYBRID_MAX_US}, got {}",
+                    self.hybrid_margin_us
+                ),
+            ));
+        }
+        if self.hybrid_spin_limit_us == 0 || self.hybrid_spin_limit_us > HYBRID_MAX_US {
+            return Err(Invalid::new(
+                "stages.hybrid_spin_limit_us",
+                format!(
+                    "must be 1–{HYBRID_MAX_US}, got {}",
+                    self.hybrid_spin_limit_us
+                ),
+            ));
+        }
         self.acquire.validate("acquire")?;
         self.project.validate("project")?;
         self.barocorr.validate("barocorr")?;

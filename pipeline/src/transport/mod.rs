@@ -355,6 +355,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
         }
     }
 
+    /// Whether a sample is queued, without taking it (the hybrid wait's probe).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// The file descriptor a [`Waiter`] sleeps on.
     pub fn fd(&self) -> i32 {
         // SAFETY: the listener outlives every Waiter registration made from
