@@ -12,7 +12,10 @@
 //! then spins on the subscribers — yielding, so a producer sharing the core
 //! runs — for at most `spin_limit` past the due time, and then falls back
 //! to the event. The margin grows by the learned lateness of its own timer
-//! wake-ups ([`Lateness`]), which on a halted vCPU is tens of µs. A sample
+//! wake-ups ([`Lateness`]), which on this VM is 50–130 µs (the host's own
+//! timer slack, measured: it stays with SCHED_FIFO and cpu_dma_latency 0).
+//! After publishing, a hybrid stage yields ([`StageWait::handoff`]) so a
+//! receiver spinning on the same core runs before this stage's tail. A sample
 //! is never lost (the inputs are the same subscribers) and nothing
 //! deadlocks: the fallback is the event wait.
 //!
@@ -113,8 +116,10 @@ pub struct Lateness {
     pub max_ns: u64,
 }
 
-/// The learned lateness added to the margin at most, ns.
-const LATENESS_CAP_NS: u64 = 1_000_000;
+/// The learned lateness added to the margin at most, ns: the timer path
+/// here is late by 50–250 µs; a wake-up later than this was a preemption,
+/// which no margin fixes (it would only make every spin long for a while).
+const LATENESS_CAP_NS: u64 = 250_000;
 
 impl Lateness {
     pub fn record(&mut self, late_ns: u64) {
@@ -204,6 +209,16 @@ impl StageWait {
         self.mode
     }
 
+    /// Right after publishing: the hybrid yields the core, so a receiver
+    /// spinning on this core takes the sample now rather than after this
+    /// stage's own tail (notify, the drain's second pass, going to sleep).
+    pub fn handoff(&self) {
+        if self.mode == WaitMode::Hybrid {
+            // SAFETY: plain syscall.
+            unsafe { libc::sched_yield() };
+        }
+    }
+
     /// Process-wide settings the hybrid needs: a 1 ns timer slack (the
     /// default 50 µs would let every timed wake-up come up to 50 µs late).
     pub fn apply_process_settings(&self) -> bool {
@@ -252,6 +267,9 @@ impl StageWait {
         } else {
             now + timeout_ms as u64 * 1_000_000
         };
+        // (waking by the learned arrival phase instead of the due time was
+        // tried: it saved little CPU and, in the split placement, woke
+        // project after its sample more often than not)
         if let Some(due) = self.schedule.next_due_ns() {
             if due != self.spun_for && due + self.spin_ns > now {
                 let wake_at = due.saturating_sub(self.margin_total_ns());

@@ -179,6 +179,7 @@ fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     let now = monotonic_ns();
                     v.header.hop_ns[HOP_PROJECT] = now;
                     out.send(&v);
+                    w.handoff();
                     rep.counters.output(v.header.acquired_ns, now);
                 }
                 w.observe(&s.header);
@@ -220,6 +221,7 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     let now = monotonic_ns();
                     h.header.hop_ns[HOP_BAROCORR] = now;
                     out.send(&h);
+                    w.handoff();
                     rep.counters.output(h.header.acquired_ns, now);
                 }
                 // the mobile barometer is the scheduled stream; the reference
@@ -405,6 +407,7 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                             let now = monotonic_ns();
                             est.header.hop_ns[HOP_FUSE] = now;
                             out.send(&est);
+                            w.handoff();
                             rep.counters.output(est.header.acquired_ns, now);
                         }
                     }

@@ -152,10 +152,12 @@ pub fn default_specs(daemon: bool, dma: bool) -> Vec<Spec> {
         let extra: Vec<Spec> = v
             .iter()
             .filter(|x| {
-                matches!(x.kind, Daemon | IoxChain | UdsChain)
+                // the event-driven chains, and the daemon's hybrid under FIFO
+                (matches!(x.kind, Daemon | IoxChain | UdsChain)
                     && x.placement != Spread
                     && x.wait == Event
-                    && !x.fifo
+                    && !x.fifo)
+                    || (x.kind == Daemon && x.fifo)
             })
             .map(|x| Spec {
                 dma: true,
