@@ -13,12 +13,12 @@ pub mod kalman;
 pub mod noise;
 pub mod rest;
 
-use altifuse_pipeline::config::{FilterConfig, FilterMode};
+use altifuse_pipeline::config::{BiasFrame, FilterConfig, FilterMode};
 use altifuse_pipeline::wire::{
     BaroHeight, HeightEstimate, VerticalAccel, EST_BARO_FUSED, EST_BARO_REJECTED, EST_STATIONARY,
     EST_ZUPT,
 };
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::Stage;
 use gate::{GateDecision, InnovationGate};
@@ -68,9 +68,6 @@ const MAX_PLAUSIBLE_ACCEL_MPS2: f64 = 100.0;
 const UNKNOWN_ACCEL_STD_MPS2: f64 = 2.0;
 /// Vertical speed a person may reach during a timestamp gap (covariance growth), m/s.
 const GAP_SPEED_MPS: f64 = 1.5;
-/// Relative acceleration error during motion: gain (eq. 2, K = I + D) and
-/// tilt-coupled horizontal acceleration, added to the process noise.
-const MOTION_REL_ERROR: f64 = 0.03;
 /// Initial velocity std, m/s (the run may start while moving).
 const INITIAL_VELOCITY_STD_MPS: f64 = 0.5;
 /// Rest (IMU still, barometer flat, velocity small) must hold this long, s.
@@ -95,11 +92,17 @@ const MAX_VERTICAL_SPEED_MPS: f64 = 5.0;
 /// Time constant of the velocity's decay while the barometer is stale, s.
 const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 
+// One Core per filter, inline: boxing the large variant would add a
+// pointer chase to every IMU sample for no memory worth saving.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
     Paper(Kalman<2>),
-    Bias(Kalman<3>),
+    Bias(Kalman<6>),
 }
+
+/// `u'` of the vertical-only bias model: [1, 0, 0, 0].
+const VERTICAL_ONLY: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 const H: usize = 0;
 const V: usize = 1;
@@ -117,24 +120,58 @@ impl Core {
             Core::Bias(k) => k.x[V],
         }
     }
-    fn bias(&self) -> f64 {
+    /// The accelerometer error along the vertical, m/s²; `u` = [1, the
+    /// world's up in the sensor frame].
+    fn bias(&self, u: &[f64; 4]) -> f64 {
         match self {
             Core::Paper(_) => 0.0,
-            Core::Bias(k) => k.x[2],
+            Core::Bias(k) => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4] + u[3] * k.x[5],
+        }
+    }
+    /// Variance of that vertical bias, (m/s²)².
+    fn bias_var(&self, u: &[f64; 4]) -> f64 {
+        match self {
+            Core::Paper(_) => 0.0,
+            Core::Bias(k) => {
+                let mut s = 0.0;
+                for i in 0..4 {
+                    for j in 0..4 {
+                        s += u[i] * k.p[(2 + i, 2 + j)] * u[j];
+                    }
+                }
+                s
+            }
         }
     }
     fn var(&self, i: usize) -> f64 {
         match self {
             Core::Paper(k) if i < 2 => k.p[(i, i)],
             Core::Paper(_) => 0.0,
-            Core::Bias(k) => k.p[(i, i)],
+            Core::Bias(k) if i < 2 => k.p[(i, i)],
+            Core::Bias(_) => 0.0,
         }
     }
     #[inline]
-    fn predict(&mut self, dt: f64, a_m: f64, var_a: f64, bias_rw: f64) -> Result<(), KalmanError> {
+    fn predict(
+        &mut self,
+        dt: f64,
+        a_m: f64,
+        var_a: f64,
+        bias_rw: f64,
+        u: &[f64; 4],
+    ) -> Result<(), KalmanError> {
         match self {
             Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
-            Core::Bias(k) => k.predict_bias(dt, a_m, var_a, bias_rw),
+            Core::Bias(k) => {
+                // The walk is the sensor's bias instability: on the sensor-frame
+                // vector, or on the one vertical number when that is all there is.
+                let q = if u == &VERTICAL_ONLY {
+                    [bias_rw, 0.0, 0.0, 0.0]
+                } else {
+                    [0.0, bias_rw, bias_rw, bias_rw]
+                };
+                k.predict_bias_vector(dt, a_m, var_a, q, u)
+            }
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
@@ -164,9 +201,24 @@ impl Core {
                 k.p[(1, 1)] += d[1];
             }
             Core::Bias(k) => {
-                for (i, v) in d.iter().enumerate() {
-                    k.p[(i, i)] += v;
+                k.p[(0, 0)] += d[0];
+                k.p[(1, 1)] += d[1];
+                for i in 2..6 {
+                    k.p[(i, i)] += d[2];
                 }
+            }
+        }
+    }
+    /// The bias prior: `var_v` for the error along the vertical (δg, scale),
+    /// `var_s` for each axis of the sensor-frame bias; no correlations.
+    fn set_bias_prior(&mut self, var_v: f64, var_s: f64) {
+        if let Core::Bias(k) = self {
+            for i in 2..6 {
+                for j in 0..6 {
+                    k.p[(i, j)] = 0.0;
+                    k.p[(j, i)] = 0.0;
+                }
+                k.p[(i, i)] = if i == 2 { var_v } else { var_s };
             }
         }
     }
@@ -181,9 +233,10 @@ impl Core {
             }
             Core::Bias(k) => {
                 if !k.x.iter().all(|v| v.is_finite()) {
-                    k.x = Vector3::zeros();
+                    k.x = SVector::zeros();
                 }
-                k.p = Matrix3::from_diagonal(&Vector3::from(p0));
+                let d = SVector::<f64, 6>::from([p0[0], p0[1], p0[2], p0[2], p0[2], p0[2]]);
+                k.p = SMatrix::from_diagonal(&d);
             }
         }
     }
@@ -214,10 +267,14 @@ pub struct Fuse {
     origin_m: Option<f64>,
     pending_flags: u32,
     counters: FuseCounters,
+    /// [1, the world's up in the sensor frame] of the last valid sample.
+    up: [f64; 4],
     // Parameters.
+    bias_frame: BiasFrame,
     motion_rel: f64,
     bias_rw_var: f64,
     initial_bias_var: f64,
+    sensor_bias_var: f64,
     max_dt_s: f64,
     zupt: bool,
     zupt_var: f64,
@@ -240,6 +297,11 @@ impl Fuse {
             NoiseLevels::resolve(cfg)
         };
         let initial_bias_var = cfg.initial_bias_std_mps2 * cfg.initial_bias_std_mps2;
+        let sensor_bias_var = if cfg.bias_frame == BiasFrame::Sensor {
+            cfg.initial_bias_sensor_std_mps2.powi(2).max(1e-12)
+        } else {
+            1e-12
+        };
         // Before the first barometer sample the height is 0 by definition.
         let p0 = [
             1e-6,
@@ -253,8 +315,15 @@ impl Fuse {
             ))
         } else {
             Core::Bias(Kalman::new(
-                Vector3::zeros(),
-                Matrix3::from_diagonal(&Vector3::from(p0)),
+                SVector::zeros(),
+                SMatrix::from_diagonal(&SVector::<f64, 6>::from([
+                    p0[0],
+                    p0[1],
+                    p0[2],
+                    sensor_bias_var,
+                    sensor_bias_var,
+                    sensor_bias_var,
+                ])),
             ))
         };
         Self {
@@ -278,9 +347,12 @@ impl Fuse {
             origin_m: None,
             pending_flags: 0,
             counters: FuseCounters::default(),
-            motion_rel: MOTION_REL_ERROR,
+            up: [1.0, 0.0, 0.0, 1.0],
+            bias_frame: cfg.bias_frame,
+            motion_rel: cfg.motion_accel_error,
             bias_rw_var: cfg.bias_random_walk * cfg.bias_random_walk,
             initial_bias_var,
+            sensor_bias_var,
             max_dt_s: cfg.max_dt_s,
             zupt: cfg.zupt,
             zupt_var: cfg.zupt_velocity_std_mps * cfg.zupt_velocity_std_mps,
@@ -323,6 +395,8 @@ impl Fuse {
             INITIAL_VELOCITY_STD_MPS.powi(2),
             self.initial_bias_var.max(1e-12),
         ]);
+        self.core
+            .set_bias_prior(self.initial_bias_var.max(1e-12), self.sensor_bias_var);
         self.counters.filter_resets += 1;
     }
 
@@ -364,6 +438,18 @@ impl Fuse {
         let dt = self.time_step(t);
         let a = v.accel_up_mps2;
         let valid = a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2;
+        let [ux, uy, uz] = v.up_in_sensor;
+        let n2 = ux * ux + uy * uy + uz * uz;
+        if self.bias_frame == BiasFrame::Vertical {
+            // one bias along whatever is vertical now
+            self.up = VERTICAL_ONLY;
+        } else if valid && n2 > 0.5 && n2 < 1.5 {
+            let n = n2.sqrt();
+            self.up = [1.0, ux / n, uy / n, uz / n];
+        } else if n2 == 0.0 {
+            // not given: the sensor's z axis
+            self.up = [1.0, 0.0, 0.0, 1.0];
+        }
         let paper = self.mode == FilterMode::Paper;
         if t.is_finite() && self.first_t.is_none() {
             self.first_t = Some(t);
@@ -372,11 +458,11 @@ impl Fuse {
         let (a_m, var_a) = if stale {
             // No barometer to bound it: assume no acceleration, admit any.
             (
-                self.core.bias(),
+                self.core.bias(&self.up),
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         } else if valid {
-            let net = a - self.core.bias();
+            let net = a - self.core.bias(&self.up);
             let rel = self.motion_rel * net;
             let var = if paper {
                 self.noise.accel_var
@@ -388,7 +474,7 @@ impl Fuse {
             self.counters.accel_invalid += 1;
             // No acceleration known: assume none, with a wide uncertainty.
             (
-                self.core.bias(),
+                self.core.bias(&self.up),
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         };
@@ -401,15 +487,19 @@ impl Fuse {
                 };
                 // At rest the net acceleration is 0, as far as the bias is known
                 // (but a slow sway must not pass for rest while the bias is unknown).
-                let sb = self.core.var(2).max(0.0).sqrt();
+                let sb = self.core.bias_var(&self.up).max(0.0).sqrt();
                 let limit = self.rest_accel_std + sb.min(self.rest_accel_std);
-                let b = self.core.bias();
+                let b = self.core.bias(&self.up);
                 self.imu_still
                     .push(dt, a, gyro, b, limit, self.rest_gyro_rps);
             } else {
                 self.imu_still.interrupt();
             }
-            if self.core.predict(dt, a_m, var_a, self.bias_rw_var).is_err() {
+            if self
+                .core
+                .predict(dt, a_m, var_a, self.bias_rw_var, &self.up)
+                .is_err()
+            {
                 self.reset_covariance();
             }
             if stale {
@@ -419,12 +509,15 @@ impl Fuse {
         }
 
         let mut flags = core::mem::take(&mut self.pending_flags);
-        if !paper && valid && t.is_finite() && self.at_rest(t) {
+        let rest = !paper && valid && t.is_finite() && self.at_rest(t);
+        if !rest {
+            self.accel_noise.interrupt();
+        }
+        if rest {
             flags |= EST_STATIONARY;
             self.counters.stationary_samples += 1;
             if self.noise.adapt_accel && dt > 0.0 {
-                self.accel_noise
-                    .push_rest(dt, self.imu_still.raw_variance());
+                self.accel_noise.push_rest(dt, a);
             }
             if self.zupt && t - self.last_zupt_t >= ZUPT_INTERVAL_S {
                 self.last_zupt_t = t;
@@ -438,7 +531,7 @@ impl Fuse {
             }
         }
 
-        let b = self.core.bias();
+        let b = self.core.bias(&self.up);
         *out = HeightEstimate {
             header: v.header,
             height_m: self.core.height(),
