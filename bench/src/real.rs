@@ -9,11 +9,13 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use altifuse::plot::{self, Line, Panel};
+use altifuse_pipeline::events::{EventKind, EventMode};
 use altifuse_pipeline::import::{self, coremotion, Format};
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
 use altifuse_stages::eval;
+use altifuse_stages::steps::StepConfig;
 use altifuse_stages::Estimator;
 use anyhow::Context;
 use serde::Serialize;
@@ -292,6 +294,10 @@ pub struct CoremotionResult {
     pub net_m: f64,
     pub apple_net_m: f64,
     pub non_finite: usize,
+    /// The step classifier on the whole episode (default config): its
+    /// transits as "mode ±rise", and steps up / down / level.
+    pub transits: Vec<String>,
+    pub steps_up_down_level: [u32; 3],
 }
 
 pub fn coremotion_episode(
@@ -318,6 +324,20 @@ pub fn coremotion_episode(
     };
     let rms = diff_rms(&run.t, &run.h);
     let brms = diff_rms(&run.baro.0, &run.baro.1);
+    let (events, _) = crate::steps::run_chain(&imported.records, &StepConfig::default())?;
+    let mut transits = Vec::new();
+    let mut steps = [0u32; 3];
+    for e in &events {
+        match e.mode() {
+            Some(m) if m.kind() == EventKind::Transit => {
+                transits.push(format!("{} {:+.1}", m.name(), e.rise_m))
+            }
+            Some(EventMode::Up) => steps[0] += 1,
+            Some(EventMode::Down) => steps[1] += 1,
+            Some(EventMode::Level) => steps[2] += 1,
+            _ => {}
+        }
+    }
     if let Some(d) = plot_to {
         // Apple's altitude starts at 0 with the episode; put ours on its origin
         let off = eval::interp(&run.t, &run.h, at[0]).unwrap_or(0.0) - ah[0];
@@ -368,6 +388,8 @@ pub fn coremotion_episode(
             - eval::interp(&run.t, &run.h, at[0]).unwrap_or(f64::NAN),
         apple_net_m: ah.last().copied().unwrap_or(0.0) - ah[0],
         non_finite: run.non_finite,
+        transits,
+        steps_up_down_level: steps,
     })
 }
 
@@ -427,21 +449,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let folder = args.data.join("coremotion-iphone");
     let episodes = coremotion::episodes(&folder.join("episodes.csv"))?;
     writeln!(out, "\nCoreMotion iPhone (10 Hz IMU, ~0.7 Hz barometer): ours vs Apple CMAltimeter relativeAltitude.")?;
-    writeln!(out, "| episode | RMS difference fused / baro only (m) | net height change ours / Apple (m) | non-finite |")?;
-    writeln!(out, "|---|---|---|---|")?;
+    writeln!(out, "| episode | RMS difference fused / baro only (m) | net height change ours / Apple (m) | non-finite | step classifier: transits (m); steps up/down/level |")?;
+    writeln!(out, "|---|---|---|---|---|")?;
     let mut cm = Vec::new();
     for ep in &episodes {
         let r = coremotion_episode(&folder, &ep.name, &cfg, plots)
             .with_context(|| format!("CoreMotion episode {}", ep.name))?;
         writeln!(
             out,
-            "| {} | {:.2} / {:.2} | {:+.2} / {:+.2} | {} |",
+            "| {} | {:.2} / {:.2} | {:+.2} / {:+.2} | {} | {}; {}/{}/{} |",
             r.episode,
             r.rms_vs_apple_m,
             r.baro_rms_vs_apple_m,
             r.net_m,
             r.apple_net_m,
-            r.non_finite
+            r.non_finite,
+            if r.transits.is_empty() {
+                "none".to_string()
+            } else {
+                r.transits.join(", ")
+            },
+            r.steps_up_down_level[0],
+            r.steps_up_down_level[1],
+            r.steps_up_down_level[2]
         )?;
         cm.push(r);
     }

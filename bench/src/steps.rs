@@ -71,7 +71,7 @@ type Series = Vec<(f64, f64)>;
 
 /// Runs records through the chain and the classifier (floor height set for
 /// the stairs, so that floor changes are counted).
-fn run_chain(
+pub fn run_chain(
     records: &[Record],
     step_cfg: &StepConfig,
 ) -> anyhow::Result<(Vec<StepEvent>, Series)> {
