@@ -24,9 +24,10 @@ use super::stats::GapCounter;
 pub fn build(steps: &StepsConfig, floor_override: Option<f64>) -> anyhow::Result<StepClassifier> {
     let cfg = StepConfig {
         floor_height_m: floor_override.or(steps.floor_height_m),
+        landing_max_s: steps.landing_max_s,
         ..StepConfig::default()
     };
-    StepClassifier::new(&cfg).map_err(|e| anyhow::anyhow!("steps.floor_height_m: {e}"))
+    StepClassifier::new(&cfg).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// The verticals received and not yet paired with their estimate, in a
@@ -270,12 +271,26 @@ mod tests {
         let none = StepsConfig::default();
         let three = StepsConfig {
             floor_height_m: Some(3.0),
+            ..StepsConfig::default()
         };
         assert_eq!(build(&none, None).unwrap().floor(), None);
         assert_eq!(build(&three, None).unwrap().floor(), Some(0));
         assert_eq!(build(&none, Some(3.0)).unwrap().floor(), Some(0));
         let e = build(&none, Some(-2.0)).unwrap_err().to_string();
         assert!(e.contains("floor_height_m"), "{e}");
+    }
+
+    #[test]
+    fn the_config_default_is_the_classifier_default() {
+        assert_eq!(
+            StepsConfig::default().landing_max_s,
+            StepConfig::default().landing_max_s
+        );
+        let off = StepsConfig {
+            landing_max_s: 0.0,
+            ..StepsConfig::default()
+        };
+        assert!(build(&off, None).is_ok());
     }
 
     #[test]

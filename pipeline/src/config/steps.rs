@@ -3,14 +3,27 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{positive, Invalid};
+use super::{non_negative, positive, Invalid};
 
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StepsConfig {
     /// Floor height, m: when set, transits are also counted in floors.
     /// Unset (the default): transits only.
     pub floor_height_m: Option<f64>,
+    /// Two flights of stairs the same way with a landing pause shorter than
+    /// this between them (and nothing else on the landing) are one transit,
+    /// reported this long after the arrival; 0 = every flight its own, s.
+    pub landing_max_s: f64,
+}
+
+impl Default for StepsConfig {
+    fn default() -> Self {
+        Self {
+            floor_height_m: None,
+            landing_max_s: 8.0,
+        }
+    }
 }
 
 impl StepsConfig {
@@ -18,7 +31,7 @@ impl StepsConfig {
         if let Some(h) = self.floor_height_m {
             positive("steps.floor_height_m", h)?;
         }
-        Ok(())
+        non_negative("steps.landing_max_s", self.landing_max_s)
     }
 }
 
@@ -36,6 +49,12 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("steps.floor_height_m"), "{e}");
+        let e = Config::from_toml("[steps]\nlanding_max_s = -1\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("steps.landing_max_s"), "{e}");
+        let c = Config::from_toml("[steps]\nlanding_max_s = 0\n", None).unwrap();
+        assert_eq!(c.steps.landing_max_s, 0.0);
         let e = Config::from_toml("[steps]\nfloors = 1\n", None)
             .unwrap_err()
             .to_string();
