@@ -157,21 +157,12 @@ impl Core {
         dt: f64,
         a_m: f64,
         var_a: f64,
-        bias_rw: f64,
+        bias_rw: &[f64; 4],
         u: &[f64; 4],
     ) -> Result<(), KalmanError> {
         match self {
             Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
-            Core::Bias(k) => {
-                // The walk is the sensor's bias instability: on the sensor-frame
-                // vector, or on the one vertical number when that is all there is.
-                let q = if u == &VERTICAL_ONLY {
-                    [bias_rw, 0.0, 0.0, 0.0]
-                } else {
-                    [0.0, bias_rw, bias_rw, bias_rw]
-                };
-                k.predict_bias_vector(dt, a_m, var_a, q, u)
-            }
+            Core::Bias(k) => k.predict_bias_vector(dt, a_m, var_a, *bias_rw, u),
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
@@ -273,6 +264,10 @@ pub struct Fuse {
     bias_frame: BiasFrame,
     motion_rel: f64,
     bias_rw_var: f64,
+    /// The random walk per error state [c, b_x, b_y, b_z], (m/s²)²/s: the
+    /// sensor's bias instability lives on the sensor-frame vector, or on the
+    /// one vertical number when that is all there is.
+    bias_rw: [f64; 4],
     initial_bias_var: f64,
     sensor_bias_var: f64,
     max_dt_s: f64,
@@ -351,6 +346,14 @@ impl Fuse {
             bias_frame: cfg.bias_frame,
             motion_rel: cfg.motion_accel_error,
             bias_rw_var: cfg.bias_random_walk * cfg.bias_random_walk,
+            bias_rw: {
+                let q = cfg.bias_random_walk * cfg.bias_random_walk;
+                if cfg.bias_frame == BiasFrame::Vertical {
+                    [q, 0.0, 0.0, 0.0]
+                } else {
+                    [0.0, q, q, q]
+                }
+            },
             initial_bias_var,
             sensor_bias_var,
             max_dt_s: cfg.max_dt_s,
@@ -497,7 +500,7 @@ impl Fuse {
             }
             if self
                 .core
-                .predict(dt, a_m, var_a, self.bias_rw_var, &self.up)
+                .predict(dt, a_m, var_a, &self.bias_rw, &self.up)
                 .is_err()
             {
                 self.reset_covariance();
