@@ -42,6 +42,20 @@ fn best(mut f: impl FnMut()) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// A writer that throws the bytes away, but only after the compiler must
+/// assume they were read (`std::io::sink()` lets it drop the row's copies).
+struct Discard;
+
+impl std::io::Write for Discard {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        black_box(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 fn recording() -> Vec<u8> {
     let mut w = RecordingWriter::new(Vec::new()).expect("writing to memory");
     for seed in 1..=3 {
@@ -101,20 +115,20 @@ fn main() {
         }
     });
     let write = best(|| {
-        let mut w = EstimateWriter::new(std::io::sink()).expect("sink");
+        let mut w = EstimateWriter::new(Discard).expect("discard");
         for e in &estimates {
-            w.write(black_box(e)).expect("sink");
+            w.write(black_box(e)).expect("discard");
         }
     });
     let all = best(|| {
         let mut reader = RecordingReader::new(&text[..], Path::new("office.csv"));
         let mut est = Estimator::new(&cfg);
-        let mut w = EstimateWriter::new(std::io::sink()).expect("sink");
+        let mut w = EstimateWriter::new(Discard).expect("discard");
         let mut rec = Record::Imu(Default::default());
         let mut e = HeightEstimate::default();
         while let Some(r) = reader.next_checked_into(&mut rec) {
             if r.is_ok() && est.push_stamping(&mut rec, &mut e) {
-                w.write(&e).expect("sink");
+                w.write(&e).expect("discard");
             }
         }
     });

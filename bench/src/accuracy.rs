@@ -31,6 +31,16 @@ pub struct Args {
     /// Skip the throughput measurement.
     #[arg(long)]
     pub no_throughput: bool,
+    /// Run only this part of the benchmark.
+    #[arg(long, value_enum)]
+    pub only: Option<Part>,
+}
+
+/// A part of the benchmark that `--only` runs alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    /// Offline replay throughput (parse + fuse + write).
+    Throughput,
 }
 
 /// Targets of issue 2 for the default filter with no calibration given.
@@ -244,7 +254,29 @@ fn shift(r: &mut Record, dt: f64) {
     }
 }
 
+fn print_throughput(out: &mut impl Write, t: &Throughput) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "\nOffline replay throughput (parse + fuse + write, one core): {:.2} M IMU samples/s wall clock, {:.2} M/s per CPU second of the replaying thread ({:.0} ns per IMU sample), over {} samples, best of {} runs, load average {:.2} (target ≥ 2 M/s)",
+        t.wall_per_s / 1e6,
+        t.cpu_per_s / 1e6,
+        1e9 / t.cpu_per_s,
+        t.imu_samples,
+        t.runs,
+        t.load_avg_1min
+    )
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.only == Some(Part::Throughput) {
+        let t = throughput()?;
+        print_throughput(&mut std::io::stdout().lock(), &t)?;
+        if let Some(p) = &args.json {
+            std::fs::write(p, serde_json::to_string_pretty(&t)?)
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        return Ok(());
+    }
     let scenarios: Vec<Scenario> = if args.scenarios.is_empty() {
         Scenario::ALL.to_vec()
     } else {
@@ -292,15 +324,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None
     } else {
         let t = throughput()?;
-        writeln!(
-            out,
-            "\nOffline replay throughput (parse + fuse + write, one core): {:.2} M IMU samples/s wall clock, {:.2} M/s per CPU second of the replaying thread, over {} samples, best of {} runs, load average {:.2} (target ≥ 2 M/s)",
-            t.wall_per_s / 1e6,
-            t.cpu_per_s / 1e6,
-            t.imu_samples,
-            t.runs,
-            t.load_avg_1min
-        )?;
+        print_throughput(&mut out, &t)?;
         Some(t)
     };
     // the paper's error analysis (section II), verified on the simulator's noise model

@@ -210,6 +210,75 @@ mod tests {
         assert!(rows[0].stationary);
     }
 
+    /// Rows of values of every text length (1 to 24 bytes, NaN, both
+    /// formatters) are the values' shortest forms joined by commas.
+    #[test]
+    fn rows_are_the_shortest_forms_joined() {
+        // 1.2, 1.23, … and their negatives, plain and with exponents: texts of 3 to 24 bytes
+        let digits = "2345678901234567";
+        let mut values: Vec<f64> = (1..=digits.len())
+            .flat_map(|k| {
+                ["", "e-7", "e-300"]
+                    .map(|e| format!("1.{}{e}", &digits[..k]).parse::<f64>().unwrap())
+            })
+            .flat_map(|v| [v, -v])
+            .collect();
+        values.extend([
+            0.0,
+            -0.0,
+            1.0,
+            -2.5,
+            0.125,
+            12.345,
+            -0.0625,
+            1e-5,
+            -1.2345678901234567e-300,
+            1.0 / 3.0,
+            -2.0 / 3.0,
+            123456.789,
+            4.0452183179645834e-6,
+            0.0004045218317964583,
+            f64::NAN,
+            f64::INFINITY,
+            1e22,
+            -1.7976931348623157e308,
+            9.5,
+            -99.25,
+        ]);
+        let mut r = ryu::Buffer::new();
+        let mut text = |v: f64| {
+            if v.is_finite() {
+                r.format_finite(v).to_string()
+            } else {
+                "NaN".to_string()
+            }
+        };
+        let mut w = EstimateWriter::new(Vec::new()).unwrap();
+        let mut want = format!("{ESTIMATE_HEADER}\n");
+        let mut lengths = std::collections::BTreeSet::new();
+        for (k, &t) in values.iter().enumerate() {
+            let f = |i: usize| values[(k + i) % values.len()];
+            let e = HeightEstimate {
+                header: Header {
+                    sensor_time_s: t,
+                    ..Header::default()
+                },
+                height_m: f(1),
+                velocity_mps: f(2),
+                height_std_m: f(3),
+                accel_bias_mps2: f(4),
+                flags: if k % 2 == 0 { EST_STATIONARY } else { 0 },
+                ..HeightEstimate::default()
+            };
+            w.write(&e).unwrap();
+            let cols: Vec<String> = [t, f(1), f(2), f(3), f(4)].map(&mut text).into();
+            lengths.extend(cols.iter().map(String::len));
+            want += &format!("{},{}\n", cols.join(","), if k % 2 == 0 { 1 } else { 0 });
+        }
+        assert_eq!(String::from_utf8(w.into_inner()).unwrap(), want);
+        assert!((3..=24).all(|n| lengths.contains(&n)), "{lengths:?}");
+    }
+
     #[test]
     fn bad_rows_name_the_line() {
         let text = format!("{ESTIMATE_HEADER}\n0,1,2,3,4,0\n0.1,x,2,3,4,0\n");

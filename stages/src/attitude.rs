@@ -94,6 +94,25 @@ impl AttitudeFilter {
         self.rejected
     }
 
+    /// Takes the attitude `q` (sensor → level) of a trusted AHRS at `t_s`
+    /// instead of integrating: while every sample carries one, the filter's
+    /// own estimate is never used, and following costs a copy where `update`
+    /// costs a sin/cos and a quaternion product per sample. When the AHRS
+    /// stops, `update` goes on from its last attitude (a better start than the
+    /// filter's own estimate). The learned gyro bias is kept as it is. A
+    /// sample with a non-finite time or gyro is not used (counted as rejected).
+    #[inline]
+    pub fn follow(&mut self, t_s: f64, q: &UnitQuaternion<f64>, gyro: &Vector3<f64>) {
+        if !(t_s.is_finite() && gyro.iter().all(|v| v.is_finite())) {
+            self.rejected += 1;
+            return;
+        }
+        self.q = *q;
+        self.last_t = t_s;
+        self.last_gyro = *gyro;
+        self.initialised = true;
+    }
+
     /// Feeds one sample: time (s), calibrated specific force (m/s²) and
     /// gyro (rad/s), sensor frame. Returns `false` when the sample was not
     /// used (non-finite, or before any usable accelerometer sample); the

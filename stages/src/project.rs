@@ -4,8 +4,10 @@
 //! the vertical `z` expressed in the sensor frame: a = z·y − g. `z` comes
 //! from the AHRS quaternion when the sample has one, otherwise (or with
 //! `orientation.always_estimate`) from the gyro + accelerometer attitude
-//! filter ([`crate::attitude`]), which runs on every sample so that it is
-//! already settled if an AHRS stream drops out.
+//! filter ([`crate::attitude`]). While the AHRS quaternion is used the filter
+//! follows it instead of integrating (its own estimate would not be used, and
+//! integrating costs a sin/cos per sample), so that it goes on from the AHRS
+//! attitude if an AHRS stream drops out.
 //!
 //! Exactly one output per IMU sample, always finite: the fuse stage's merge
 //! counts IMU samples. A sample with a non-finite accelerometer repeats the
@@ -62,8 +64,9 @@ impl Project {
     }
 }
 
-/// The AHRS vertical in the sensor frame, if the sample carries a usable quaternion.
-fn ahrs_up(s: &ImuSample) -> Option<Vector3<f64>> {
+/// The AHRS attitude (sensor → level), if the sample carries a usable quaternion.
+#[inline]
+fn ahrs_attitude(s: &ImuSample) -> Option<UnitQuaternion<f64>> {
     if s.has_orientation == 0 {
         return None;
     }
@@ -73,7 +76,7 @@ fn ahrs_up(s: &ImuSample) -> Option<Vector3<f64>> {
     if !(n.is_finite() && n >= QUATERNION_NORM_RANGE.0 && n <= QUATERNION_NORM_RANGE.1) {
         return None;
     }
-    Some(UnitQuaternion::new_normalize(q).inverse_transform_vector(&Vector3::z()))
+    Some(UnitQuaternion::new_normalize(q))
 }
 
 impl Stage for Project {
@@ -83,7 +86,17 @@ impl Stage for Project {
     fn process(&mut self, s: &ImuSample, out: &mut VerticalAccel) -> bool {
         let y = self.calibrated(&s.accel_mps2);
         let gyro = Vector3::from(s.gyro_rps);
-        self.attitude.update(s.header.sensor_time_s, &y, &gyro);
+        let ahrs = if self.always_estimate {
+            None
+        } else {
+            ahrs_attitude(s)
+        };
+        match &ahrs {
+            Some(q) => self.attitude.follow(s.header.sensor_time_s, q, &gyro),
+            None => {
+                self.attitude.update(s.header.sensor_time_s, &y, &gyro);
+            }
+        }
 
         if !y.iter().all(|v| v.is_finite()) {
             self.invalid += 1;
@@ -93,9 +106,9 @@ impl Stage for Project {
             };
             return true;
         }
-        let (up, estimated) = match ahrs_up(s) {
-            Some(up) if !self.always_estimate => (up, false),
-            _ => (self.attitude.up_in_sensor(), true),
+        let (up, estimated) = match ahrs {
+            Some(q) => (q.inverse_transform_vector(&Vector3::z()), false),
+            None => (self.attitude.up_in_sensor(), true),
         };
         let gyro_norm = gyro.norm();
         self.last = VerticalAccel {
@@ -356,6 +369,48 @@ mod tests {
         assert!(out.accel_up_mps2.abs() < 1e-9);
         p.process(&sample(0.005, [0.0, 0.0, G], Some([0.0; 4])), &mut out);
         assert_eq!(out.attitude_estimated, 1);
+    }
+
+    #[test]
+    fn the_filter_follows_the_ahrs_and_takes_over_where_it_stops() {
+        // 30° roll, 20° pitch, turning about the vertical, with a gyro that
+        // says so; the accelerometer reads gravity plus a little noise.
+        let mut p = Project::new(&CalibrationConfig::default(), &OrientationConfig::default());
+        let mut out = VerticalAccel::default();
+        let attitude = |t: f64| {
+            UnitQuaternion::from_euler_angles(30f64.to_radians(), 20f64.to_radians(), 0.0)
+                * UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2 * t)
+        };
+        // the body rate of that turn: about the sensor's own z axis
+        let rate = Vector3::new(0.0, 0.0, 0.2);
+        let sample_at = |k: u32, with_q: bool| {
+            let t = f64::from(k) * 0.005;
+            let q = attitude(t);
+            let y = q.inverse_transform_vector(&Vector3::new(0.0, 0.0, G))
+                + Vector3::new(0.02, -0.01, 0.015) * (f64::from(k) * 0.7).sin();
+            let c = q.coords; // [x, y, z, w]
+            let mut s = sample(t, [y.x, y.y, y.z], with_q.then_some([c.w, c.x, c.y, c.z]));
+            s.gyro_rps = [rate.x, rate.y, rate.z];
+            (s, q)
+        };
+        for k in 0..2000 {
+            let (s, q) = sample_at(k, true);
+            assert!(p.process(&s, &mut out));
+            assert_eq!(out.attitude_estimated, 0);
+            // following: the filter holds the AHRS attitude itself
+            assert!(p.attitude().quaternion().angle_to(&q) < 1e-12);
+        }
+        // the AHRS stops: the filter goes on from its attitude, without a jump
+        for k in 2000..2400 {
+            let (s, q) = sample_at(k, false);
+            assert!(p.process(&s, &mut out));
+            assert_eq!(out.attitude_estimated, 1);
+            let truth = q.inverse_transform_vector(&Vector3::z());
+            let err = Vector3::from(out.up_in_sensor).angle(&truth).to_degrees();
+            let max = if k < 2010 { 0.01 } else { 0.1 };
+            assert!(err < max, "sample {k}: {err}° off the vertical");
+        }
+        assert_eq!(p.attitude().resets(), 0);
     }
 
     #[test]
