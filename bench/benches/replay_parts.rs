@@ -5,6 +5,7 @@
 //! which times the whole replay from and to files.
 //!
 //! `cargo bench -p altifuse-bench --bench replay_parts`
+//! (`REPLAY_PARTS_ONLY=read|chain|write|all` times one part alone, for a profiler)
 //!
 //! The recording is the throughput benchmark's: the office scenario, phone,
 //! sensor rows only, seeds 1–3 one after the other.
@@ -19,7 +20,13 @@ use altifuse_pipeline::Config;
 use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 use altifuse_stages::Estimator;
 
-const RUNS: usize = 5;
+/// Runs per part (the least CPU time counts); `REPLAY_PARTS_RUNS` overrides.
+fn runs() -> usize {
+    std::env::var("REPLAY_PARTS_RUNS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5)
+}
 
 fn thread_cpu_s() -> f64 {
     let mut ts = libc::timespec {
@@ -31,9 +38,9 @@ fn thread_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// The least CPU time of `RUNS` runs of `f`, seconds.
-fn best(mut f: impl FnMut()) -> f64 {
-    (0..RUNS)
+/// The least CPU time of [`runs`] runs of `f`, seconds.
+fn best(f: &mut dyn FnMut()) -> f64 {
+    (0..runs())
         .map(|_| {
             let c0 = thread_cpu_s();
             f();
@@ -99,14 +106,21 @@ fn main() {
         }
     }
 
-    let read = best(|| {
+    // REPLAY_PARTS_ONLY=read|chain|write|all times one part alone (for a
+    // profiler); the others print as NaN
+    let only = std::env::var("REPLAY_PARTS_ONLY").ok();
+    let part = |name: &str, f: &mut dyn FnMut()| match &only {
+        Some(o) if o != name => f64::NAN,
+        _ => best(f),
+    };
+    let read = part("read", &mut || {
         let mut rec = Record::Imu(Default::default());
         let mut reader = RecordingReader::new(&text[..], Path::new("office.csv"));
         while let Some(r) = reader.next_checked_into(&mut rec) {
             black_box((&r, &rec));
         }
     });
-    let chain = best(|| {
+    let chain = part("chain", &mut || {
         let mut est = Estimator::new(&cfg);
         let mut e = HeightEstimate::default();
         for r in &records {
@@ -114,13 +128,13 @@ fn main() {
             black_box(est.push_stamping(&mut r, &mut e));
         }
     });
-    let write = best(|| {
+    let write = part("write", &mut || {
         let mut w = EstimateWriter::new(Discard).expect("discard");
         for e in &estimates {
             w.write(black_box(e)).expect("discard");
         }
     });
-    let all = best(|| {
+    let all = part("all", &mut || {
         let mut reader = RecordingReader::new(&text[..], Path::new("office.csv"));
         let mut est = Estimator::new(&cfg);
         let mut w = EstimateWriter::new(Discard).expect("discard");
@@ -134,8 +148,9 @@ fn main() {
     });
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
-        "replay parts, {imu} IMU samples, {} bytes, best of {RUNS} by thread CPU time (load average {}):",
+        "replay parts, {imu} IMU samples, {} bytes, best of {} by thread CPU time (load average {}):",
         text.len(),
+        runs(),
         load.split_whitespace().next().unwrap_or("?")
     );
     for (name, s) in [

@@ -183,6 +183,93 @@ impl Progress {
     }
 }
 
+/// Files at least this big are mapped into memory instead of read: the
+/// parse then runs on the page cache itself, without the kernel's copy of
+/// every byte into a buffer (~20 ns per IMU sample, measured).
+const MIN_MAPPED_BYTES: u64 = 1 << 20;
+
+/// A whole recording file mapped read-only (private). Reading it is only
+/// undefined if another process truncates the file while it is replayed
+/// (then the kernel raises SIGBUS) — the same bargain every tool that maps
+/// its input makes; a file being appended to is simply read as far as it was.
+#[cfg(unix)]
+struct Mapped {
+    ptr: *mut libc::c_void,
+    len: usize,
+}
+
+#[cfg(unix)]
+impl Mapped {
+    /// `None` when the file is small, not a regular file, or the kernel
+    /// refuses the mapping: the caller reads it instead.
+    fn new(file: &File) -> Option<Self> {
+        use std::os::fd::AsRawFd;
+        let meta = file.metadata().ok()?;
+        if !meta.is_file() || meta.len() < MIN_MAPPED_BYTES {
+            return None;
+        }
+        let len = usize::try_from(meta.len()).ok()?;
+        // SAFETY: maps `len` bytes of an open regular file read-only; the
+        // pointer is only used through `bytes` while `self` lives.
+        let ptr = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                len,
+                libc::PROT_READ,
+                libc::MAP_PRIVATE,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if ptr == libc::MAP_FAILED {
+            return None;
+        }
+        // SAFETY: advice on the mapping just made; a failure only loses the hint.
+        unsafe { libc::madvise(ptr, len, libc::MADV_SEQUENTIAL) };
+        Some(Self { ptr, len })
+    }
+
+    fn bytes(&self) -> &[u8] {
+        // SAFETY: `ptr` maps `len` readable bytes until `drop`.
+        unsafe { std::slice::from_raw_parts(self.ptr.cast::<u8>(), self.len) }
+    }
+}
+
+#[cfg(unix)]
+impl Drop for Mapped {
+    fn drop(&mut self) {
+        // SAFETY: unmaps exactly the mapping `new` made, once.
+        unsafe { libc::munmap(self.ptr, self.len) };
+    }
+}
+
+/// A mapped file as a `BufRead` whose buffer is the whole rest of the file
+/// (no line ever straddles two buffers), counting what was consumed for
+/// the progress bar.
+struct MappedInput<'a> {
+    data: &'a [u8],
+    pos: usize,
+    done: Arc<AtomicU64>,
+}
+
+impl Read for MappedInput<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = (&self.data[self.pos..]).read(buf)?;
+        std::io::BufRead::consume(self, n);
+        Ok(n)
+    }
+}
+
+impl std::io::BufRead for MappedInput<'_> {
+    fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+        Ok(&self.data[self.pos..])
+    }
+    fn consume(&mut self, n: usize) {
+        self.pos = (self.pos + n).min(self.data.len());
+        self.done.store(self.pos as u64, Ordering::Relaxed);
+    }
+}
+
 /// Replays a recording-v1 file through a fresh [`Estimator`], writing each
 /// estimate to `out`. On a bad line without `skip_bad_lines` it stops with
 /// an error naming the line, after flushing every estimate made so far.
@@ -191,22 +278,44 @@ pub fn replay<W: Write, V: Write>(
     cfg: &Config,
     opts: &Options,
     out: &mut EstimateWriter<W>,
-    mut events: Option<&mut EventsOut<V>>,
+    events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
     let file =
         File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
     let total = file.metadata().map(|m| m.len()).unwrap_or(0);
     let done = Arc::new(AtomicU64::new(0));
+    let progress = Progress::new(opts.progress, total, done.clone());
+    #[cfg(unix)]
+    if let Some(map) = Mapped::new(&file) {
+        let input = MappedInput {
+            data: map.bytes(),
+            pos: 0,
+            done,
+        };
+        let reader = RecordingReader::new(input, path);
+        return replay_from(reader, cfg, opts, out, events, progress, start);
+    }
     let input = BufReader::with_capacity(
         1 << 16,
         Counting {
             inner: file,
-            count: done.clone(),
+            count: done,
         },
     );
-    let mut reader = RecordingReader::new(input, path);
-    let mut progress = Progress::new(opts.progress, total, done);
+    let reader = RecordingReader::new(input, path);
+    replay_from(reader, cfg, opts, out, events, progress, start)
+}
+
+fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
+    mut reader: RecordingReader<R>,
+    cfg: &Config,
+    opts: &Options,
+    out: &mut EstimateWriter<W>,
+    mut events: Option<&mut EventsOut<V>>,
+    mut progress: Progress,
+    start: Instant,
+) -> anyhow::Result<Summary> {
     let mut est = Estimator::new(cfg);
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
@@ -383,4 +492,106 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use altifuse_pipeline::recording::RecordingWriter;
+    use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
+
+    /// The mapped path (files of 1 MiB and more) reads exactly what the
+    /// buffered one reads: the same estimates, byte for byte, the same bad
+    /// line reported with the same number, and the progress count reaches
+    /// the end of the file.
+    #[test]
+    fn mapped_and_buffered_replays_agree() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.csv");
+        {
+            let f = BufWriter::new(File::create(&path).unwrap());
+            let mut w = RecordingWriter::new(f).unwrap();
+            let spec = SimSpec::new(Scenario::Stairs, SensorKind::Phone, 2);
+            for r in Simulator::new(&spec).unwrap() {
+                w.write(&r).unwrap();
+            }
+            w.flush().unwrap();
+        }
+        let len = std::fs::metadata(&path).unwrap().len();
+        assert!(len >= MIN_MAPPED_BYTES, "{len} bytes: not mapped");
+        let cfg = Config::default();
+        let buffered = |path: &Path| {
+            let mut out = EstimateWriter::new(Vec::new()).unwrap();
+            let file = File::open(path).unwrap();
+            let reader = RecordingReader::new(BufReader::with_capacity(1 << 16, file), path);
+            let done = Arc::new(AtomicU64::new(0));
+            let r = replay_from(
+                reader,
+                &cfg,
+                &Options::default(),
+                &mut out,
+                None::<&mut EventsOut<std::io::Sink>>,
+                Progress::new(false, 0, done),
+                Instant::now(),
+            );
+            (r.map(|s| s.estimates), out.into_inner())
+        };
+        let mapped = |path: &Path| {
+            let mut out = EstimateWriter::new(Vec::new()).unwrap();
+            let r = replay(
+                path,
+                &cfg,
+                &Options::default(),
+                &mut out,
+                None::<&mut EventsOut<std::io::Sink>>,
+            );
+            (r.map(|s| s.estimates), out.into_inner())
+        };
+        let (a, a_out) = mapped(&path);
+        let (b, b_out) = buffered(&path);
+        assert_eq!(a.unwrap(), b.unwrap());
+        assert!(a_out.len() > 100_000);
+        assert_eq!(a_out, b_out);
+
+        // a bad line in the middle: both stop there, naming the same line
+        let mut text = std::fs::read(&path).unwrap();
+        let mid = text.len() / 2;
+        let line_start = mid + memchr_newline(&text[mid..]) + 1;
+        text.splice(
+            line_start..line_start,
+            b"imu,not a number\n".iter().copied(),
+        );
+        std::fs::write(&path, &text).unwrap();
+        let (a, a_out) = mapped(&path);
+        let (b, b_out) = buffered(&path);
+        let (a, b) = (a.unwrap_err().to_string(), b.unwrap_err().to_string());
+        assert_eq!(a, b);
+        assert!(a.contains("rec.csv:"), "{a}");
+        assert_eq!(a_out, b_out);
+    }
+
+    fn memchr_newline(s: &[u8]) -> usize {
+        s.iter().position(|&c| c == b'\n').unwrap()
+    }
+
+    #[test]
+    fn mapped_input_counts_what_was_consumed() {
+        let data = b"abc\ndef\n";
+        let done = Arc::new(AtomicU64::new(0));
+        let mut input = MappedInput {
+            data,
+            pos: 0,
+            done: done.clone(),
+        };
+        use std::io::BufRead;
+        assert_eq!(input.fill_buf().unwrap(), data);
+        input.consume(4);
+        assert_eq!(done.load(Ordering::Relaxed), 4);
+        let mut rest = String::new();
+        input.read_to_string(&mut rest).unwrap();
+        assert_eq!(rest, "def\n");
+        assert_eq!(done.load(Ordering::Relaxed), 8);
+        input.consume(100);
+        assert_eq!(input.fill_buf().unwrap(), b"");
+    }
 }

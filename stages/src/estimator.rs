@@ -49,8 +49,11 @@ impl Estimator {
         match rec {
             Record::Imu(s) => {
                 self.sequencer.stamp_imu(s);
-                self.project.process(s, &mut self.vertical)
-                    && self.fuse.process(&FuseInput::Vertical(self.vertical), out)
+                if !self.project.process(s, &mut self.vertical) {
+                    return false;
+                }
+                self.fuse.process_vertical(&self.vertical, out);
+                true
             }
             Record::Baro(s) => {
                 self.sequencer.stamp_baro(s);

@@ -679,6 +679,15 @@ impl Fuse {
     }
 }
 
+impl Fuse {
+    /// [`Stage::process`] of a vertical acceleration, without wrapping it in
+    /// a [`FuseInput`] first (a 136-byte copy per IMU sample in replay).
+    #[inline]
+    pub fn process_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        self.on_vertical(v, out);
+    }
+}
+
 impl Stage for Fuse {
     type Input = FuseInput;
     type Output = HeightEstimate;
