@@ -684,9 +684,10 @@ impl Fuse {
 impl Fuse {
     /// [`Stage::process`] of a vertical acceleration, without wrapping it in
     /// a [`FuseInput`] first (a 136-byte copy per IMU sample in replay).
-    /// Runs the AVX2 build of the step where the CPU has it (~20 ns less per
-    /// IMU sample, measured): the same IEEE operations in the same order on
-    /// wider registers (no FMA), so the same bits.
+    /// Runs the AVX2 build of the step where the CPU has it (~15 ns less per
+    /// IMU sample in replay, measured; the isolated step's bench shows no
+    /// difference): the same IEEE operations in the same order on wider
+    /// registers (no FMA), so the same bits.
     #[inline]
     pub fn process_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
         #[cfg(target_arch = "x86_64")]
