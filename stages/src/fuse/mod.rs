@@ -70,8 +70,11 @@ const UNKNOWN_ACCEL_STD_MPS2: f64 = 2.0;
 const GAP_SPEED_MPS: f64 = 1.5;
 /// Initial velocity std, m/s (the run may start while moving).
 const INITIAL_VELOCITY_STD_MPS: f64 = 0.5;
-/// Rest (IMU still, barometer flat, velocity small) must hold this long, s.
-const REST_HOLD_S: f64 = 0.1;
+/// Rest (IMU still, barometer flat, velocity small) must hold this long, s:
+/// smooth motion (a sway, a lift) has a net acceleration under the rest limit
+/// for ~0.8 s around each zero crossing while it moves fastest, and a
+/// 0.1 s hold let zero-velocity updates fire there.
+const REST_HOLD_S: f64 = 0.5;
 /// Zero-velocity updates are applied at most this often (20 Hz), s.
 const ZUPT_INTERVAL_S: f64 = 0.05;
 /// A barometer rest verdict older than this is stale, s.

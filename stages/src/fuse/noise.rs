@@ -79,17 +79,25 @@ impl NoiseLevels {
 /// follows any smooth motion: ½·a·Δt² is mm at 7–25 Hz). For white noise of
 /// variance σ², Var(r) = σ²·(1 + w² + (1 − w)²), w the neighbour weight; the
 /// estimate therefore includes the quantisation, as it should. Residuals
-/// beyond 4σ are clipped so that spikes do not inflate it.
+/// beyond 4σ are clipped so that spikes do not inflate it. The starting
+/// value is used until `BARO_FIRST_RESIDUALS` residuals are in: one residual
+/// is a χ²(1) draw (a quantised barometer gives exact zeros), and the first
+/// one alone used to set the variance, to nothing at worst, after which the
+/// 4σ clip held it there and one spike threw the filter metres off
+/// (simulated MTi-G lift, seed 5: 12.9 m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BaroNoiseEstimator {
     prev: [(f64, f64); 2],
     have: u8,
     n: u32,
     var: f64,
+    prior: f64,
 }
 
 /// Memory of the adaptive estimates, in samples.
 const BARO_MEMORY: f64 = 300.0;
+/// Residuals averaged before the estimate replaces the starting value.
+const BARO_FIRST_RESIDUALS: u32 = 10;
 
 impl BaroNoiseEstimator {
     pub fn new(initial_var: f64) -> Self {
@@ -98,11 +106,16 @@ impl BaroNoiseEstimator {
             have: 0,
             n: 0,
             var: initial_var,
+            prior: initial_var,
         }
     }
 
     pub fn variance(&self) -> f64 {
-        self.var
+        if self.n < BARO_FIRST_RESIDUALS {
+            self.prior
+        } else {
+            self.var
+        }
     }
 
     /// Number of residuals seen so far.
@@ -120,7 +133,14 @@ impl BaroNoiseEstimator {
                 let line = h0 + (h - h0) * w;
                 let r = h1 - line;
                 let gain = 1.0 + w * w + (1.0 - w) * (1.0 - w);
-                let sample = (r * r / gain).min(16.0 * self.var.max(1e-8));
+                let sample = r * r / gain;
+                // The first residuals are averaged as they come: clipping them
+                // against an estimate made of one or two would hold it down.
+                let sample = if self.n < BARO_FIRST_RESIDUALS {
+                    sample
+                } else {
+                    sample.min(16.0 * self.var.max(1e-8))
+                };
                 self.n = self.n.saturating_add(1);
                 // Running mean first, then an exponential memory.
                 let alpha = (1.0 / self.n as f64).max(1.0 / BARO_MEMORY);

@@ -704,6 +704,58 @@ fn baro_noise_is_adapted_from_the_data_in_auto_mode() {
 }
 
 #[test]
+fn a_quantised_barometer_does_not_collapse_the_adapted_noise() {
+    // A 0.2 m-step barometer at rest repeats its value: the first residuals
+    // are exact zeros. The starting value must survive them (the first
+    // residual used to set it, to 0 here, and the 4σ clip then held it down).
+    let mut n = super::noise::BaroNoiseEstimator::new(0.25);
+    for i in 0..5 {
+        n.push(i as f64 / 7.0, 0.4);
+    }
+    assert!(n.variance() > 0.15, "{}", n.variance());
+    // and it still adapts: a quiet series brings it down over time
+    for i in 5..400 {
+        n.push(i as f64 / 7.0, 0.4 + 0.01 * ((i % 2) as f64));
+    }
+    assert!(n.variance() < 0.01, "{}", n.variance());
+}
+
+/// Simulated MTi-G lift, seed 5: a −1.4 m barometer spike 0.9 s in, after
+/// the adapted noise had collapsed on repeated quantised values, used to
+/// throw the height 12.9 m off and leave it 1.3 m off for the rest of the run.
+#[test]
+fn an_early_barometer_spike_does_not_throw_the_filter_off() {
+    use crate::eval::{self, WARMUP_S};
+    use crate::sim::{Scenario, SensorKind, SimSpec, Simulator};
+    use crate::Estimator;
+    use altifuse_pipeline::recording::Record;
+    use altifuse_pipeline::Config;
+
+    let records: Vec<Record> = Simulator::new(&SimSpec::new(Scenario::Lift, SensorKind::Mtig, 5))
+        .unwrap()
+        .collect();
+    let truth = eval::truth_of(&records);
+    let mut est = Estimator::new(&Config::default());
+    let mut e = HeightEstimate::default();
+    let (mut t, mut h) = (Vec::new(), Vec::new());
+    let mut worst_early_speed = 0.0f64;
+    for r in &records {
+        if est.push(r, &mut e) {
+            t.push(e.header.sensor_time_s);
+            h.push(e.height_m);
+            if e.header.sensor_time_s < 5.0 {
+                worst_early_speed = worst_early_speed.max(e.velocity_mps.abs());
+            }
+        }
+    }
+    // the device lies on a table for the first seconds
+    assert!(worst_early_speed < 1.0, "{worst_early_speed} m/s at rest");
+    let s = eval::score(&truth, &t, &h, WARMUP_S).unwrap();
+    // measured 0.062 / 0.264 m (was 3.14 / 12.9 m)
+    assert!(s.rms_m < 0.12 && s.max_m < 0.4, "{s:?}");
+}
+
+#[test]
 fn accel_noise_is_adapted_from_rest_in_auto_mode() {
     let synth = Synth {
         accel_std: 0.05,
