@@ -20,7 +20,7 @@ use serde::Serialize;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Seeds per scenario × sensor.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 10)]
     pub seeds: u64,
     /// Only these scenarios (comma separated).
     #[arg(long, value_delimiter = ',')]
