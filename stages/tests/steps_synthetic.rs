@@ -611,3 +611,33 @@ fn lift_rides_the_same_way_are_never_merged() {
         }
     }
 }
+
+/// Two lift rides with a short walk between them (out of one lift, into the
+/// next: under `settle_s`, so the floor between never settles): walking has
+/// no place in a ride and is too sparse for stairs, so the walk is a floor
+/// between two rides, each its own elevator transit.
+#[test]
+fn rides_separated_by_a_short_walk_are_two_elevator_transits() {
+    let m = motion(&[
+        Seg::Stand(8.0),
+        Seg::Elevator(7.0, 1.5, 1.5),
+        Seg::Walk(5, 1.8, 0.0),
+        Seg::Elevator(3.5, 1.0, 1.0),
+        Seg::Stand(10.0),
+    ]);
+    for g in GRADES {
+        for seed in SEEDS {
+            let evs = classify(&cfg(), &inputs(&m, g.noise, seed));
+            let tr = transits_of(&evs);
+            assert_eq!(tr.len(), 2, "seed {seed}: {}", describe(&evs));
+            for (e, want) in tr.iter().zip([7.0, 3.5]) {
+                assert_eq!(e.mode(), Some(EventMode::Elevator), "{}", describe(&evs));
+                assert!(
+                    (e.rise_m - want).abs() < g.transit_tol_m,
+                    "seed {seed}: {}",
+                    describe(&evs)
+                );
+            }
+        }
+    }
+}

@@ -59,10 +59,12 @@ pub struct StepConfig {
     /// steps per metre of rise.
     pub stairs_min_steps: u32,
     pub stairs_steps_per_m: f64,
-    /// Elevator: the vertical speed stays above `elevator_speed_min_mps` and
-    /// above 60 % of its peak for at least `elevator_cruise_min_s` (the
-    /// constant-speed cruise), and the acceleration is smooth (RMS below
-    /// `elevator_accel_rms_max_mps2` after removing its slow mean).
+    /// Elevator: the ride (the middle 80 % of the height change) takes at
+    /// least `elevator_cruise_min_s` at a mean vertical speed of at least
+    /// `elevator_speed_min_mps` (the cruise), and the acceleration over it is
+    /// smooth (RMS below `elevator_accel_rms_max_mps2` after removing its
+    /// slow mean). `elevator_speed_min_mps` is also the least peak speed of
+    /// an `other` excursion.
     pub elevator_cruise_min_s: f64,
     pub elevator_speed_min_mps: f64,
     pub elevator_accel_rms_max_mps2: f64,

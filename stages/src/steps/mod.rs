@@ -9,8 +9,9 @@
 //!   (a 1 m barometer's height cannot resolve a stair, its velocity can).
 //! - Transits: a contiguous change of height between two plateaus, as
 //!   stairs (steps present), elevator (no steps, smooth acceleration, a
-//!   constant-speed cruise) or other (nothing of either, or an excursion that
-//!   came back: squats, lifting the device). With a floor height set, a
+//!   constant-speed cruise; a lift, or an escalator stood on) or other
+//!   (nothing of either, or an excursion that came back: squats, lifting the
+//!   device). Rides with short walks between them are split at the walks. With a floor height set, a
 //!   floor counter.
 //!
 //! Pure: a value fed one sample at a time; nothing allocated, locked or
@@ -224,8 +225,10 @@ pub struct StepInput {
     pub vertical: VerticalAccel,
 }
 
-/// Most events one sample can decide: a bout's first steps at once, plus a
-/// held transit, a transit and an excursion before and after it.
+/// Most events one sample can decide: a bout's first steps at once (at most
+/// `MAX_BOUT_PEAKS`), plus a held transit, a transit (or the rides it was
+/// split into at walking bouts, at most 4) and an excursion before and
+/// after it.
 pub const MAX_EVENTS_PER_SAMPLE: usize = 16;
 
 /// The events decided by one sample, in a fixed-size buffer.
@@ -254,7 +257,7 @@ impl EventBatch {
     }
 
     fn push(&mut self, e: &StepEvent) {
-        // Bounded by construction (≤ bout_min_peaks − 1 + 1 steps, ≤ 5 transits).
+        // Bounded by construction (≤ bout_min_peaks steps, ≤ 7 transits).
         if self.len < MAX_EVENTS_PER_SAMPLE {
             self.events[self.len] = *e;
             self.len += 1;

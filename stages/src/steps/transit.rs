@@ -22,6 +22,18 @@
 //! least `settle_s` after the height settles, as before), when the height
 //! leaves the other way, or, when it went on, with the part it merged into.
 //! Elevator rides, unwalked changes and excursions are never merged or held.
+//!
+//! An unwalked change is an elevator when the ride itself (the middle
+//! `RIDE_SHARE` of the height change: walking in and out happens at the
+//! levels) is smooth and takes long enough at a lift's speed; this is
+//! judged from the height's own course, not the fused velocity (see
+//! `ride_mode`). A powered ride stood on is the same to these sensors
+//! whether it is a lift or an escalator: both are `elevator` (walking up an
+//! escalator: `stairs`). A change that is neither stairs nor one clean ride
+//! but has walking bouts in it is split at them (`split_at_walks`): walking
+//! is not part of a ride, and walking too sparse for stairs is on a floor, so
+//! several rides with the walks in and out between them (none of the floors
+//! between settling for `settle_s`) come out as one ride each.
 
 use altifuse_pipeline::events::{EventMode, StepEvent};
 
@@ -39,6 +51,12 @@ const LEVEL_TAU_S: f64 = 10.0;
 /// A new plateau's level is averaged from this fraction of `settle_s` on
 /// (the arrival's tail stays out of it).
 const LEVEL_FROM: f64 = 0.2;
+/// Share of a transit's height change that makes up the ride's cruise
+/// (the rest: starting, stopping, and walking in and out at either level).
+const RIDE_SHARE: f64 = 0.8;
+/// Most walking bouts a transit is split at (more: not split; the events
+/// one sample can decide are bounded, see `MAX_EVENTS_PER_SAMPLE`).
+const MAX_SPLIT_BOUTS: usize = 3;
 /// At the end of the data, a plateau this long is accepted as the arrival.
 const FINISH_MIN_S: f64 = 1.0;
 
@@ -155,6 +173,8 @@ struct Params {
     rms_max: f64,
     landing_max: f64,
     floor_height: Option<f64>,
+    step_gap: f64,
+    bout_min: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -197,6 +217,8 @@ impl TransitDetector {
                 rms_max: cfg.elevator_accel_rms_max_mps2,
                 landing_max: cfg.landing_max_s,
                 floor_height: cfg.floor_height_m,
+                step_gap: cfg.step_interval_max_s,
+                bout_min: cfg.bout_min_peaks,
             },
             smooth: Ema::default(),
             block: Block::default(),
@@ -440,27 +462,10 @@ impl TransitDetector {
             self.publish(ev, emit);
         }
 
-        let dir = rise.signum();
-        let mut v_peak = 0.0f64;
-        let mut a2 = 0.0;
-        for i in start..=end {
-            let e = self.at(i);
-            v_peak = v_peak.max(dir * e.velocity_mps);
-            a2 += e.accel_sq;
-        }
-        let n = (end - start + 1) as f64;
-        let accel_rms = (a2 / n).sqrt();
-        let cruise_thr = p.speed_min.max(0.6 * v_peak);
-        let cruise_s = (start..=end)
-            .filter(|&i| dir * self.at(i).velocity_mps >= cruise_thr)
-            .count() as f64
-            * p.dt;
         let mode = if walked {
             EventMode::Stairs
-        } else if v_peak >= p.speed_min && cruise_s >= p.cruise_min && accel_rms <= p.rms_max {
-            EventMode::Elevator
         } else {
-            EventMode::Other
+            self.ride_mode(start, end, old.level_m, rise)
         };
         let mut ev = StepEvent::new(mode, t0, t1, rise);
         ev.steps = steps;
@@ -477,8 +482,21 @@ impl TransitDetector {
                 emit,
             );
         } else {
-            self.flush(emit);
-            self.publish(ev, emit);
+            match self.split_at_walks(start, end, old.level_m, new_level, emit) {
+                Some(true) => {} // published as the rides between the walks
+                Some(false) => {
+                    // Walked in mid-ride, but no ride of a transit's rise on
+                    // either side: not a clean ride.
+                    ev = StepEvent::new(EventMode::Other, t0, t1, rise);
+                    ev.steps = steps;
+                    self.flush(emit);
+                    self.publish(ev, emit);
+                }
+                None => {
+                    self.flush(emit);
+                    self.publish(ev, emit);
+                }
+            }
         }
 
         if let Some(ev) = self.excursion(end, now, new_level, None) {
@@ -612,6 +630,146 @@ impl TransitDetector {
         let mut ev = StepEvent::new(EventMode::Other, t0, t1, rise);
         ev.steps = self.steps_between(t0, t1);
         Some(ev)
+    }
+
+    /// Elevator or other: a change of height by `rise` from `level` over
+    /// entries `start..=end` with too few steps for stairs. Judged on the
+    /// ride alone (walking in and out happens at the levels), from the
+    /// height's own course: the fused velocity between barometer samples is
+    /// the accelerometer's, too poor at a low IMU rate (a phone in a pocket
+    /// at 10 Hz) to show the cruise. Elevator: the ride's part of the change
+    /// takes at least `cruise_min` at a mean speed of at least `speed_min`,
+    /// with smooth acceleration.
+    fn ride_mode(&self, start: u64, end: u64, level: f64, rise: f64) -> EventMode {
+        let p = self.p;
+        let (a, b) = self.ride_span(start, end, level, rise);
+        let cruise_s = self.at(b).t_s - self.at(a).t_s;
+        let speed = RIDE_SHARE * rise.abs() / cruise_s.max(p.dt);
+        let a2: f64 = (a..=b).map(|i| self.at(i).accel_sq).sum();
+        let accel_rms = (a2 / (b - a + 1) as f64).sqrt();
+        if speed >= p.speed_min && cruise_s >= p.cruise_min && accel_rms <= p.rms_max {
+            EventMode::Elevator
+        } else {
+            EventMode::Other
+        }
+    }
+
+    /// An unwalked transit (entries `start..=end`, from the level `old` to
+    /// `new`) with walking bouts in its ride (between 10 % and 90 % of the
+    /// change: walking in and out at the levels is outside it): a ride has
+    /// no steps, and walking too sparse for stairs is walking on a floor, so
+    /// each bout is a level between two rides (several rides with the walks
+    /// out of one lift and into the next between them, no floor holding
+    /// still for `settle_s`; the level is the height's mean over the bout).
+    /// Every part between bouts that changes the height by a transit's rise
+    /// is published, classified on its own: `Some(true)`. `Some(false)`:
+    /// bouts but no such part (nothing published); `None`: no bout in the
+    /// ride (or more than `MAX_SPLIT_BOUTS`).
+    fn split_at_walks(
+        &mut self,
+        start: u64,
+        end: u64,
+        old: f64,
+        new: f64,
+        emit: &mut impl FnMut(StepEvent),
+    ) -> Option<bool> {
+        let p = self.p;
+        let (a, b) = self.ride_span(start, end, old, new - old);
+        let mut bouts = [(0.0, 0.0); MAX_SPLIT_BOUTS];
+        let n = self.bouts_between(self.at(a).t_s, self.at(b).t_s, &mut bouts)?;
+        if n == 0 {
+            return None;
+        }
+        // (first entry, last entry, level at the start, level at the end)
+        let mut parts = [(0u64, 0u64, 0.0f64, 0.0f64); MAX_SPLIT_BOUTS + 1];
+        let (mut from, mut from_level) = (start, old);
+        for (k, &(b0, b1)) in bouts[..n].iter().enumerate() {
+            let s0 = self.entry_at(b0, start, end);
+            let s1 = self.entry_at(b1, s0, end);
+            let level = (s0..=s1).map(|i| self.at(i).height_m).sum::<f64>() / (s1 - s0 + 1) as f64;
+            parts[k] = (from, s0, from_level, level);
+            (from, from_level) = (s1, level);
+        }
+        parts[n] = (from, end, from_level, new);
+        let parts = &parts[..=n];
+        if !parts.iter().any(|q| (q.3 - q.2).abs() >= p.min_rise) {
+            return Some(false);
+        }
+        self.flush(emit);
+        for &(a, b, l0, l1) in parts {
+            let rise = l1 - l0;
+            if rise.abs() < p.min_rise || b <= a {
+                continue;
+            }
+            let mode = self.ride_mode(a, b, l0, rise);
+            let (t0, t1) = (self.at(a).t_s, self.at(b).t_s);
+            let mut ev = StepEvent::new(mode, t0, t1, rise);
+            ev.steps = self.steps_between(t0, t1);
+            self.publish(ev, emit);
+        }
+        Some(true)
+    }
+
+    /// The walking bouts (first and last step's end) among the recorded
+    /// steps ending within `t0..=t1`, in time order: runs of at least
+    /// `bout_min_peaks` steps no more than `step_interval_max_s` apart.
+    /// None when there are more than `bouts` holds.
+    fn bouts_between(&self, t0: f64, t1: f64, bouts: &mut [(f64, f64)]) -> Option<usize> {
+        let kept = self.n_steps.min(STEP_HISTORY_LEN as u64);
+        let first = self.n_steps - kept;
+        let mut n = 0;
+        let mut run: Option<(f64, f64, usize)> = None;
+        let mut close = |run: Option<(f64, f64, usize)>, n: &mut usize| -> bool {
+            match run {
+                Some((a, b, len)) if len >= self.p.bout_min => {
+                    if *n == bouts.len() {
+                        return false;
+                    }
+                    bouts[*n] = (a, b);
+                    *n += 1;
+                    true
+                }
+                _ => true,
+            }
+        };
+        for k in first..self.n_steps {
+            let t = self.step_times[(k % STEP_HISTORY_LEN as u64) as usize];
+            if t < t0 || t > t1 {
+                continue;
+            }
+            run = match run {
+                Some((a, b, len)) if t - b <= self.p.step_gap => Some((a, t, len + 1)),
+                r => {
+                    if !close(r, &mut n) {
+                        return None;
+                    }
+                    Some((t, t, 1))
+                }
+            };
+        }
+        close(run, &mut n).then_some(n)
+    }
+
+    /// The first entry in `a..=b` at or after `t` (else `b`).
+    fn entry_at(&self, t: f64, a: u64, b: u64) -> u64 {
+        (a..=b).find(|&i| self.at(i).t_s >= t).unwrap_or(b)
+    }
+
+    /// The ride itself within the transit `start..=end` from `level` by
+    /// `rise`: from the last entry short of `(1 − RIDE_SHARE)/2` of the
+    /// change to the first past `(1 + RIDE_SHARE)/2` of it.
+    fn ride_span(&self, start: u64, end: u64, level: f64, rise: f64) -> (u64, u64) {
+        let edge = 0.5 * (1.0 - RIDE_SHARE);
+        let dir = rise.signum();
+        let covered = |d: &Self, i: u64| dir * (d.at(i).height_m - level) / rise.abs();
+        let a = (start..=end)
+            .rev()
+            .find(|&i| covered(self, i) < edge)
+            .unwrap_or(start);
+        let b = (a..=end)
+            .find(|&i| covered(self, i) >= 1.0 - edge)
+            .unwrap_or(end);
+        (a, b)
     }
 
     fn steps_between(&self, t0: f64, t1: f64) -> u32 {
