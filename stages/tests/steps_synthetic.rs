@@ -641,3 +641,40 @@ fn rides_separated_by_a_short_walk_are_two_elevator_transits() {
         }
     }
 }
+
+/// Walking into the lift, the ride, walking out, with a fused velocity that
+/// shows nothing (at a low IMU rate with the phone in a pocket it is too
+/// poor to show the cruise): the ride is judged from the height's course
+/// and the acceleration over the ride itself, and is an elevator transit.
+#[test]
+fn a_ride_is_judged_from_the_height_not_the_fused_velocity() {
+    let m = motion(&[
+        Seg::Stand(8.0),
+        Seg::Walk(6, 1.8, 0.0),
+        Seg::Elevator(-7.0, 1.5, 1.5),
+        Seg::Walk(6, 1.8, 0.0),
+        Seg::Stand(10.0),
+    ]);
+    for g in GRADES {
+        for seed in SEEDS {
+            let mut inp = inputs(&m, g.noise, seed);
+            for (e, _) in &mut inp {
+                e.velocity_mps = 0.0;
+            }
+            let evs = classify(&cfg(), &inp);
+            let tr = transits_of(&evs);
+            assert_eq!(tr.len(), 1, "seed {seed}: {}", describe(&evs));
+            assert_eq!(
+                tr[0].mode(),
+                Some(EventMode::Elevator),
+                "{}",
+                describe(&evs)
+            );
+            assert!(
+                (tr[0].rise_m + 7.0).abs() < g.transit_tol_m,
+                "seed {seed}: {}",
+                describe(&evs)
+            );
+        }
+    }
+}
