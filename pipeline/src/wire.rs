@@ -97,7 +97,7 @@ pub struct VerticalAccel {
 /// Output of the barometer correction stage (paper eq. 5, reference removed).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("altifuse.BaroHeight.v1")]
+#[type_name("altifuse.BaroHeight.v2")]
 pub struct BaroHeight {
     pub header: Header,
     /// Height from pressure with the reference barometer's drift removed, m.
@@ -107,6 +107,10 @@ pub struct BaroHeight {
     /// Height change of the reference barometer since its first sample, m
     /// (0 when there is no reference).
     pub reference_drift_m: f64,
+    /// Std of `reference_drift_m`'s error as the reference's weather filter
+    /// sees it, m (0 when there is no reference): how much weather may be
+    /// left in `height_m`.
+    pub reference_drift_std_m: f64,
     /// 1 when a reference barometer contributed.
     pub referenced: u32,
     /// 0 when the pressure was not usable (non-finite, out of range).
@@ -150,7 +154,7 @@ const _: () = assert!(core::mem::size_of::<Header>() == 72);
 const _: () = assert!(core::mem::size_of::<ImuSample>() == 160);
 const _: () = assert!(core::mem::size_of::<BaroSample>() == 96);
 const _: () = assert!(core::mem::size_of::<VerticalAccel>() == 136);
-const _: () = assert!(core::mem::size_of::<BaroHeight>() == 104);
+const _: () = assert!(core::mem::size_of::<BaroHeight>() == 112);
 const _: () = assert!(core::mem::size_of::<HeightEstimate>() == 120);
 
 /// CLOCK_MONOTONIC now, ns: the clock of every `*_ns` field.

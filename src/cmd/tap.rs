@@ -108,6 +108,7 @@ impl Row for BaroHeight {
         "height_m",
         "raw_height_m",
         "reference_drift_m",
+        "reference_drift_std_m",
         "referenced",
         "valid",
     ];
@@ -122,6 +123,7 @@ impl Row for BaroHeight {
             self.height_m,
             self.raw_height_m,
             self.reference_drift_m,
+            self.reference_drift_std_m,
             self.referenced as f64,
             self.valid as f64,
         ]

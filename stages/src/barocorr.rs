@@ -162,15 +162,23 @@ impl BaroCorrect {
     }
 
     /// The reference's height change since its first sample at time `t`,
-    /// and whether it is still current there.
-    fn drift_at(&self, t: f64) -> (f64, bool) {
+    /// the std of its error, and whether it is still current there.
+    fn drift_at(&self, t: f64) -> (f64, f64, bool) {
         match &self.reference {
-            None => (0.0, false),
+            None => (0.0, 0.0, false),
             Some(r) => {
                 let age = t - r.t_s;
                 let horizon = self.cfg.reference_extrapolate_s;
                 let reach = age.clamp(-horizon, horizon);
-                (r.x[1] + r.x[2] * reach, age <= horizon)
+                let p = &r.p;
+                // the change's variance carried to `t` by the rate, plus the
+                // rate's own walk over that reach
+                let q = self.cfg.reference_rate_walk.powi(2);
+                let var = p[1][1]
+                    + 2.0 * reach * p[1][2]
+                    + reach * reach * p[2][2]
+                    + q * reach.max(0.0).powi(3) / 3.0;
+                (r.x[1] + r.x[2] * reach, var.max(0.0).sqrt(), age <= horizon)
             }
         }
     }
@@ -195,10 +203,10 @@ impl Stage for BaroCorrect {
             }
             return false;
         }
-        let (drift, current) = if t.is_finite() {
+        let (drift, drift_std, current) = if t.is_finite() {
             self.drift_at(t)
         } else {
-            (0.0, false)
+            (0.0, 0.0, false)
         };
         if valid {
             let h = pressure_to_height_m(s.pressure_pa, self.cfg.sea_level_pa);
@@ -213,6 +221,7 @@ impl Stage for BaroCorrect {
             height_m: self.last_height_m,
             raw_height_m: self.last_raw_m,
             reference_drift_m: drift,
+            reference_drift_std_m: drift_std,
             referenced: current as u32,
             valid: valid as u32,
         };

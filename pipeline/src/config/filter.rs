@@ -66,6 +66,17 @@ pub struct FilterConfig {
     /// acceleration (gain error, eq. 2, and tilt-coupled horizontal
     /// acceleration), added to the accelerometer noise.
     pub motion_accel_error: f64,
+    /// Estimate the weather the reference barometer did not remove as a
+    /// state of its own (a first-order Gauss–Markov process), learned from
+    /// the barometer while at rest.
+    pub weather_state: bool,
+    /// Its std, as a multiple of the reference's own drift uncertainty
+    /// (the std of the reference filter's error) …
+    pub weather_reference_factor: f64,
+    /// … or, without a reference barometer, this std, m (0: not estimated) …
+    pub weather_unreferenced_std_m: f64,
+    /// … and its time constant, s.
+    pub weather_tau_s: f64,
     /// Innovation gate in standard deviations; barometer samples beyond it are rejected.
     pub gate_sigma: f64,
     /// After rejecting every barometer sample for this long, the gate re-opens
@@ -102,6 +113,10 @@ impl Default for FilterConfig {
             initial_bias_std_mps2: 0.1,
             initial_bias_sensor_std_mps2: 0.05,
             motion_accel_error: 0.03,
+            weather_state: false,
+            weather_reference_factor: 2.0,
+            weather_unreferenced_std_m: 0.0,
+            weather_tau_s: 60.0,
             gate_sigma: 5.0,
             gate_reopen_s: 2.0,
             max_dt_s: 0.5,
@@ -127,6 +142,15 @@ impl FilterConfig {
             self.initial_bias_sensor_std_mps2,
         )?;
         non_negative("filter.motion_accel_error", self.motion_accel_error)?;
+        non_negative(
+            "filter.weather_reference_factor",
+            self.weather_reference_factor,
+        )?;
+        non_negative(
+            "filter.weather_unreferenced_std_m",
+            self.weather_unreferenced_std_m,
+        )?;
+        positive("filter.weather_tau_s", self.weather_tau_s)?;
         positive("filter.gate_sigma", self.gate_sigma)?;
         positive("filter.gate_reopen_s", self.gate_reopen_s)?;
         positive("filter.max_dt_s", self.max_dt_s)?;

@@ -246,18 +246,21 @@ impl Kalman<3> {
     }
 }
 
-impl Kalman<6> {
+impl<const N: usize> Kalman<N> {
     /// The default model with the accelerometer error split the way eq. 4
     /// splits it: a vector bias b in the sensor frame, which projects on the
     /// vertical along u (the world's up in the sensor frame), and an error
     /// c along the vertical itself (the error in the assumed g, a common
-    /// scale error). State [h, v, c, b_x, b_y, b_z]; with u' = [1, u] the
+    /// scale error). State [h, v, c, b_x, b_y, b_z, …]; with u' = [1, u] the
     /// measured vertical acceleration is a_m = a + u'·β + n, β = [c, b], so
     ///   h⁺ = h + T·v + ½T²·(a_m − u'·β),   v⁺ = v + T·(a_m − u'·β),   β⁺ = β + random walk
     /// (per component: the bias instability lives in the sensor, δg does not walk).
     /// Only u'·β is seen while the sensor keeps its attitude; when it turns,
     /// the covariance knows which part is still unknown, so the new vertical
     /// error is learned at once instead of being mistaken for motion.
+    /// States from index 6 on (the weather residual) are first-order
+    /// Gauss–Markov processes that the dynamics of h and v do not involve
+    /// (see [`Kalman::predict_bias_vector_with`]).
     /// Written out with F = [[T, −g u'ᵀ], [0, I]], g = [½T², T]ᵀ (the
     /// per-IMU-sample path); symmetric by construction.
     #[inline]
@@ -269,6 +272,24 @@ impl Kalman<6> {
         bias_rw_var_per_s: [f64; 4],
         u: &[f64; 4],
     ) -> Result<(), KalmanError> {
+        self.predict_bias_vector_with(t, a_m, var_a, bias_rw_var_per_s, u, (1.0, 0.0))
+    }
+
+    /// [`Kalman::predict_bias_vector`] with the states after the bias (index
+    /// 6 on) decaying as `x ← φ·x` with process noise `q` added to their
+    /// variance: `extra = (φ, q)`; (1, 0) holds them.
+    #[inline]
+    pub fn predict_bias_vector_with(
+        &mut self,
+        t: f64,
+        a_m: f64,
+        var_a: f64,
+        bias_rw_var_per_s: [f64; 4],
+        u: &[f64; 4],
+        extra: (f64, f64),
+    ) -> Result<(), KalmanError> {
+        let (phi, q_extra) = extra;
+        const { assert!(N >= 6, "the bias-vector model has at least 6 states") };
         let x = &self.x;
         let ub = u[0] * x[2] + u[1] * x[3] + u[2] * x[4] + u[3] * x[5];
         let c = 0.5 * t * t;
@@ -280,22 +301,25 @@ impl Kalman<6> {
         }
         let p = &self.p;
         let (p00, p01, p11) = (p[(0, 0)], p[(0, 1)], p[(1, 1)]);
-        let mut r0 = [0.0; 4];
-        let mut r1 = [0.0; 4];
-        // w = Pββ·u', m = Pkβ·u', s = u'ᵀ·Pββ·u'
-        let mut w = [0.0; 4];
+        // per error state e (index 2 + e): its covariance with h and v, and
+        // w = P(e, β)·u'; m = Phβ·u', Pvβ·u'; s = u'ᵀ·Pββ·u'
+        let mut r0 = [0.0; N];
+        let mut r1 = [0.0; N];
+        let mut w = [0.0; N];
         let (mut m0, mut m1, mut sv) = (0.0, 0.0, var_a);
-        for i in 0..4 {
-            r0[i] = p[(0, 2 + i)];
-            r1[i] = p[(1, 2 + i)];
-            m0 += r0[i] * u[i];
-            m1 += r1[i] * u[i];
+        for e in 0..N - 2 {
+            r0[e] = p[(0, 2 + e)];
+            r1[e] = p[(1, 2 + e)];
             let mut acc = 0.0;
             for (j, uj) in u.iter().enumerate() {
-                acc += p[(2 + i, 2 + j)] * uj;
+                acc += p[(2 + e, 2 + j)] * uj;
             }
-            w[i] = acc;
-            sv += u[i] * acc;
+            w[e] = acc;
+            if e < 4 {
+                m0 += r0[e] * u[e];
+                m1 += r1[e] * u[e];
+                sv += u[e] * acc;
+            }
         }
         let tm0 = m0 + t * m1;
         let n00 = p00 + 2.0 * t * p01 + t * t * p11 - 2.0 * c * tm0 + sv * c * c;
@@ -309,18 +333,80 @@ impl Kalman<6> {
         p[(0, 1)] = n01;
         p[(1, 0)] = n01;
         p[(1, 1)] = n11;
-        for i in 0..4 {
-            let k0 = r0[i] + t * r1[i] - c * w[i];
-            let k1 = r1[i] - t * w[i];
-            p[(0, 2 + i)] = k0;
-            p[(2 + i, 0)] = k0;
-            p[(1, 2 + i)] = k1;
-            p[(2 + i, 1)] = k1;
-            p[(2 + i, 2 + i)] += bias_rw_var_per_s[i] * t;
+        for e in 0..N - 2 {
+            let k0 = r0[e] + t * r1[e] - c * w[e];
+            let k1 = r1[e] - t * w[e];
+            p[(0, 2 + e)] = k0;
+            p[(2 + e, 0)] = k0;
+            p[(1, 2 + e)] = k1;
+            p[(2 + e, 1)] = k1;
+            if e < 4 {
+                p[(2 + e, 2 + e)] += bias_rw_var_per_s[e] * t;
+            }
+        }
+        // F's diagonal is φ for the extra states: their rows and columns
+        // scale by it (their own variance by φ²), then the noise is added.
+        for k in 6..N {
+            for j in 0..N {
+                p[(k, j)] *= phi;
+                p[(j, k)] *= phi;
+            }
+            p[(k, k)] += q_extra;
+            self.x[k] *= phi;
         }
         self.x[0] = h;
         self.x[1] = v;
         Ok(())
+    }
+
+    /// The innovation of a measurement of the sum of states `i` and `j`
+    /// (H = eᵢ + eⱼ: the barometer measures the height plus the weather
+    /// residual), without updating.
+    #[inline]
+    pub fn innovation_of_sum(
+        &self,
+        i: usize,
+        j: usize,
+        z: f64,
+        r: f64,
+    ) -> Result<Innovation, KalmanError> {
+        if !(r >= 0.0 && r.is_finite()) {
+            return Err(KalmanError::MeasurementVariance(r));
+        }
+        let y = z - (self.x[i] + self.x[j]);
+        let s = self.p[(i, i)] + 2.0 * self.p[(i, j)] + self.p[(j, j)] + r;
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(KalmanError::InnovationVariance(s));
+        }
+        if !y.is_finite() {
+            return Err(KalmanError::NonFinite);
+        }
+        Ok(Innovation { y, s })
+    }
+
+    /// [`Kalman::update_state`] for H = eᵢ + eⱼ: K = P·Hᵀ / s, P ← P − K·Kᵀ·s.
+    #[inline]
+    pub fn update_sum(
+        &mut self,
+        i: usize,
+        j: usize,
+        z: f64,
+        r: f64,
+    ) -> Result<Innovation, KalmanError> {
+        let inn = self.innovation_of_sum(i, j, z, r)?;
+        let col: SVector<f64, N> = self.p.column(i) + self.p.column(j);
+        let g = inn.y / inn.s;
+        let x = self.x + col * g;
+        let p = self.p - col * col.transpose() / inn.s;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KalmanError::NonFinite);
+        }
+        if !diagonal_positive(&p) {
+            return Err(KalmanError::Covariance);
+        }
+        self.x = x;
+        self.p = p;
+        Ok(inn)
     }
 }
 

@@ -101,7 +101,7 @@ const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
     Paper(Kalman<2>),
-    Bias(Kalman<6>),
+    Bias(Kalman<7>),
 }
 
 /// `u'` of the vertical-only bias model: [1, 0, 0, 0].
@@ -109,6 +109,11 @@ const VERTICAL_ONLY: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 const H: usize = 0;
 const V: usize = 1;
+/// The weather residual's index in the default filter's state.
+const W: usize = 6;
+/// Variance of the weather residual at the start (0 by definition; the
+/// covariance's diagonal must stay positive), m².
+const WEATHER_START_VAR: f64 = 1e-12;
 
 impl Core {
     fn height(&self) -> f64 {
@@ -162,10 +167,37 @@ impl Core {
         var_a: f64,
         bias_rw: &[f64; 4],
         u: &[f64; 4],
+        weather: (f64, f64),
     ) -> Result<(), KalmanError> {
         match self {
             Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
-            Core::Bias(k) => k.predict_bias_vector(dt, a_m, var_a, *bias_rw, u),
+            Core::Bias(k) => k.predict_bias_vector_with(dt, a_m, var_a, *bias_rw, u, weather),
+        }
+    }
+    /// The barometer's innovation: it measures h, plus the weather residual
+    /// when that is estimated.
+    fn baro_innovation(&self, weather: bool, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+        match self {
+            Core::Bias(k) if weather => k.innovation_of_sum(H, W, z, r),
+            _ => self.innovation(H, z, r),
+        }
+    }
+    fn baro_update(&mut self, weather: bool, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+        match self {
+            Core::Bias(k) if weather => k.update_sum(H, W, z, r),
+            _ => self.update(H, z, r),
+        }
+    }
+    /// The weather residual, m.
+    fn weather(&self) -> f64 {
+        match self {
+            Core::Paper(_) => 0.0,
+            Core::Bias(k) => k.x[W],
+        }
+    }
+    fn inflate_weather(&mut self, d: f64) {
+        if let Core::Bias(k) = self {
+            k.p[(W, W)] += d;
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
@@ -208,7 +240,7 @@ impl Core {
     fn set_bias_prior(&mut self, var_v: f64, var_s: f64) {
         if let Core::Bias(k) = self {
             for i in 2..6 {
-                for j in 0..6 {
+                for j in 0..7 {
                     k.p[(i, j)] = 0.0;
                     k.p[(j, i)] = 0.0;
                 }
@@ -229,7 +261,8 @@ impl Core {
                 if !k.x.iter().all(|v| v.is_finite()) {
                     k.x = SVector::zeros();
                 }
-                let d = SVector::<f64, 6>::from([p0[0], p0[1], p0[2], p0[2], p0[2], p0[2]]);
+                let pw = k.p[(W, W)].max(WEATHER_START_VAR);
+                let d = SVector::<f64, 7>::from([p0[0], p0[1], p0[2], p0[2], p0[2], p0[2], pw]);
                 k.p = SMatrix::from_diagonal(&d);
             }
         }
@@ -273,6 +306,14 @@ pub struct Fuse {
     bias_rw: [f64; 4],
     initial_bias_var: f64,
     sensor_bias_var: f64,
+    /// The weather residual is a state (default mode with `weather_state`).
+    weather: bool,
+    /// Its stationary variance now (m²; set by each barometer sample from
+    /// the reference's uncertainty) and its time constant (s).
+    weather_var: f64,
+    weather_tau_s: f64,
+    weather_factor: f64,
+    weather_unreferenced_var: f64,
     max_dt_s: f64,
     zupt: bool,
     zupt_var: f64,
@@ -314,13 +355,14 @@ impl Fuse {
         } else {
             Core::Bias(Kalman::new(
                 SVector::zeros(),
-                SMatrix::from_diagonal(&SVector::<f64, 6>::from([
+                SMatrix::from_diagonal(&SVector::<f64, 7>::from([
                     p0[0],
                     p0[1],
                     p0[2],
                     sensor_bias_var,
                     sensor_bias_var,
                     sensor_bias_var,
+                    WEATHER_START_VAR,
                 ])),
             ))
         };
@@ -359,6 +401,11 @@ impl Fuse {
             },
             initial_bias_var,
             sensor_bias_var,
+            weather: !paper && cfg.weather_state,
+            weather_var: 0.0,
+            weather_tau_s: cfg.weather_tau_s,
+            weather_factor: cfg.weather_reference_factor,
+            weather_unreferenced_var: cfg.weather_unreferenced_std_m.powi(2),
             max_dt_s: cfg.max_dt_s,
             zupt: cfg.zupt,
             zupt_var: cfg.zupt_velocity_std_mps * cfg.zupt_velocity_std_mps,
@@ -370,6 +417,12 @@ impl Fuse {
 
     pub fn counters(&self) -> FuseCounters {
         self.counters
+    }
+
+    /// The estimated weather residual (what the barometer shows beyond the
+    /// height), m; 0 unless `weather_walk_mps` is set.
+    pub fn weather_residual_m(&self) -> f64 {
+        self.core.weather()
     }
 
     pub fn mode(&self) -> FilterMode {
@@ -431,6 +484,11 @@ impl Fuse {
             let s = GAP_SPEED_MPS;
             self.core
                 .inflate([(s * dt).powi(2), s * s, self.bias_rw_var * dt]);
+            if self.weather {
+                let phi = (-dt / self.weather_tau_s).exp();
+                self.core
+                    .inflate_weather(self.weather_var * (1.0 - phi * phi));
+            }
             self.rest_since = None;
             self.imu_still.interrupt();
             return 0.0;
@@ -505,7 +563,14 @@ impl Fuse {
             }
             if self
                 .core
-                .predict(dt, a_m, var_a, &self.bias_rw, &self.up)
+                .predict(
+                    dt,
+                    a_m,
+                    var_a,
+                    &self.bias_rw,
+                    &self.up,
+                    self.weather_step(dt),
+                )
                 .is_err()
             {
                 self.reset_covariance();
@@ -550,6 +615,19 @@ impl Fuse {
             flags,
             _reserved: 0,
         };
+    }
+
+    /// The weather residual's decay and process noise over `dt` (first
+    /// order in dt/τ, which is < 10⁻⁴ at IMU rates: no exp per sample).
+    /// The floor keeps its variance positive when there is nothing to estimate.
+    #[inline]
+    fn weather_step(&self, dt: f64) -> (f64, f64) {
+        if self.weather {
+            let a = dt / self.weather_tau_s;
+            (1.0 - a, 2.0 * a * self.weather_var.max(WEATHER_START_VAR))
+        } else {
+            (1.0, 0.0)
+        }
     }
 
     /// No barometer sample for `BARO_STALE_S` (since the last one, or since
@@ -634,7 +712,15 @@ impl Fuse {
             }
         }
 
-        let inn = match self.core.innovation(H, z, r) {
+        if self.weather {
+            self.weather_var = if b.referenced != 0 {
+                (self.weather_factor * b.reference_drift_std_m).powi(2)
+            } else {
+                self.weather_unreferenced_var
+            };
+        }
+        let weather = self.weather;
+        let inn = match self.core.baro_innovation(weather, z, r) {
             Ok(i) => i,
             Err(_) => {
                 self.reset_covariance();
@@ -673,7 +759,7 @@ impl Fuse {
                 }
             }
         }
-        match self.core.update(H, z, r) {
+        match self.core.baro_update(weather, z, r) {
             Ok(_) => {
                 self.counters.baro_fused += 1;
                 self.pending_flags |= EST_BARO_FUSED;

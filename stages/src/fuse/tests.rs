@@ -362,11 +362,11 @@ fn elevator(t: f64) -> (f64, f64, f64) {
     }
 }
 
-fn is_spd6(p: &SMatrix<f64, 6, 6>) -> bool {
+fn is_spd7(p: &SMatrix<f64, 7, 7>) -> bool {
     *p == p.transpose() && p.cholesky().is_some()
 }
 
-fn core_p6(f: &Fuse) -> SMatrix<f64, 6, 6> {
+fn core_p7(f: &Fuse) -> SMatrix<f64, 7, 7> {
     match f.core {
         Core::Bias(k) => k.p,
         Core::Paper(_) => panic!("not the default filter"),
@@ -391,14 +391,27 @@ fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
             }
             let with_baro = i < 500_000 || (i / 10_000) % 2 == 0;
             if with_baro && i % 8 == 0 {
-                fuse.process(&baro(t, 100.0 + nb.sample(&mut rng)), &mut out);
+                // referenced (the weather residual is a state) in every
+                // other 25 000 samples, unreferenced in between
+                let referenced = (i / 25_000) % 2 == 0;
+                fuse.process(
+                    &FuseInput::Baro(BaroHeight {
+                        header: header(t),
+                        height_m: 100.0 + nb.sample(&mut rng),
+                        valid: 1,
+                        referenced: referenced as u32,
+                        reference_drift_std_m: if referenced { 0.15 } else { 0.0 },
+                        ..BaroHeight::default()
+                    }),
+                    &mut out,
+                );
             }
             let a = na.sample(&mut rng) + 0.03;
             assert!(fuse.process(&vertical(t, a, 0.05), &mut out));
             assert!(out.height_m.is_finite() && out.height_std_m.is_finite());
             if i % 997 == 0 {
                 match fuse.core {
-                    Core::Bias(k) => assert!(is_spd6(&k.p), "step {i}: {}", k.p),
+                    Core::Bias(k) => assert!(is_spd7(&k.p), "step {i}: {}", k.p),
                     Core::Paper(k) => {
                         assert!(k.p == k.p.transpose() && k.p.cholesky().is_some(), "{i}")
                     }
@@ -680,7 +693,7 @@ fn a_timestamp_gap_inflates_instead_of_integrating() {
         out.height_std_m
     );
     assert_eq!(fuse.counters().time_gaps, 1);
-    assert!(is_spd6(&core_p6(&fuse)));
+    assert!(is_spd7(&core_p7(&fuse)));
 }
 
 #[test]
@@ -929,4 +942,49 @@ fn without_a_barometer_the_height_is_held_not_integrated() {
         "{} vs {std_at_stop}",
         out.height_std_m
     );
+}
+
+/// At rest, weather the reference left in the barometer (a ramp of 4 mm/s,
+/// 190 Pa/h, with a reference whose own drift is uncertain by 0.1 m) goes
+/// into the weather state, not into the height: the height stays where it
+/// was. Without the state the height follows the ramp.
+#[test]
+fn weather_left_by_the_reference_is_learned_at_rest() {
+    let run = |weather_state: bool| {
+        let mut fuse = Fuse::new(&FilterConfig {
+            weather_state,
+            ..cfg(FilterMode::Default, SensorProfile::Phone)
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let nb = Normal::new(0.0, 0.1).unwrap();
+        let na = Normal::new(0.0, 0.1).unwrap();
+        let mut out = HeightEstimate::default();
+        for i in 0..200 * 60 {
+            let t = i as f64 * 0.005;
+            if i % 8 == 0 {
+                let b = FuseInput::Baro(BaroHeight {
+                    header: header(t),
+                    height_m: 50.0 + 0.004 * t + nb.sample(&mut rng),
+                    valid: 1,
+                    referenced: 1,
+                    reference_drift_std_m: 0.1,
+                    ..BaroHeight::default()
+                });
+                fuse.process(&b, &mut out);
+            }
+            fuse.process(&vertical(t, na.sample(&mut rng), 0.01), &mut out);
+        }
+        assert!(out.stationary());
+        (out.height_m, fuse.weather_residual_m())
+    };
+    let (h_off, w_off) = run(false);
+    let (h_on, w_on) = run(true);
+    // the ramp reaches 0.24 m at 60 s
+    assert!(
+        h_off > 0.12,
+        "without the state the height follows: {h_off}"
+    );
+    assert_eq!(w_off, 0.0);
+    assert!(h_on.abs() < 0.06, "with it the height stays: {h_on}");
+    assert!(w_on > 0.15, "and the state holds the weather: {w_on}");
 }
