@@ -41,8 +41,25 @@ pub enum Command {
     Steps(cmd::steps::Args),
 }
 
+/// Commands that print for a reader (`altifuse eval … | head`, `tap |
+/// head`) end quietly when the reader goes away, as Unix tools do, instead
+/// of panicking on a broken pipe. The daemon and the processes it runs keep
+/// Rust's default (SIGPIPE ignored, EPIPE an error they handle).
+fn quiet_on_broken_pipe(command: &Command) {
+    let prints = !matches!(
+        command,
+        Command::Daemon(_) | Command::Stage(_) | Command::Run(_) | Command::Record(_)
+    );
+    if prints {
+        // SAFETY: restores the default disposition of one signal before any
+        // thread is started; no handler runs Rust code.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
+}
+
 pub fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    quiet_on_broken_pipe(&cli.command);
     match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Replay(a) => cmd::replay::run(a),

@@ -217,3 +217,39 @@ fn eval_needs_truth_and_scores_it() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no truth rows"));
 }
+
+/// `altifuse eval … | head` : the reader goes away before eval prints. eval
+/// ends as Unix tools do, by SIGPIPE, without a panic message.
+#[test]
+fn eval_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = tempfile::tempdir().unwrap();
+    let rec = write(dir.path(), "rest.csv", &at_rest());
+    let est = dir.path().join("est.csv");
+    assert!(altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap()
+        ])
+        .status()
+        .unwrap()
+        .success());
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = altifuse()
+        .args(["eval", rec.to_str().unwrap(), est.to_str().unwrap()])
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?} {stderr}",
+        out.status
+    );
+}

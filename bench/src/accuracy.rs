@@ -34,6 +34,11 @@ pub struct Args {
     /// Run only this part of the benchmark.
     #[arg(long, value_enum)]
     pub only: Option<Part>,
+    /// Configuration (TOML) for the estimators, e.g. with `[filter]
+    /// weather_state = true`; the built-in default when not given. The
+    /// `paper` filter keeps the seed's numbers whatever it says.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// A part of the benchmark that `--only` runs alone.
@@ -90,10 +95,10 @@ fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Scores of one simulated run: (baro-only trailing, paper, default, baro-only centred).
-pub fn score_run(spec: &SimSpec) -> anyhow::Result<(Score, Score, Score, Score)> {
+pub fn score_run(spec: &SimSpec, cfg: &Config) -> anyhow::Result<(Score, Score, Score, Score)> {
     let records: Vec<Record> = Simulator::new(spec)?.collect();
     let truth = eval::truth_of(&records);
-    let mut cfg = Config::default();
+    let mut cfg = cfg.clone();
     let (bt, bh) = eval::baro_only(&records, &cfg.barometer, 1.0, Window::Trailing);
     let baro = eval::score(&truth, &bt, &bh, WARMUP_S).context("baro-only: nothing scored")?;
     let (bt, bh) = eval::baro_only(&records, &cfg.barometer, 1.0, Window::Centred);
@@ -107,7 +112,11 @@ pub fn score_run(spec: &SimSpec) -> anyhow::Result<(Score, Score, Score, Score)>
     Ok((baro, paper, default, centred))
 }
 
-pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<Row>> {
+pub fn accuracy_table(
+    scenarios: &[Scenario],
+    seeds: u64,
+    cfg: &Config,
+) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::new();
     let bar = indicatif::ProgressBar::new((scenarios.len() * SensorKind::ALL.len()) as u64 * seeds);
     for &scenario in scenarios {
@@ -123,7 +132,7 @@ pub fn accuracy_table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<
                     seed,
                     imu_rate_hz: 200.0,
                 };
-                let scores = score_run(&spec)?;
+                let scores = score_run(&spec, cfg)?;
                 for (k, s) in [scores.0, scores.1, scores.2].iter().enumerate() {
                     acc[k][0] += s.rms_m;
                     worst[k] = worst[k].max(s.max_m);
@@ -286,7 +295,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect::<anyhow::Result<_>>()?
     };
     let t0 = Instant::now();
-    let rows = accuracy_table(&scenarios, args.seeds.max(1))?;
+    let cfg = match &args.config {
+        Some(p) => Config::load(Some(p))?.0,
+        None => Config::default(),
+    };
+    if cfg.filter.mode != FilterMode::Default {
+        anyhow::bail!(
+            "--config: the table runs both filters itself; leave [filter] mode at \"default\""
+        );
+    }
+    let rows = accuracy_table(&scenarios, args.seeds.max(1), &cfg)?;
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
