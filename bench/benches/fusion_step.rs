@@ -54,6 +54,9 @@ fn cycle() -> Vec<Step> {
                     height_m: 300.0 + h + 0.2 * noise(),
                     raw_height_m: 300.0 + h,
                     valid: 1,
+                    // what the weather state reads; the others ignore it
+                    referenced: 1,
+                    reference_drift_std_m: 0.1,
                     ..BaroHeight::default()
                 }),
                 imu: VerticalAccel {
@@ -70,12 +73,14 @@ fn cycle() -> Vec<Step> {
 
 fn run_group<M: Measurement>(group: &mut BenchmarkGroup<'_, M>, steps: &[Step]) {
     group.throughput(Throughput::Elements(1));
-    for (name, mode) in [
-        ("default", FilterMode::Default),
-        ("paper", FilterMode::Paper),
+    for (name, mode, weather_state) in [
+        ("default", FilterMode::Default, false),
+        ("default+weather", FilterMode::Default, true),
+        ("paper", FilterMode::Paper, false),
     ] {
         let cfg = FilterConfig {
             mode,
+            weather_state,
             ..FilterConfig::default()
         };
         group.bench_function(format!("{name}/per_imu_sample"), |b| {

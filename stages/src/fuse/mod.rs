@@ -101,7 +101,12 @@ const STALE_VELOCITY_DECAY_S: f64 = 1.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Core {
     Paper(Kalman<2>),
-    Bias(Kalman<7>),
+    /// [h, v, c, b_x, b_y, b_z]
+    Bias(Kalman<6>),
+    /// [h, v, c, b_x, b_y, b_z, weather residual]: a separate variant so that
+    /// the 6-state filter does not pay for the seventh state (~25 % of its
+    /// step, measured) when the weather is not estimated.
+    Weather(Kalman<7>),
 }
 
 /// `u'` of the vertical-only bias model: [1, 0, 0, 0].
@@ -109,55 +114,61 @@ const VERTICAL_ONLY: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 const H: usize = 0;
 const V: usize = 1;
-/// The weather residual's index in the default filter's state.
+/// The weather residual's index in the `Weather` filter's state.
 const W: usize = 6;
 /// Variance of the weather residual at the start (0 by definition; the
 /// covariance's diagonal must stay positive), m².
 const WEATHER_START_VAR: f64 = 1e-12;
 
+/// The same code for both bias filters (6 and 7 states).
+macro_rules! bias_core {
+    ($core:expr, $k:ident => $body:expr, paper => $paper:expr) => {
+        match $core {
+            Core::Paper(_) => $paper,
+            Core::Bias($k) => $body,
+            Core::Weather($k) => $body,
+        }
+    };
+    ($core:expr, $k:ident => $body:expr) => {
+        match $core {
+            Core::Paper($k) => $body,
+            Core::Bias($k) => $body,
+            Core::Weather($k) => $body,
+        }
+    };
+}
+
 impl Core {
     fn height(&self) -> f64 {
-        match self {
-            Core::Paper(k) => k.x[H],
-            Core::Bias(k) => k.x[H],
-        }
+        bias_core!(self, k => k.x[H])
     }
     fn velocity(&self) -> f64 {
-        match self {
-            Core::Paper(k) => k.x[V],
-            Core::Bias(k) => k.x[V],
-        }
+        bias_core!(self, k => k.x[V])
     }
     /// The accelerometer error along the vertical, m/s²; `u` = [1, the
     /// world's up in the sensor frame].
     fn bias(&self, u: &[f64; 4]) -> f64 {
-        match self {
-            Core::Paper(_) => 0.0,
-            Core::Bias(k) => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4] + u[3] * k.x[5],
-        }
+        bias_core!(self,
+            k => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4] + u[3] * k.x[5],
+            paper => 0.0)
     }
     /// Variance of that vertical bias, (m/s²)².
     fn bias_var(&self, u: &[f64; 4]) -> f64 {
-        match self {
-            Core::Paper(_) => 0.0,
-            Core::Bias(k) => {
-                let mut s = 0.0;
-                for i in 0..4 {
-                    for j in 0..4 {
-                        s += u[i] * k.p[(2 + i, 2 + j)] * u[j];
-                    }
+        bias_core!(self, k => {
+            let mut s = 0.0;
+            for i in 0..4 {
+                for j in 0..4 {
+                    s += u[i] * k.p[(2 + i, 2 + j)] * u[j];
                 }
-                s
             }
-        }
+            s
+        }, paper => 0.0)
     }
     fn var(&self, i: usize) -> f64 {
-        match self {
-            Core::Paper(k) if i < 2 => k.p[(i, i)],
-            Core::Paper(_) => 0.0,
-            Core::Bias(k) if i < 2 => k.p[(i, i)],
-            Core::Bias(_) => 0.0,
+        if i >= 2 {
+            return 0.0;
         }
+        bias_core!(self, k => k.p[(i, i)])
     }
     #[inline]
     fn predict(
@@ -171,82 +182,74 @@ impl Core {
     ) -> Result<(), KalmanError> {
         match self {
             Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
-            Core::Bias(k) => k.predict_bias_vector_with(dt, a_m, var_a, *bias_rw, u, weather),
+            Core::Bias(k) => k.predict_bias_vector(dt, a_m, var_a, *bias_rw, u),
+            Core::Weather(k) => k.predict_bias_vector_with(dt, a_m, var_a, *bias_rw, u, weather),
         }
     }
     /// The barometer's innovation: it measures h, plus the weather residual
     /// when that is estimated.
-    fn baro_innovation(&self, weather: bool, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+    fn baro_innovation(&self, z: f64, r: f64) -> Result<Innovation, KalmanError> {
         match self {
-            Core::Bias(k) if weather => k.innovation_of_sum(H, W, z, r),
+            Core::Weather(k) => k.innovation_of_sum(H, W, z, r),
             _ => self.innovation(H, z, r),
         }
     }
-    fn baro_update(&mut self, weather: bool, z: f64, r: f64) -> Result<Innovation, KalmanError> {
+    fn baro_update(&mut self, z: f64, r: f64) -> Result<Innovation, KalmanError> {
         match self {
-            Core::Bias(k) if weather => k.update_sum(H, W, z, r),
+            Core::Weather(k) => k.update_sum(H, W, z, r),
             _ => self.update(H, z, r),
         }
     }
     /// The weather residual, m.
     fn weather(&self) -> f64 {
         match self {
-            Core::Paper(_) => 0.0,
-            Core::Bias(k) => k.x[W],
+            Core::Weather(k) => k.x[W],
+            _ => 0.0,
         }
     }
     fn inflate_weather(&mut self, d: f64) {
-        if let Core::Bias(k) = self {
+        if let Core::Weather(k) = self {
             k.p[(W, W)] += d;
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
-        match self {
-            Core::Paper(k) => k.innovation_of_state(i, z, r),
-            Core::Bias(k) => k.innovation_of_state(i, z, r),
-        }
+        bias_core!(self, k => k.innovation_of_state(i, z, r))
     }
     fn update(&mut self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
-        match self {
-            Core::Paper(k) => k.update_state(i, z, r),
-            Core::Bias(k) => k.update_state(i, z, r),
-        }
+        bias_core!(self, k => k.update_state(i, z, r))
     }
     /// Scales the velocity (its decay while the barometer is stale).
     fn scale_velocity(&mut self, f: f64) {
-        match self {
-            Core::Paper(k) => k.x[V] *= f,
-            Core::Bias(k) => k.x[V] *= f,
-        }
+        bias_core!(self, k => k.x[V] *= f)
     }
     /// Adds to the diagonal (uncertainty grows; stays positive definite).
     fn inflate(&mut self, d: [f64; 3]) {
-        match self {
-            Core::Paper(k) => {
+        bias_core!(self, k => {
+            k.p[(0, 0)] += d[0];
+            k.p[(1, 1)] += d[1];
+            for i in 2..6 {
+                k.p[(i, i)] += d[2];
+            }
+        }, paper => {
+            if let Core::Paper(k) = self {
                 k.p[(0, 0)] += d[0];
                 k.p[(1, 1)] += d[1];
             }
-            Core::Bias(k) => {
-                k.p[(0, 0)] += d[0];
-                k.p[(1, 1)] += d[1];
-                for i in 2..6 {
-                    k.p[(i, i)] += d[2];
-                }
-            }
-        }
+        })
     }
     /// The bias prior: `var_v` for the error along the vertical (δg, scale),
     /// `var_s` for each axis of the sensor-frame bias; no correlations.
     fn set_bias_prior(&mut self, var_v: f64, var_s: f64) {
-        if let Core::Bias(k) = self {
+        bias_core!(self, k => {
+            let n = k.x.len();
             for i in 2..6 {
-                for j in 0..7 {
+                for j in 0..n {
                     k.p[(i, j)] = 0.0;
                     k.p[(j, i)] = 0.0;
                 }
                 k.p[(i, i)] = if i == 2 { var_v } else { var_s };
             }
-        }
+        }, paper => ())
     }
     /// Re-initialises the covariance (and any non-finite state) after a numerical failure.
     fn reset(&mut self, p0: [f64; 3]) {
@@ -258,6 +261,13 @@ impl Core {
                 k.p = Matrix2::from_diagonal(&Vector2::new(p0[0], p0[1]));
             }
             Core::Bias(k) => {
+                if !k.x.iter().all(|v| v.is_finite()) {
+                    k.x = SVector::zeros();
+                }
+                let d = SVector::<f64, 6>::from([p0[0], p0[1], p0[2], p0[2], p0[2], p0[2]]);
+                k.p = SMatrix::from_diagonal(&d);
+            }
+            Core::Weather(k) => {
                 if !k.x.iter().all(|v| v.is_finite()) {
                     k.x = SVector::zeros();
                 }
@@ -353,18 +363,34 @@ impl Fuse {
                 Matrix2::from_diagonal(&Vector2::new(p0[0], p0[1])),
             ))
         } else {
-            Core::Bias(Kalman::new(
-                SVector::zeros(),
-                SMatrix::from_diagonal(&SVector::<f64, 7>::from([
-                    p0[0],
-                    p0[1],
-                    p0[2],
-                    sensor_bias_var,
-                    sensor_bias_var,
-                    sensor_bias_var,
-                    WEATHER_START_VAR,
-                ])),
-            ))
+            let d = [
+                p0[0],
+                p0[1],
+                p0[2],
+                sensor_bias_var,
+                sensor_bias_var,
+                sensor_bias_var,
+            ];
+            if cfg.weather_state {
+                let [a, b, c, e, f, g] = d;
+                Core::Weather(Kalman::new(
+                    SVector::zeros(),
+                    SMatrix::from_diagonal(&SVector::<f64, 7>::from([
+                        a,
+                        b,
+                        c,
+                        e,
+                        f,
+                        g,
+                        WEATHER_START_VAR,
+                    ])),
+                ))
+            } else {
+                Core::Bias(Kalman::new(
+                    SVector::zeros(),
+                    SMatrix::from_diagonal(&SVector::<f64, 6>::from(d)),
+                ))
+            }
         };
         Self {
             mode: cfg.mode,
@@ -719,8 +745,7 @@ impl Fuse {
                 self.weather_unreferenced_var
             };
         }
-        let weather = self.weather;
-        let inn = match self.core.baro_innovation(weather, z, r) {
+        let inn = match self.core.baro_innovation(z, r) {
             Ok(i) => i,
             Err(_) => {
                 self.reset_covariance();
@@ -759,7 +784,7 @@ impl Fuse {
                 }
             }
         }
-        match self.core.baro_update(weather, z, r) {
+        match self.core.baro_update(z, r) {
             Ok(_) => {
                 self.counters.baro_fused += 1;
                 self.pending_flags |= EST_BARO_FUSED;

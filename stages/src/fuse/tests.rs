@@ -362,21 +362,28 @@ fn elevator(t: f64) -> (f64, f64, f64) {
     }
 }
 
-fn is_spd7(p: &SMatrix<f64, 7, 7>) -> bool {
+fn is_spd<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
     *p == p.transpose() && p.cholesky().is_some()
 }
 
-fn core_p7(f: &Fuse) -> SMatrix<f64, 7, 7> {
+fn core_p6(f: &Fuse) -> SMatrix<f64, 6, 6> {
     match f.core {
         Core::Bias(k) => k.p,
-        Core::Paper(_) => panic!("not the default filter"),
+        _ => panic!("not the 6-state default filter"),
     }
 }
 
 #[test]
 fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
-    for mode in [FilterMode::Default, FilterMode::Paper] {
-        let mut fuse = Fuse::new(&cfg(mode, SensorProfile::Auto));
+    for (mode, weather_state) in [
+        (FilterMode::Default, false),
+        (FilterMode::Default, true),
+        (FilterMode::Paper, false),
+    ] {
+        let mut fuse = Fuse::new(&FilterConfig {
+            weather_state,
+            ..cfg(mode, SensorProfile::Auto)
+        });
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let na = Normal::new(0.0, 0.05).unwrap();
         let nb = Normal::new(0.0, 0.3).unwrap();
@@ -411,7 +418,8 @@ fn covariance_stays_symmetric_positive_definite_over_a_million_steps() {
             assert!(out.height_m.is_finite() && out.height_std_m.is_finite());
             if i % 997 == 0 {
                 match fuse.core {
-                    Core::Bias(k) => assert!(is_spd7(&k.p), "step {i}: {}", k.p),
+                    Core::Bias(k) => assert!(is_spd(&k.p), "step {i}: {}", k.p),
+                    Core::Weather(k) => assert!(is_spd(&k.p), "step {i}: {}", k.p),
                     Core::Paper(k) => {
                         assert!(k.p == k.p.transpose() && k.p.cholesky().is_some(), "{i}")
                     }
@@ -693,7 +701,7 @@ fn a_timestamp_gap_inflates_instead_of_integrating() {
         out.height_std_m
     );
     assert_eq!(fuse.counters().time_gaps, 1);
-    assert!(is_spd7(&core_p7(&fuse)));
+    assert!(is_spd(&core_p6(&fuse)));
 }
 
 #[test]
