@@ -108,9 +108,10 @@ impl Row for BaroHeight {
         "height_m",
         "raw_height_m",
         "reference_drift_m",
-        "reference_drift_std_m",
         "referenced",
         "valid",
+        // new columns go last: scripts read the older ones by position
+        "reference_drift_std_m",
     ];
     fn header(&self) -> &Header {
         &self.header
@@ -123,9 +124,9 @@ impl Row for BaroHeight {
             self.height_m,
             self.raw_height_m,
             self.reference_drift_m,
-            self.reference_drift_std_m,
             self.referenced as f64,
             self.valid as f64,
+            self.reference_drift_std_m,
         ]
     }
 }
