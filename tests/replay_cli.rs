@@ -32,6 +32,23 @@ fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     p
 }
 
+/// The at-rest recording in `dir` and its replayed estimates.
+fn replayed_rest(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let rec = write(dir, "rest.csv", &at_rest());
+    let est = dir.join("est.csv");
+    assert!(altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap()
+        ])
+        .status()
+        .unwrap()
+        .success());
+    (rec, est)
+}
+
 fn rows(p: &Path) -> usize {
     std::fs::read_to_string(p).unwrap().lines().count() - 1
 }
@@ -174,19 +191,8 @@ fn missing_and_empty_files() {
 #[test]
 fn eval_needs_truth_and_scores_it() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = write(dir.path(), "rest.csv", &at_rest());
-    let est = dir.path().join("est.csv");
+    let (rec, est) = replayed_rest(dir.path());
     let plot = dir.path().join("p.png");
-    assert!(altifuse()
-        .args([
-            "replay",
-            rec.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap()
-        ])
-        .status()
-        .unwrap()
-        .success());
     let out = altifuse()
         .args([
             "eval",
@@ -224,18 +230,7 @@ fn eval_needs_truth_and_scores_it() {
 fn eval_into_a_closed_pipe_ends_quietly() {
     use std::os::unix::process::ExitStatusExt;
     let dir = tempfile::tempdir().unwrap();
-    let rec = write(dir.path(), "rest.csv", &at_rest());
-    let est = dir.path().join("est.csv");
-    assert!(altifuse()
-        .args([
-            "replay",
-            rec.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap()
-        ])
-        .status()
-        .unwrap()
-        .success());
+    let (rec, est) = replayed_rest(dir.path());
     let (reader, writer) = std::io::pipe().unwrap();
     drop(reader);
     let out = altifuse()

@@ -44,6 +44,27 @@ fn symmetrise<const N: usize>(a: SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
     (a + a.transpose()) * 0.5
 }
 
+/// An innovation from `r` and what `parts` gives, (y, H P Hᵀ), each
+/// checked: `r` first (before anything is computed), then s = H P Hᵀ + r, then y.
+#[inline]
+fn checked_innovation(
+    r: f64,
+    parts: impl FnOnce() -> (f64, f64),
+) -> Result<Innovation, KalmanError> {
+    if !(r >= 0.0 && r.is_finite()) {
+        return Err(KalmanError::MeasurementVariance(r));
+    }
+    let (y, hph) = parts();
+    let s = hph + r;
+    if !(s > 0.0 && s.is_finite()) {
+        return Err(KalmanError::InnovationVariance(s));
+    }
+    if !y.is_finite() {
+        return Err(KalmanError::NonFinite);
+    }
+    Ok(Innovation { y, s })
+}
+
 #[inline]
 fn diagonal_positive<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
     (0..N).all(|i| p[(i, i)] > 0.0 && p[(i, i)].is_finite())
@@ -88,18 +109,10 @@ impl<const N: usize> Kalman<N> {
         z: f64,
         r: f64,
     ) -> Result<Innovation, KalmanError> {
-        if !(r >= 0.0 && r.is_finite()) {
-            return Err(KalmanError::MeasurementVariance(r));
-        }
-        let y = z - (h * self.x)[(0, 0)];
-        let s = (h * self.p * h.transpose())[(0, 0)] + r;
-        if !(s > 0.0 && s.is_finite()) {
-            return Err(KalmanError::InnovationVariance(s));
-        }
-        if !y.is_finite() {
-            return Err(KalmanError::NonFinite);
-        }
-        Ok(Innovation { y, s })
+        checked_innovation(r, || {
+            let y = z - (h * self.x)[(0, 0)];
+            (y, (h * self.p * h.transpose())[(0, 0)])
+        })
     }
 
     /// Measurement update, Joseph form:
@@ -129,18 +142,7 @@ impl<const N: usize> Kalman<N> {
     /// The innovation of a measurement of state `i` itself (H = eᵢ), without updating.
     #[inline]
     pub fn innovation_of_state(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
-        if !(r >= 0.0 && r.is_finite()) {
-            return Err(KalmanError::MeasurementVariance(r));
-        }
-        let y = z - self.x[i];
-        let s = self.p[(i, i)] + r;
-        if !(s > 0.0 && s.is_finite()) {
-            return Err(KalmanError::InnovationVariance(s));
-        }
-        if !y.is_finite() {
-            return Err(KalmanError::NonFinite);
-        }
-        Ok(Innovation { y, s })
+        checked_innovation(r, || (z - self.x[i], self.p[(i, i)]))
     }
 
     /// [`Kalman::update`] for a measurement of state `i` itself (H = eᵢ: the
@@ -151,6 +153,17 @@ impl<const N: usize> Kalman<N> {
     pub fn update_state(&mut self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
         let inn = self.innovation_of_state(i, z, r)?;
         let col: SVector<f64, N> = self.p.column(i).into_owned();
+        self.apply_column(col, inn)
+    }
+
+    /// The update with K = col / s for `col` = P·Hᵀ: x ← x + col·y/s,
+    /// P ← P − col·colᵀ/s; the state is left as it was if that fails.
+    #[inline]
+    fn apply_column(
+        &mut self,
+        col: SVector<f64, N>,
+        inn: Innovation,
+    ) -> Result<Innovation, KalmanError> {
         let g = inn.y / inn.s;
         let x = self.x + col * g;
         let p = self.p - col * col.transpose() / inn.s;
@@ -370,18 +383,10 @@ impl<const N: usize> Kalman<N> {
         z: f64,
         r: f64,
     ) -> Result<Innovation, KalmanError> {
-        if !(r >= 0.0 && r.is_finite()) {
-            return Err(KalmanError::MeasurementVariance(r));
-        }
-        let y = z - (self.x[i] + self.x[j]);
-        let s = self.p[(i, i)] + 2.0 * self.p[(i, j)] + self.p[(j, j)] + r;
-        if !(s > 0.0 && s.is_finite()) {
-            return Err(KalmanError::InnovationVariance(s));
-        }
-        if !y.is_finite() {
-            return Err(KalmanError::NonFinite);
-        }
-        Ok(Innovation { y, s })
+        checked_innovation(r, || {
+            let y = z - (self.x[i] + self.x[j]);
+            (y, self.p[(i, i)] + 2.0 * self.p[(i, j)] + self.p[(j, j)])
+        })
     }
 
     /// [`Kalman::update_state`] for H = eᵢ + eⱼ: K = P·Hᵀ / s, P ← P − K·Kᵀ·s.
@@ -395,18 +400,7 @@ impl<const N: usize> Kalman<N> {
     ) -> Result<Innovation, KalmanError> {
         let inn = self.innovation_of_sum(i, j, z, r)?;
         let col: SVector<f64, N> = self.p.column(i) + self.p.column(j);
-        let g = inn.y / inn.s;
-        let x = self.x + col * g;
-        let p = self.p - col * col.transpose() / inn.s;
-        if !x.iter().all(|v| v.is_finite()) {
-            return Err(KalmanError::NonFinite);
-        }
-        if !diagonal_positive(&p) {
-            return Err(KalmanError::Covariance);
-        }
-        self.x = x;
-        self.p = p;
-        Ok(inn)
+        self.apply_column(col, inn)
     }
 }
 
