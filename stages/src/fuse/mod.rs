@@ -120,8 +120,10 @@ const W: usize = 6;
 /// covariance's diagonal must stay positive), m².
 const WEATHER_START_VAR: f64 = 1e-12;
 
-/// The same code for both bias filters (6 and 7 states).
-macro_rules! bias_core {
+/// The same code for every filter; with `paper => …` the paper filter (no
+/// bias states) gets its own value and only the bias filters (6 and 7
+/// states) run the code.
+macro_rules! each_core {
     ($core:expr, $k:ident => $body:expr, paper => $paper:expr) => {
         match $core {
             Core::Paper(_) => $paper,
@@ -140,21 +142,21 @@ macro_rules! bias_core {
 
 impl Core {
     fn height(&self) -> f64 {
-        bias_core!(self, k => k.x[H])
+        each_core!(self, k => k.x[H])
     }
     fn velocity(&self) -> f64 {
-        bias_core!(self, k => k.x[V])
+        each_core!(self, k => k.x[V])
     }
     /// The accelerometer error along the vertical, m/s²; `u` = [1, the
     /// world's up in the sensor frame].
     fn bias(&self, u: &[f64; 4]) -> f64 {
-        bias_core!(self,
+        each_core!(self,
             k => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4] + u[3] * k.x[5],
             paper => 0.0)
     }
     /// Variance of that vertical bias, (m/s²)².
     fn bias_var(&self, u: &[f64; 4]) -> f64 {
-        bias_core!(self, k => {
+        each_core!(self, k => {
             let mut s = 0.0;
             for i in 0..4 {
                 for j in 0..4 {
@@ -168,7 +170,7 @@ impl Core {
         if i >= 2 {
             return 0.0;
         }
-        bias_core!(self, k => k.p[(i, i)])
+        each_core!(self, k => k.p[(i, i)])
     }
     #[inline]
     fn predict(
@@ -200,6 +202,11 @@ impl Core {
             _ => self.update(H, z, r),
         }
     }
+    /// The weather residual is a state (default mode with `weather_state`).
+    #[inline]
+    fn has_weather(&self) -> bool {
+        matches!(self, Core::Weather(_))
+    }
     /// The weather residual, m.
     fn weather(&self) -> f64 {
         match self {
@@ -213,34 +220,29 @@ impl Core {
         }
     }
     fn innovation(&self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
-        bias_core!(self, k => k.innovation_of_state(i, z, r))
+        each_core!(self, k => k.innovation_of_state(i, z, r))
     }
     fn update(&mut self, i: usize, z: f64, r: f64) -> Result<Innovation, KalmanError> {
-        bias_core!(self, k => k.update_state(i, z, r))
+        each_core!(self, k => k.update_state(i, z, r))
     }
     /// Scales the velocity (its decay while the barometer is stale).
     fn scale_velocity(&mut self, f: f64) {
-        bias_core!(self, k => k.x[V] *= f)
+        each_core!(self, k => k.x[V] *= f)
     }
     /// Adds to the diagonal (uncertainty grows; stays positive definite).
     fn inflate(&mut self, d: [f64; 3]) {
-        bias_core!(self, k => {
+        each_core!(self, k => {
             k.p[(0, 0)] += d[0];
             k.p[(1, 1)] += d[1];
-            for i in 2..6 {
-                k.p[(i, i)] += d[2];
-            }
-        }, paper => {
-            if let Core::Paper(k) = self {
-                k.p[(0, 0)] += d[0];
-                k.p[(1, 1)] += d[1];
-            }
-        })
+        });
+        each_core!(self, k => for i in 2..6 {
+            k.p[(i, i)] += d[2];
+        }, paper => ())
     }
     /// The bias prior: `var_v` for the error along the vertical (δg, scale),
     /// `var_s` for each axis of the sensor-frame bias; no correlations.
     fn set_bias_prior(&mut self, var_v: f64, var_s: f64) {
-        bias_core!(self, k => {
+        each_core!(self, k => {
             let n = k.x.len();
             for i in 2..6 {
                 for j in 0..n {
@@ -316,8 +318,6 @@ pub struct Fuse {
     bias_rw: [f64; 4],
     initial_bias_var: f64,
     sensor_bias_var: f64,
-    /// The weather residual is a state (default mode with `weather_state`).
-    weather: bool,
     /// Its stationary variance now (m²; set by each barometer sample from
     /// the reference's uncertainty) and its time constant (s).
     weather_var: f64,
@@ -363,32 +363,17 @@ impl Fuse {
                 Matrix2::from_diagonal(&Vector2::new(p0[0], p0[1])),
             ))
         } else {
-            let d = [
-                p0[0],
-                p0[1],
-                p0[2],
-                sensor_bias_var,
-                sensor_bias_var,
-                sensor_bias_var,
-            ];
+            let (b, w) = (sensor_bias_var, WEATHER_START_VAR);
+            let diagonal = [p0[0], p0[1], p0[2], b, b, b, w];
             if cfg.weather_state {
-                let [a, b, c, e, f, g] = d;
                 Core::Weather(Kalman::new(
                     SVector::zeros(),
-                    SMatrix::from_diagonal(&SVector::<f64, 7>::from([
-                        a,
-                        b,
-                        c,
-                        e,
-                        f,
-                        g,
-                        WEATHER_START_VAR,
-                    ])),
+                    SMatrix::from_diagonal(&SVector::<f64, 7>::from(diagonal)),
                 ))
             } else {
                 Core::Bias(Kalman::new(
                     SVector::zeros(),
-                    SMatrix::from_diagonal(&SVector::<f64, 6>::from(d)),
+                    SMatrix::from_diagonal(&SVector::<f64, 6>::from_fn(|i, _| diagonal[i])),
                 ))
             }
         };
@@ -427,7 +412,6 @@ impl Fuse {
             },
             initial_bias_var,
             sensor_bias_var,
-            weather: !paper && cfg.weather_state,
             weather_var: 0.0,
             weather_tau_s: cfg.weather_tau_s,
             weather_factor: cfg.weather_reference_factor,
@@ -446,7 +430,7 @@ impl Fuse {
     }
 
     /// The estimated weather residual (what the barometer shows beyond the
-    /// height), m; 0 unless `weather_walk_mps` is set.
+    /// height), m; 0 unless `[filter] weather_state` is on.
     pub fn weather_residual_m(&self) -> f64 {
         self.core.weather()
     }
@@ -510,7 +494,7 @@ impl Fuse {
             let s = GAP_SPEED_MPS;
             self.core
                 .inflate([(s * dt).powi(2), s * s, self.bias_rw_var * dt]);
-            if self.weather {
+            if self.core.has_weather() {
                 let phi = (-dt / self.weather_tau_s).exp();
                 self.core
                     .inflate_weather(self.weather_var * (1.0 - phi * phi));
@@ -648,7 +632,7 @@ impl Fuse {
     /// The floor keeps its variance positive when there is nothing to estimate.
     #[inline]
     fn weather_step(&self, dt: f64) -> (f64, f64) {
-        if self.weather {
+        if self.core.has_weather() {
             let a = dt / self.weather_tau_s;
             (1.0 - a, 2.0 * a * self.weather_var.max(WEATHER_START_VAR))
         } else {
@@ -738,8 +722,8 @@ impl Fuse {
             }
         }
 
-        if self.weather {
-            self.weather_var = if b.referenced != 0 {
+        if self.core.has_weather() {
+            self.weather_var = if b.referenced != 0 && b.reference_drift_std_m.is_finite() {
                 (self.weather_factor * b.reference_drift_std_m).powi(2)
             } else {
                 self.weather_unreferenced_var
