@@ -46,6 +46,8 @@ pub struct Args {
 pub enum Part {
     /// Offline replay throughput (parse + fuse + write).
     Throughput,
+    /// The error budget: the default filter with one error source taken away at a time.
+    Budget,
 }
 
 /// Targets of issue 2 for the default filter with no calibration given.
@@ -80,7 +82,7 @@ pub struct Row {
     pub meets_targets: bool,
 }
 
-fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
     let mut est = Estimator::new(cfg);
     let mut e = HeightEstimate::default();
     let mut t = Vec::new();
@@ -304,7 +306,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--config: the table runs both filters itself; leave [filter] mode at \"default\""
         );
     }
-    let rows = accuracy_table(&scenarios, args.seeds.max(1), &cfg)?;
+    let seeds = args.seeds.max(1);
+    if args.only == Some(Part::Budget) {
+        let budget = crate::budget::table(&scenarios, seeds, &cfg)?;
+        crate::budget::print(&mut std::io::stdout().lock(), &budget)?;
+        if let Some(p) = &args.json {
+            std::fs::write(p, serde_json::to_string_pretty(&budget)?)
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        return Ok(());
+    }
+    let rows = accuracy_table(&scenarios, seeds, &cfg)?;
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
@@ -336,7 +348,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.ratio_centred
         )?;
     }
-    let steps_rows = crate::steps::table(&scenarios, args.seeds.max(1))?;
+    let budget = crate::budget::table(&scenarios, seeds, &cfg)?;
+    crate::budget::print(&mut out, &budget)?;
+    let steps_rows = crate::steps::table(&scenarios, seeds)?;
     crate::steps::print(&mut out, &steps_rows)?;
     let tp = if args.no_throughput {
         None
@@ -406,7 +420,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "replay_imu_samples_per_s": tp.map(|t| t.wall_per_s),
             "replay_imu_samples_per_cpu_s": tp.map(|t| t.cpu_per_s),
             "replay_throughput": tp,
-            "random_walk": walk, "eq4": eq4, "steps": steps_rows });
+            "random_walk": walk, "eq4": eq4, "steps": steps_rows, "budget": budget });
         std::fs::write(p, serde_json::to_string_pretty(&j)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }

@@ -1,6 +1,7 @@
 //! `altifuse-bench`: accuracy, throughput, latency and real-recording benchmarks.
 
 mod accuracy;
+mod budget;
 mod latency;
 mod real;
 mod steps;

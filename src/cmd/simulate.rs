@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 
 use altifuse_pipeline::recording::{Record, RecordingWriter};
 use altifuse_pipeline::wire::BARO_REFERENCE;
-use altifuse_stages::sim::{Disturbances, Scenario, SensorKind, SimSpec, Simulator};
+use altifuse_stages::sim::{Disturbances, Exact, Scenario, SensorKind, SimSpec, Simulator};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -41,6 +41,13 @@ pub struct Args {
     /// Probability that an IMU sample is lost.
     #[arg(long, default_value_t = 0.0)]
     pub imu_drop_prob: f64,
+    /// A noise-free reference barometer (the weather exactly), to see what
+    /// the reference's noise costs (`altifuse-bench accuracy`'s error budget).
+    #[arg(long)]
+    pub exact_reference: bool,
+    /// An AHRS quaternion without tilt error.
+    #[arg(long)]
+    pub exact_ahrs: bool,
 }
 
 fn names<T: Copy>(all: &[T], name: fn(T) -> &'static str) -> String {
@@ -85,7 +92,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let sim = Simulator::new(&spec)
         .and_then(|s| s.with_disturbances(disturbances))
-        .context("cannot simulate")?;
+        .context("cannot simulate")?
+        .with_exact(Exact {
+            reference: args.exact_reference,
+            ahrs: args.exact_ahrs,
+        });
     let duration = sim.duration_s();
     let file =
         File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;

@@ -11,6 +11,17 @@
 //!     bias b at angle α to it, projected with the tilted quaternion (eq. 1)
 //!     and an assumed g off by δg, has mean vertical-acceleration error
 //!     e ≈ −g·φ²/2 + b·cos α − δg (exactly g·(cos φ − 1) + b·cos α − δg).
+//! (c) Not in the paper: the height error the best causal estimator keeps
+//!     while the wearer moves, when the only errors left are the
+//!     accelerometer's and the barometer's white noise (every bias, the
+//!     calibration and the weather known). It is the steady state of the
+//!     Kalman filter for [h, v] driven by the acceleration:
+//!     σ_h∞² = √2·q^{1/4}·R^{3/4}, q = N² the accelerometer noise density
+//!     squared (m²/s³), R = σ_b²/f_b the barometer's variance per sample over
+//!     its rate (m²·s). From the continuous Riccati equation
+//!     0 = AP + PAᵀ + Q − PHᵀR⁻¹HP: P_vv-term q = P_hv²/R, P_hv-term
+//!     P_vv = P_hh·P_hv/R, P_hh-term 2·P_hv = P_hh²/R. No filter beats it on
+//!     a long walk; rests (velocity known) do better.
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
@@ -205,6 +216,16 @@ pub fn eq4_cases(samples: usize) -> Vec<Eq4Case> {
     v
 }
 
+/// Check (c): the steady-state height std, m, of the optimal [h, v] filter
+/// in continuous motion with white accelerometer noise of density
+/// `accel_density` (m/s²/√Hz) and a barometer of per-sample variance
+/// `baro_var_m2` (noise and quantisation, m²) at `baro_rate_hz`.
+pub fn steady_state_height_std(accel_density: f64, baro_var_m2: f64, baro_rate_hz: f64) -> f64 {
+    let q = accel_density * accel_density;
+    let r = baro_var_m2 / baro_rate_hz;
+    (std::f64::consts::SQRT_2 * q.powf(0.25) * r.powf(0.75)).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -223,6 +244,50 @@ mod tests {
         // t^{3/2} growth: 10 s is 31.6× the 1 s value
         let ratio = r.points[3].empirical_std_m / r.points[0].empirical_std_m;
         assert!((ratio / 10f64.powf(1.5) - 1.0).abs() < 0.1, "{ratio}");
+    }
+
+    /// The formula against the filter code itself: the paper filter's
+    /// discrete predict (every IMU sample) and barometer update (at its rate)
+    /// with the profiles' noise levels settle at the continuous-time value.
+    #[test]
+    fn the_filter_settles_at_the_steady_state_height_std() {
+        use crate::fuse::kalman::Kalman;
+        use nalgebra::{SMatrix, SVector};
+        for p in [super::super::MTIG, super::super::PHONE] {
+            let imu_hz = 200.0;
+            let q = 12.0; // Pa per m, only to express quantisation in m
+            let baro_var = p.baro_noise_m.powi(2) + (p.baro_quant_pa / q).powi(2) / 12.0;
+            let var_a = p.accel_noise_density.powi(2) * imu_hz;
+            let mut k = Kalman::<2>::new(SVector::zeros(), SMatrix::identity());
+            let dt = 1.0 / imu_hz;
+            let mut next_baro = 0.0;
+            let mut sum = 0.0;
+            let mut n = 0u32;
+            // 2000 s: the filter's time constant is (R/q)^{1/4} ≈ 14 s for the MTi-G
+            for i in 0..(2000.0 * imu_hz) as u32 {
+                let t = i as f64 * dt;
+                k.predict_paper(dt, 0.0, var_a).unwrap();
+                if t >= next_baro {
+                    next_baro += 1.0 / p.baro_rate_hz;
+                    k.update_state(0, 0.0, baro_var).unwrap();
+                }
+                if t > 1000.0 {
+                    // the time average over the update cycle
+                    sum += k.p[(0, 0)];
+                    n += 1;
+                }
+            }
+            let measured = (sum / n as f64).sqrt();
+            let bound = steady_state_height_std(p.accel_noise_density, baro_var, p.baro_rate_hz);
+            // the continuous formula against the sampled filter: a few %
+            assert!(
+                (measured / bound - 1.0).abs() < 0.05,
+                "{measured} vs {bound}"
+            );
+        }
+        // the MTi-G's value: 0.002 m/s²/√Hz, 1 m at 7 Hz
+        let s = steady_state_height_std(0.002, 1.0, 7.0);
+        assert!((s - 0.1212).abs() < 0.001, "{s}");
     }
 
     #[test]

@@ -126,6 +126,18 @@ pub struct Disturbances {
     pub imu_drop_prob: f64,
 }
 
+/// Error sources the simulator can leave out, one at a time, to show what
+/// each costs the estimator (the benchmark's error budget). Everything else
+/// — every random draw included — stays as in the plain run of the same seed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Exact {
+    /// The reference barometer reads the weather exactly: no noise, no
+    /// quantisation (so the weather is removed exactly).
+    pub reference: bool,
+    /// The AHRS quaternion has no tilt error.
+    pub ahrs: bool,
+}
+
 /// A spec the simulator cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SimError {
@@ -380,6 +392,29 @@ impl Simulator {
             self.imu_t = self.jitter(0);
         }
         Ok(self)
+    }
+
+    /// Leaves out the error sources `exact` names; call before drawing the
+    /// first record. The random streams are drawn as before, so the rest of
+    /// the run (trajectory, the worn barometer's and the IMU's noise) is the
+    /// same sample for sample.
+    pub fn with_exact(mut self, exact: Exact) -> Self {
+        if exact.reference {
+            self.params.ref_noise_pa = 0.0;
+            self.params.ref_noise_m = 0.0;
+            // rounding to 1 nPa is no quantisation at 10⁵ Pa (2⁵³ ≫ 10¹⁴)
+            self.params.ref_quant_pa = 1e-9;
+        }
+        if exact.ahrs {
+            self.params.tilt_error_std_rad = 0.0;
+            self.tilt = [0.0; 2];
+            self.tilt_proc = GaussMarkov::new(
+                0.0,
+                self.params.tilt_error_tau_s,
+                1.0 / self.spec.imu_rate_hz,
+            );
+        }
+        self
     }
 
     /// Nominal time of IMU sample `n` plus its timestamp error.

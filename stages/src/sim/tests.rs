@@ -672,3 +672,48 @@ fn every_seed_gives_a_well_formed_scenario() {
         }
     }
 }
+
+#[test]
+fn exact_parts_take_away_their_error_and_nothing_else() {
+    let s = spec(Scenario::Stairs, SensorKind::Mtig, 3);
+    let plain = run(&s);
+    let sim = Simulator::new(&s).unwrap().with_exact(Exact {
+        reference: true,
+        ahrs: true,
+    });
+    let tr: Vec<[f64; 4]> = sim.truth.iter().map(|p| p.q).collect();
+    let exact: Vec<Record> = sim.collect();
+    // the worn barometer, the accelerometer, the gyro and the truth: unchanged
+    assert_eq!(baro(&plain, false), baro(&exact, false));
+    assert_eq!(truth(&plain), truth(&exact));
+    let (ip, ie) = (imu(&plain), imu(&exact));
+    assert_eq!(ip.len(), ie.len());
+    for (a, b) in ip.iter().zip(&ie) {
+        assert_eq!((a.accel_mps2, a.gyro_rps), (b.accel_mps2, b.gyro_rps));
+    }
+    // the AHRS: the true attitude (the plain run's is tilted)
+    let tilt = |q: [f64; 4], qt: [f64; 4]| {
+        let q = UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3]));
+        let qt = UnitQuaternion::new_normalize(Quaternion::new(qt[0], qt[1], qt[2], qt[3]));
+        let up = |q: UnitQuaternion<f64>| q.inverse_transform_vector(&Vector3::z());
+        up(q).angle(&up(qt)).to_degrees()
+    };
+    let worst = |v: &[ImuSample]| {
+        v.iter()
+            .zip(&tr)
+            .map(|(s, qt)| tilt(s.orientation_wxyz, *qt))
+            .fold(0.0f64, f64::max)
+    };
+    assert!(worst(&ie) < 1e-6, "{}", worst(&ie));
+    assert!(worst(&ip) > 0.05, "{}", worst(&ip));
+    // the reference: a smooth weather curve (the plain one scatters by its 0.38 m noise)
+    let wobble = |r: &[BaroSample]| {
+        let p: Vec<f64> = r.iter().map(|b| b.pressure_pa).collect();
+        let d2: Vec<f64> = p.windows(3).map(|w| w[0] - 2.0 * w[1] + w[2]).collect();
+        (d2.iter().map(|d| d * d).sum::<f64>() / d2.len() as f64).sqrt()
+    };
+    let (rp, re) = (baro(&plain, true), baro(&exact, true));
+    assert_eq!(rp.len(), re.len());
+    assert!(wobble(&re) < 1e-3, "{}", wobble(&re));
+    assert!(wobble(&rp) > 5.0, "{}", wobble(&rp));
+}
