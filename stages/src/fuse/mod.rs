@@ -229,6 +229,21 @@ impl Core {
     fn scale_velocity(&mut self, f: f64) {
         each_core!(self, k => k.x[V] *= f)
     }
+    /// Scales the height's and velocity's rows and columns by √f (their
+    /// variances by f): P ← D·P·D with D = diag(√f, √f, 1, …), positive
+    /// definite as P was.
+    fn scale_motion(&mut self, f: f64) {
+        let s = f.sqrt();
+        each_core!(self, k => {
+            let n = k.x.len();
+            for i in [H, V] {
+                for j in 0..n {
+                    k.p[(i, j)] *= s;
+                    k.p[(j, i)] *= s;
+                }
+            }
+        })
+    }
     /// Adds to the diagonal (uncertainty grows; stays positive definite).
     fn inflate(&mut self, d: [f64; 3]) {
         each_core!(self, k => {
@@ -712,7 +727,20 @@ impl Fuse {
         }
         self.last_baro_t = Some(t);
         if self.noise.adapt_baro {
+            let before = self.baro_noise_var();
+            let settling = !self.baro_noise.settled();
             self.baro_noise.push(t, z);
+            if settling && self.baro_noise.settled() {
+                // The first heights were fused with the starting guess of the
+                // noise. Where the data says it is larger, what they taught the
+                // height and velocity was overrated by that much: a 1 m MTi-G
+                // barometer taken for 0.5 m in its first 1.5 s held the start
+                // 0.5 m off at 3σ (simulated lift, seed 10).
+                let f = self.baro_noise_var() / before;
+                if f > 1.0 && f.is_finite() {
+                    self.core.scale_motion(f);
+                }
+            }
         }
         let r = self.baro_noise_var();
         self.baro_rate.push(t, z);

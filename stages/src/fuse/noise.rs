@@ -111,16 +111,21 @@ impl BaroNoiseEstimator {
     }
 
     pub fn variance(&self) -> f64 {
-        if self.n < BARO_FIRST_RESIDUALS {
-            self.prior
-        } else {
+        if self.settled() {
             self.var
+        } else {
+            self.prior
         }
     }
 
     /// Number of residuals seen so far.
     pub fn count(&self) -> u32 {
         self.n
+    }
+
+    /// The estimate has replaced the starting value.
+    pub fn settled(&self) -> bool {
+        self.n >= BARO_FIRST_RESIDUALS
     }
 
     pub fn push(&mut self, t: f64, h: f64) {

@@ -724,6 +724,37 @@ fn baro_noise_is_adapted_from_the_data_in_auto_mode() {
     }
 }
 
+/// The first barometer heights are fused with the starting guess of the
+/// noise (0.5 m in auto mode); a 1 m MTi-G barometer is then trusted 4× too
+/// much until the estimate takes over, and the velocity the first samples
+/// suggested must not keep the confidence they were wrongly given.
+#[test]
+fn a_barometer_noisier_than_the_starting_guess_leaves_an_honest_velocity_std() {
+    let synth = Synth::mtig();
+    let seeds = 400;
+    let mut nees = 0.0;
+    let mut n = 0;
+    for seed in 0..seeds {
+        let mut fuse = Fuse::new(&FilterConfig::default());
+        let mut taken = false;
+        synth.run(&mut fuse, 1000 + seed, 2.0, rest, |f, t, _, v_true, e| {
+            // 1.9 s: the estimate has taken over (after 10 residuals, 1.7 s),
+            // and the rest is not yet confirmed (that takes a 2 s barometer window)
+            if !taken && t >= 1.9 {
+                taken = true;
+                assert_eq!(e.flags & EST_STATIONARY, 0, "rest already at {t}");
+                let err = e.velocity_mps - v_true;
+                nees += err * err / f.core.var(V);
+                n += 1;
+            }
+        });
+    }
+    let nees = nees / n as f64;
+    // consistent: E[e²/σ²] = 1 (its standard error over 400 runs is ~0.07);
+    // measured 1.16; with the starting guess left alone, 2.67
+    assert!(nees > 0.5 && nees < 1.6, "velocity NEES {nees}");
+}
+
 #[test]
 fn a_quantised_barometer_does_not_collapse_the_adapted_noise() {
     // A 0.2 m-step barometer at rest repeats its value: the first residuals
