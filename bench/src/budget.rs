@@ -11,7 +11,7 @@ use std::io::Write;
 
 use altifuse_pipeline::Config;
 use altifuse_stages::eval::{self, WARMUP_S};
-use altifuse_stages::sim::analysis::steady_state_height_std;
+use altifuse_stages::sim::analysis::{optimal_in_motion, steady_state_height_std};
 use altifuse_stages::sim::{pressure_gradient, Exact, Scenario, SensorKind, SimSpec, Simulator};
 use anyhow::Context;
 use serde::Serialize;
@@ -93,7 +93,25 @@ pub struct Row {
     /// Steady-state height std of the optimal filter in continuous motion
     /// with only the accelerometer's and worn barometer's white noise, m.
     pub bound_in_motion_m: f64,
+    /// That filter by Monte Carlo on runs as long as this scenario's scored
+    /// part, all of it in motion, scored as the table scores ten seeds.
+    pub optimal: Optimal,
 }
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Optimal {
+    pub run_s: f64,
+    /// Median, over groups of ten runs, of the worst run's RMS, m.
+    pub worst_rms_m: f64,
+    /// Median, over groups of ten runs, of the worst run's max, m.
+    pub worst_max_m: f64,
+    /// Fraction of the groups of ten that meet the RMS and max targets.
+    pub groups_meeting: f64,
+    pub groups: usize,
+}
+
+/// Groups of ten runs in the Monte Carlo of the optimal filter.
+const OPTIMAL_GROUPS: usize = 100;
 
 /// The configuration a perfect calibration gives for this run.
 fn calibrated(cfg: &Config, sim: &Simulator) -> Config {
@@ -119,6 +137,7 @@ pub fn table(scenarios: &[Scenario], seeds: u64, cfg: &Config) -> anyhow::Result
             let (rms_t, max_t) = targets(sensor);
             let mut cells = Vec::new();
             let mut bound = f64::NAN;
+            let mut optimal = None;
             for v in VARIANTS {
                 let (mut sum, mut worst, mut max) = (0.0f64, 0.0f64, 0.0f64);
                 for seed in 1..=seeds {
@@ -133,6 +152,27 @@ pub fn table(scenarios: &[Scenario], seeds: u64, cfg: &Config) -> anyhow::Result
                             baro_var,
                             p.baro_rate_hz,
                         );
+                        if optimal.is_none() {
+                            let run_s = (sim.duration_s() - WARMUP_S).max(1.0);
+                            let m = optimal_in_motion(
+                                p.accel_noise_density,
+                                baro_var,
+                                p.baro_rate_hz,
+                                p.imu_rate_hz,
+                                run_s,
+                                10,
+                                OPTIMAL_GROUPS,
+                                (rms_t, max_t),
+                                seed,
+                            );
+                            optimal = Some(Optimal {
+                                run_s,
+                                worst_rms_m: m.worst_rms_median_m,
+                                worst_max_m: m.worst_max_median_m,
+                                groups_meeting: m.groups_meeting,
+                                groups: OPTIMAL_GROUPS,
+                            });
+                        }
                     }
                     let run_cfg = if v.calibrated {
                         calibrated(cfg, &sim)
@@ -169,6 +209,7 @@ pub fn table(scenarios: &[Scenario], seeds: u64, cfg: &Config) -> anyhow::Result
                 seeds,
                 cells,
                 bound_in_motion_m: bound,
+                optimal: optimal.context("no runs")?,
             });
         }
     }
@@ -182,15 +223,15 @@ pub fn print(out: &mut impl Write, rows: &[Row]) -> std::io::Result<()> {
     };
     writeln!(
         out,
-        "\nError budget: the default filter with one error source of the simulator taken away, worst-seed RMS / max (m) over {} seeds (same runs, same noise otherwise; * = RMS and max targets met). \"calibrated\" gives the filter the true bias, gain and g; \"exact reference\" a noise-free reference barometer; \"exact AHRS\" no tilt error. Bound = steady-state height std of the optimal filter in continuous motion with only the accelerometer's and barometer's white noise.",
-        first.seeds
+        "\nError budget: the default filter with one error source of the simulator taken away, worst-seed RMS / max (m) over {} seeds (same runs, same noise otherwise; * = RMS and max targets met). \"calibrated\" gives the filter the true bias, gain and g; \"exact reference\" a noise-free reference barometer; \"exact AHRS\" no tilt error. Bound = steady-state height std of the optimal filter in continuous motion with only the accelerometer's and barometer's white noise; \"optimal, all in motion\" = that filter by Monte Carlo on runs as long as the scenario's scored part, all of it in motion: the median over {} groups of ten runs of the worst run's RMS / max, and how many of the groups meet the targets.",
+        first.seeds, first.optimal.groups
     )?;
     write!(out, "| scenario | sensor |")?;
     for c in &first.cells {
         write!(out, " {} |", c.variant)?;
     }
-    writeln!(out, " bound in motion (m) |")?;
-    writeln!(out, "|---|---|{}---|", "---|".repeat(first.cells.len()))?;
+    writeln!(out, " bound in motion (m) | optimal, all in motion: worst of 10 RMS / max (m), groups meeting |")?;
+    writeln!(out, "|---|---|{}---|---|", "---|".repeat(first.cells.len()))?;
     for r in rows {
         write!(out, "| {} | {} |", r.scenario, r.sensor)?;
         for c in &r.cells {
@@ -202,7 +243,15 @@ pub fn print(out: &mut impl Write, rows: &[Row]) -> std::io::Result<()> {
                 if c.meets_rms_and_max { " *" } else { "" }
             )?;
         }
-        writeln!(out, " {:.3} |", r.bound_in_motion_m)?;
+        writeln!(
+            out,
+            " {:.3} | {:.3} / {:.3}, {:.0} % ({:.0} s runs) |",
+            r.bound_in_motion_m,
+            r.optimal.worst_rms_m,
+            r.optimal.worst_max_m,
+            100.0 * r.optimal.groups_meeting,
+            r.optimal.run_s
+        )?;
     }
     Ok(())
 }

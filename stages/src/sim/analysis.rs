@@ -226,6 +226,115 @@ pub fn steady_state_height_std(accel_density: f64, baro_var_m2: f64, baro_rate_h
     (std::f64::consts::SQRT_2 * q.powf(0.25) * r.powf(0.75)).sqrt()
 }
 
+/// Check (c) by Monte Carlo, scored as the benchmark scores a scenario:
+/// the optimal [h, v] filter (everything known but the white noise) on
+/// continuous motion, in runs of `run_s`, each run's error with its mean
+/// removed; the worst run of every `group` runs, as the accuracy table takes
+/// the worst of its seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimalInMotion {
+    pub run_s: f64,
+    pub group: usize,
+    pub groups: usize,
+    /// Mean over all runs of the mean-square error without removing the
+    /// mean, as a std: the ergodic estimate of σ_h∞, m.
+    pub std_m: f64,
+    /// Median over the groups of the worst run's RMS (mean removed), m.
+    pub worst_rms_median_m: f64,
+    /// Median over the groups of the worst run's max |error| (mean removed), m.
+    pub worst_max_median_m: f64,
+    /// Fraction of the groups whose worst run stays within `rms_target` and
+    /// `max_target` (the probability that ten seeds would meet them).
+    pub groups_meeting: f64,
+}
+
+/// Runs check (c) by Monte Carlo: one long chain of the filter (started in
+/// its steady state by a 20-time-constant burn-in) is cut into consecutive
+/// runs; the filter's time constant (R/q)^{1/4} is 14 s for the MTi-G, so
+/// runs of a minute are nearly independent. The truth is still (the error
+/// of a linear filter does not depend on the trajectory).
+#[allow(clippy::too_many_arguments)]
+pub fn optimal_in_motion(
+    accel_density: f64,
+    baro_var_m2: f64,
+    baro_rate_hz: f64,
+    imu_rate_hz: f64,
+    run_s: f64,
+    group: usize,
+    groups: usize,
+    targets: (f64, f64),
+    seed: u64,
+) -> OptimalInMotion {
+    use crate::fuse::kalman::Kalman;
+    use nalgebra::{SMatrix, SVector};
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let dt = 1.0 / imu_rate_hz;
+    let sa = accel_density * imu_rate_hz.sqrt();
+    let var_a = sa * sa;
+    let sb = baro_var_m2.sqrt();
+    let tau = (baro_var_m2 / baro_rate_hz / (accel_density * accel_density)).powf(0.25);
+    let mut k = Kalman::<2>::new(SVector::zeros(), SMatrix::identity());
+    let baro_every = imu_rate_hz / baro_rate_hz;
+    let (mut i, mut next_baro) = (0u64, 0.0f64);
+    let mut step = |k: &mut Kalman<2>, rng: &mut ChaCha8Rng| {
+        // the accelerometer reads 0 + noise; the barometer 0 + noise
+        let a = sa * rng.sample::<f64, _>(StandardNormal);
+        let _ = k.predict_paper(dt, a, var_a);
+        if i as f64 >= next_baro {
+            next_baro += baro_every;
+            let z = sb * rng.sample::<f64, _>(StandardNormal);
+            let _ = k.update_state(0, z, baro_var_m2);
+        }
+        i += 1;
+    };
+    for _ in 0..(20.0 * tau * imu_rate_hz) as u64 {
+        step(&mut k, &mut rng);
+    }
+    let n = (run_s * imu_rate_hz).round().max(2.0) as usize;
+    let mut errs = vec![0.0f64; n];
+    let (mut ms_sum, mut ms_n) = (0.0f64, 0usize);
+    let mut worst_rms = Vec::with_capacity(groups);
+    let mut worst_max = Vec::with_capacity(groups);
+    let mut meeting = 0usize;
+    for _ in 0..groups {
+        let (mut wr, mut wm) = (0.0f64, 0.0f64);
+        for _ in 0..group {
+            for e in errs.iter_mut() {
+                step(&mut k, &mut rng);
+                *e = k.x[0];
+            }
+            let mean = errs.iter().sum::<f64>() / n as f64;
+            let (mut ss, mut mx) = (0.0f64, 0.0f64);
+            for &e in &errs {
+                ms_sum += e * e;
+                ss += (e - mean) * (e - mean);
+                mx = mx.max((e - mean).abs());
+            }
+            ms_n += n;
+            wr = wr.max((ss / n as f64).sqrt());
+            wm = wm.max(mx);
+        }
+        if wr <= targets.0 && wm <= targets.1 {
+            meeting += 1;
+        }
+        worst_rms.push(wr);
+        worst_max.push(wm);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    OptimalInMotion {
+        run_s,
+        group,
+        groups,
+        std_m: (ms_sum / ms_n as f64).sqrt(),
+        worst_rms_median_m: median(&mut worst_rms),
+        worst_max_median_m: median(&mut worst_max),
+        groups_meeting: meeting as f64 / groups as f64,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -288,6 +397,25 @@ mod tests {
         // the MTi-G's value: 0.002 m/s²/√Hz, 1 m at 7 Hz
         let s = steady_state_height_std(0.002, 1.0, 7.0);
         assert!((s - 0.1212).abs() < 0.001, "{s}");
+    }
+
+    /// The Monte Carlo's own error std is the formula's (ergodicity), and
+    /// removing each run's mean can only lower the RMS.
+    #[test]
+    fn the_optimal_filter_in_motion_keeps_the_steady_state_error() {
+        let (d, var, hz) = (0.002, 1.0, 7.0);
+        let m = optimal_in_motion(d, var, hz, 200.0, 70.0, 10, 20, (0.12, 0.35), 5);
+        let bound = steady_state_height_std(d, var, hz);
+        // 200 runs of 70 s, ~5 time constants each: ~1000 independent
+        // stretches, the std of a std estimate ~2 %
+        assert!(
+            (m.std_m / bound - 1.0).abs() < 0.08,
+            "{} vs {bound}",
+            m.std_m
+        );
+        assert!(m.worst_rms_median_m < 2.0 * bound, "{m:?}");
+        assert!(m.worst_max_median_m > m.worst_rms_median_m, "{m:?}");
+        assert!((0.0..=1.0).contains(&m.groups_meeting));
     }
 
     #[test]
