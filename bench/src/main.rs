@@ -28,11 +28,20 @@ enum Command {
     LatencyStage(latency::procs::StageArgs),
 }
 
-fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
+fn main() -> std::process::ExitCode {
+    let r = match Cli::parse().command {
         Command::Accuracy(a) => accuracy::run(a),
         Command::Latency(args) => latency::run(args),
         Command::Real(a) => real::run(a),
         Command::LatencyStage(args) => latency::procs::run(args),
+    };
+    // as `altifuse` does: the error and its causes on one line, no backtrace
+    // dump (anyhow's Debug form prints one whenever RUST_BACKTRACE is set)
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("altifuse-bench: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
     }
 }
