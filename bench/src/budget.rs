@@ -127,6 +127,41 @@ fn calibrated(cfg: &Config, sim: &Simulator) -> Config {
     cfg
 }
 
+/// The steady-state bound in motion and the Monte Carlo of the optimal
+/// filter, for the worn sensors of this scenario and sensor class (their
+/// noise levels do not depend on the seed; seed 1's site gives the Pa → m).
+fn ceilings(
+    scenario: Scenario,
+    sensor: SensorKind,
+    targets: (f64, f64),
+) -> anyhow::Result<(f64, Optimal)> {
+    let sim = Simulator::new(&SimSpec::new(scenario, sensor, 1))?;
+    let p = sim.params();
+    let quant_m = p.baro_quant_pa / pressure_gradient(p.site_altitude_m);
+    let baro_var = p.baro_noise_m.powi(2) + quant_m * quant_m / 12.0;
+    let bound = steady_state_height_std(p.accel_noise_density, baro_var, p.baro_rate_hz);
+    let run_s = (sim.duration_s() - WARMUP_S).max(1.0);
+    let m = optimal_in_motion(
+        p.accel_noise_density,
+        baro_var,
+        p.baro_rate_hz,
+        p.imu_rate_hz,
+        run_s,
+        10,
+        OPTIMAL_GROUPS,
+        targets,
+        1,
+    );
+    let optimal = Optimal {
+        run_s,
+        worst_rms_m: m.worst_rms_median_m,
+        worst_max_m: m.worst_max_median_m,
+        groups_meeting: m.groups_meeting,
+        groups: OPTIMAL_GROUPS,
+    };
+    Ok((bound, optimal))
+}
+
 pub fn table(scenarios: &[Scenario], seeds: u64, cfg: &Config) -> anyhow::Result<Vec<Row>> {
     let bar = indicatif::ProgressBar::new(
         (scenarios.len() * SensorKind::ALL.len() * VARIANTS.len()) as u64 * seeds,
@@ -136,44 +171,12 @@ pub fn table(scenarios: &[Scenario], seeds: u64, cfg: &Config) -> anyhow::Result
         for sensor in SensorKind::ALL {
             let (rms_t, max_t) = targets(sensor);
             let mut cells = Vec::new();
-            let mut bound = f64::NAN;
-            let mut optimal = None;
+            let (bound, optimal) = ceilings(scenario, sensor, (rms_t, max_t))?;
             for v in VARIANTS {
                 let (mut sum, mut worst, mut max) = (0.0f64, 0.0f64, 0.0f64);
                 for seed in 1..=seeds {
                     let spec = SimSpec::new(scenario, sensor, seed);
                     let sim = Simulator::new(&spec)?.with_exact(v.exact);
-                    if seed == 1 {
-                        let p = sim.params();
-                        let quant_m = p.baro_quant_pa / pressure_gradient(p.site_altitude_m);
-                        let baro_var = p.baro_noise_m.powi(2) + quant_m * quant_m / 12.0;
-                        bound = steady_state_height_std(
-                            p.accel_noise_density,
-                            baro_var,
-                            p.baro_rate_hz,
-                        );
-                        if optimal.is_none() {
-                            let run_s = (sim.duration_s() - WARMUP_S).max(1.0);
-                            let m = optimal_in_motion(
-                                p.accel_noise_density,
-                                baro_var,
-                                p.baro_rate_hz,
-                                p.imu_rate_hz,
-                                run_s,
-                                10,
-                                OPTIMAL_GROUPS,
-                                (rms_t, max_t),
-                                seed,
-                            );
-                            optimal = Some(Optimal {
-                                run_s,
-                                worst_rms_m: m.worst_rms_median_m,
-                                worst_max_m: m.worst_max_median_m,
-                                groups_meeting: m.groups_meeting,
-                                groups: OPTIMAL_GROUPS,
-                            });
-                        }
-                    }
                     let run_cfg = if v.calibrated {
                         calibrated(cfg, &sim)
                     } else {
@@ -209,7 +212,7 @@ pub fn table(scenarios: &[Scenario], seeds: u64, cfg: &Config) -> anyhow::Result
                 seeds,
                 cells,
                 bound_in_motion_m: bound,
-                optimal: optimal.context("no runs")?,
+                optimal,
             });
         }
     }
