@@ -243,8 +243,8 @@ pub struct OptimalInMotion {
     pub worst_rms_median_m: f64,
     /// Median over the groups of the worst run's max |error| (mean removed), m.
     pub worst_max_median_m: f64,
-    /// Fraction of the groups whose worst run stays within `rms_target` and
-    /// `max_target` (the probability that ten seeds would meet them).
+    /// Fraction of the groups whose worst run stays within the `targets`
+    /// (RMS, max) given (the probability that ten seeds would meet them).
     pub groups_meeting: f64,
 }
 
@@ -267,6 +267,7 @@ pub fn optimal_in_motion(
 ) -> OptimalInMotion {
     use crate::fuse::kalman::Kalman;
     use nalgebra::{SMatrix, SVector};
+    let (group, groups) = (group.max(1), groups.max(1));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let dt = 1.0 / imu_rate_hz;
     let sa = accel_density * imu_rate_hz.sqrt();
