@@ -3,9 +3,10 @@
 //! simulator taken away at a time — the reference barometer's noise, the
 //! accelerometer's calibration, the AHRS's tilt error — and with all three
 //! away, beside the steady-state error of the optimal filter in motion
-//! ([`steady_state_height_std`]), which nothing causal beats on a long walk.
-//! It says which error a shortfall comes from, and how far the worn
-//! sensors' own white noise lets any estimator go.
+//! ([`steady_state_height_std`]), which nothing causal beats on a long walk,
+//! and that filter scored as the table scores ten seeds
+//! ([`optimal_in_motion`]). It says which error a shortfall comes from, and
+//! how far the worn sensors' own white noise lets any estimator go.
 
 use std::io::Write;
 
