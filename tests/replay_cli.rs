@@ -248,3 +248,35 @@ fn eval_into_a_closed_pipe_ends_quietly() {
         out.status
     );
 }
+
+/// The summary says what the filter did: barometer samples fused and
+/// rejected (a spike), zero-velocity updates, and the innovations' NIS.
+#[test]
+fn replay_reports_what_the_filter_did() {
+    let dir = tempfile::tempdir().unwrap();
+    let spiked = at_rest().replace("baro,5,101000.0,20.5", "baro,5,100800.0,20.5");
+    assert_ne!(spiked, at_rest(), "the spike is in");
+    let rec = write(dir.path(), "spike.csv", &spiked);
+    let est = dir.path().join("spike.est");
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("filter: "))
+        .unwrap_or_else(|| panic!("no filter line in {err}"));
+    assert!(
+        line.starts_with("filter: 99 barometer samples fused, 1 rejected by the gate;"),
+        "{line}"
+    );
+    assert!(line.contains("zero-velocity updates, at rest"), "{line}");
+    assert!(line.contains("barometer innovations: mean NIS"), "{line}");
+}

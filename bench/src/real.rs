@@ -31,6 +31,10 @@ pub struct Args {
     /// Write every figure as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Run the estimator with this configuration instead of the built-in
+    /// defaults (the same file `altifuse --config` takes).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 pub const IPIN_TRIALS: [&str; 4] = [
@@ -45,8 +49,52 @@ pub struct Run {
     pub t: Vec<f64>,
     pub h: Vec<f64>,
     pub non_finite: usize,
-    /// Barometer-only height (1 s centred moving average): (t, h).
+    /// Barometer-only height (1 s trailing moving average): (t, h).
     pub baro: (Vec<f64>, Vec<f64>),
+    pub check: SelfCheck,
+}
+
+/// The filter's check of its own noise model on a recording, which has no
+/// truth: the barometer innovations' NIS (1 on average when the model fits)
+/// and the barometer's Allan deviation while the filter saw a rest, beside
+/// what the white noise the filter estimated would give.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SelfCheck {
+    pub nis_moving: Option<f64>,
+    pub nis_at_rest: Option<f64>,
+    /// The barometer noise std the filter used at the end (white), m.
+    pub baro_white_std_m: f64,
+    pub baro_rate_hz: f64,
+    /// Time at rest in spans of at least [`MIN_REST_SPAN_S`], s.
+    pub rest_s: f64,
+    /// (τ s, Allan deviation m, the same for white noise of `baro_white_std_m`)
+    /// over those rests, where they hold two blocks of τ.
+    pub baro_allan_at_rest: Vec<(f64, f64, f64)>,
+}
+
+/// Rest spans shorter than this are not used for the Allan deviation.
+pub const MIN_REST_SPAN_S: f64 = 2.0;
+/// The averaging times of the Allan deviation at rest.
+pub const ALLAN_TAUS_S: [f64; 3] = [0.2, 0.5, 1.0];
+
+fn rest_spans(t: &[f64], rest: &[bool]) -> Vec<(f64, f64)> {
+    let mut spans = Vec::new();
+    let mut from: Option<f64> = None;
+    for (i, (&ti, &r)) in t.iter().zip(rest).enumerate() {
+        match (r, from) {
+            (true, None) => from = Some(ti),
+            (false, Some(a)) => {
+                spans.push((a, t[i - 1]));
+                from = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(a), Some(&b)) = (from, t.last()) {
+        spans.push((a, b));
+    }
+    spans.retain(|(a, b)| b - a >= MIN_REST_SPAN_S);
+    spans
 }
 
 pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
@@ -54,8 +102,10 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     let mut e = HeightEstimate::default();
     let (mut t, mut h) = (Vec::new(), Vec::new());
     let mut non_finite = 0;
+    let mut rest = Vec::new();
     for r in records {
         if est.push(r, &mut e) {
+            rest.push(e.stationary());
             let fields = [
                 e.height_m,
                 e.velocity_mps,
@@ -73,11 +123,34 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     // relative to the start, like the fused height
     let b0 = baro.1.first().copied().unwrap_or(0.0);
     let baro = (baro.0, baro.1.iter().map(|v| v - b0).collect());
+    let consistency = est.fuse.consistency();
+    let raw = eval::baro_only(records, &cfg.barometer, 1e-9, eval::Window::Trailing);
+    let spans = rest_spans(&t, &rest);
+    let baro_rate_hz = match (raw.0.first(), raw.0.last()) {
+        (Some(a), Some(b)) if b > a => (raw.0.len() - 1) as f64 / (b - a),
+        _ => f64::NAN,
+    };
+    let white = est.fuse.baro_noise_var().sqrt();
+    let check = SelfCheck {
+        nis_moving: consistency.mean_nis_moving(),
+        nis_at_rest: consistency.mean_nis_at_rest(),
+        baro_white_std_m: white,
+        baro_rate_hz,
+        rest_s: spans.iter().map(|(a, b)| b - a).sum::<f64>().max(0.0),
+        baro_allan_at_rest: ALLAN_TAUS_S
+            .iter()
+            .filter_map(|&tau| {
+                eval::allan_deviation(&raw.0, &raw.1, &spans, tau)
+                    .map(|(s, _)| (tau, s, white / (tau * baro_rate_hz).max(1.0).sqrt()))
+            })
+            .collect(),
+    };
     Run {
         t,
         h,
         non_finite,
         baro,
+        check,
     }
 }
 
@@ -105,6 +178,7 @@ pub struct IpinResult {
     pub floors: Vec<FloorStats>,
     pub non_finite: usize,
     pub duration_s: f64,
+    pub self_check: SelfCheck,
 }
 
 fn floor_table(lm: &[(f64, i32)], at: impl Fn(f64) -> f64) -> (usize, BTreeMap<i32, Vec<f64>>) {
@@ -213,6 +287,7 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
         floors,
         non_finite: run.non_finite,
         duration_s: run.t.last().copied().unwrap_or(0.0) - run.t.first().copied().unwrap_or(0.0),
+        self_check: run.check,
     })
 }
 
@@ -225,6 +300,7 @@ pub struct PhyphoxResult {
     pub storey_m: f64,
     pub baro_storey_m: f64,
     pub non_finite: usize,
+    pub self_check: SelfCheck,
 }
 
 fn window_mean(t: &[f64], v: &[f64], a: f64, b: f64) -> f64 {
@@ -281,6 +357,7 @@ pub fn phyphox(dir: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Resu
         storey_m: fs,
         baro_storey_m: bs,
         non_finite: run.non_finite,
+        self_check: run.check,
     })
 }
 
@@ -298,6 +375,7 @@ pub struct CoremotionResult {
     /// transits as "mode ±rise", and steps up / down / level.
     pub transits: Vec<String>,
     pub steps_up_down_level: [u32; 3],
+    pub self_check: SelfCheck,
 }
 
 pub fn coremotion_episode(
@@ -390,11 +468,37 @@ pub fn coremotion_episode(
         non_finite: run.non_finite,
         transits,
         steps_up_down_level: steps,
+        self_check: run.check,
     })
 }
 
+fn self_check_row(name: &str, c: &SelfCheck) -> String {
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+    let allan: Vec<String> = c
+        .baro_allan_at_rest
+        .iter()
+        .map(|(tau, m, w)| format!("{tau} s: {m:.3} / {w:.3}"))
+        .collect();
+    format!(
+        "| {name} | {} / {} | {:.3}, {:.1} | {:.0} | {} |",
+        opt(c.nis_moving),
+        opt(c.nis_at_rest),
+        c.baro_white_std_m,
+        c.baro_rate_hz,
+        c.rest_s,
+        if allan.is_empty() {
+            "-".to_string()
+        } else {
+            allan.join("; ")
+        }
+    )
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = Config::default();
+    let cfg = match &args.config {
+        Some(p) => Config::load(Some(p))?.0,
+        None => Config::default(),
+    };
     if !args.data.is_dir() {
         anyhow::bail!(
             "data folder {} not found (run from the repository root)",
@@ -474,6 +578,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.steps_up_down_level[2]
         )?;
         cm.push(r);
+    }
+    writeln!(out, "\nThe filter's check of its noise model (barometer innovations' NIS: 1 when it fits; the barometer's Allan deviation at rest beside white noise of the std the filter estimated).")?;
+    writeln!(out, "| recording | NIS in motion / at rest | barometer white std (m), rate (Hz) | rest (s) | Allan deviation at rest, τ: measured / white (m) |")?;
+    writeln!(out, "|---|---|---|---|---|")?;
+    let rows = ipin_results
+        .iter()
+        .map(|r| (r.trial.trim_end_matches(".txt").to_string(), &r.self_check))
+        .chain(std::iter::once(("phyphox".to_string(), &ph.self_check)))
+        .chain(
+            cm.iter()
+                .map(|r| (format!("coremotion {}", r.episode), &r.self_check)),
+        );
+    for (name, c) in rows {
+        writeln!(out, "{}", self_check_row(&name, c))?;
     }
     writeln!(out, "\nplots in {}", args.plots.display())?;
     if let Some(p) = &args.json {

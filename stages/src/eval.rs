@@ -134,7 +134,9 @@ pub fn trailing_average(t: &[f64], v: &[f64], window_s: f64) -> Vec<f64> {
     let (mut lo, mut sum) = (0usize, 0.0);
     for i in 0..t.len() {
         sum += v[i];
-        while t[lo] <= t[i] - window_s {
+        // the current sample stays, whatever the window (a window below
+        // the timestamps' resolution would otherwise pass it)
+        while lo < i && t[lo] <= t[i] - window_s {
             sum -= v[lo];
             lo += 1;
         }
@@ -160,6 +162,47 @@ pub fn moving_average(t: &[f64], v: &[f64], window_s: f64) -> Vec<f64> {
         out.push(sum / (hi - lo) as f64);
     }
     out
+}
+
+/// Allan deviation of a series at averaging time `tau_s`, over the spans in
+/// `spans` only (e.g. the rests): the spans are cut into consecutive blocks
+/// of `tau_s`, and σ²(τ) = ½·mean((m_{k+1} − m_k)²) over neighbouring blocks
+/// of the same span. For white noise of std σ at rate f it is σ/√(τ·f); a
+/// coloured error (drift, a low-passed sensor) shows as a σ(τ) that falls
+/// slower or rises. Returns (σ, number of block pairs), `None` without a pair.
+pub fn allan_deviation(
+    t: &[f64],
+    v: &[f64],
+    spans: &[(f64, f64)],
+    tau_s: f64,
+) -> Option<(f64, usize)> {
+    if tau_s.is_nan() || tau_s <= 0.0 {
+        return None;
+    }
+    let (mut sum, mut pairs) = (0.0, 0usize);
+    for &(a, b) in spans {
+        let lo = t.partition_point(|&x| x < a);
+        let hi = t.partition_point(|&x| x <= b);
+        let mut prev: Option<f64> = None;
+        let mut k = lo;
+        let mut start = a;
+        while start + tau_s <= b {
+            let (mut s, mut n) = (0.0, 0usize);
+            while k < hi && t[k] < start + tau_s {
+                s += v[k];
+                n += 1;
+                k += 1;
+            }
+            let m = (n > 0).then(|| s / n as f64);
+            if let (Some(p), Some(m)) = (prev, m) {
+                sum += (m - p) * (m - p);
+                pairs += 1;
+            }
+            prev = m;
+            start += tau_s;
+        }
+    }
+    (pairs > 0).then(|| ((0.5 * sum / pairs as f64).sqrt(), pairs))
 }
 
 /// The truth rows of a recording.
@@ -234,6 +277,35 @@ mod tests {
         let r = trailing_average(&t, &t, 1.0);
         assert!((r[50] - (t[50] - 0.45)).abs() < 1e-9, "{}", r[50]);
         assert_eq!(trailing_average(&t, &vec![2.0; 100], 1.0)[0], 2.0);
+        // a window below the timestamps' resolution is the series itself
+        let late: Vec<f64> = t.iter().map(|x| 1e9 + x).collect();
+        let same = |a: Vec<f64>| a.iter().zip(&t).all(|(x, y)| (x - y).abs() < 1e-9);
+        assert!(same(trailing_average(&late, &t, 1e-9)));
+        assert!(same(trailing_average(&t, &t, 0.0)));
+    }
+
+    #[test]
+    fn allan_deviation_of_white_noise_falls_as_the_root_of_the_block() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = Normal::new(0.0, 0.1).unwrap();
+        let t: Vec<f64> = (0..20_000).map(|i| i as f64 * 0.1).collect();
+        let v: Vec<f64> = t.iter().map(|_| n.sample(&mut rng)).collect();
+        let spans = [(0.0, 1000.0), (1000.0, 2000.0)];
+        let (s1, p1) = allan_deviation(&t, &v, &spans, 0.1).unwrap();
+        assert!((s1 - 0.1).abs() < 0.005, "{s1}");
+        assert!(p1 > 19_000, "{p1}");
+        let (s10, _) = allan_deviation(&t, &v, &spans, 1.0).unwrap();
+        assert!((s10 - 0.1 / 10f64.sqrt()).abs() < 0.003, "{s10}");
+        // a ramp of 0.01 per second: neighbouring 1 s blocks differ by 0.01
+        let r: Vec<f64> = t.iter().map(|x| 0.01 * x).collect();
+        let (s, _) = allan_deviation(&t, &r, &spans, 1.0).unwrap();
+        assert!((s - 0.01 / 2f64.sqrt()).abs() < 1e-9, "{s}");
+        // nothing to pair: a span shorter than two blocks, no span, τ ≤ 0
+        assert!(allan_deviation(&t, &v, &[(0.0, 1.5)], 1.0).is_none());
+        assert!(allan_deviation(&t, &v, &[], 1.0).is_none());
+        assert!(allan_deviation(&t, &v, &spans, 0.0).is_none());
     }
 
     #[test]

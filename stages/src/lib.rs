@@ -18,7 +18,7 @@ pub mod steps;
 
 pub use barocorr::BaroCorrect;
 pub use estimator::Estimator;
-pub use fuse::{Fuse, FuseCounters, FuseInput};
+pub use fuse::{Consistency, Fuse, FuseCounters, FuseInput};
 pub use merge::InOrder;
 pub use project::Project;
 pub use sequencer::Sequencer;

@@ -33,6 +33,54 @@ pub enum FuseInput {
     Baro(BaroHeight),
 }
 
+/// The normalised innovation squared (NIS, y²/s) of the fused barometer
+/// samples: 1 on average when the filter's noise model is right, more when
+/// it trusts itself too much (its height std is then too small by about the
+/// square root).
+/// Kept apart for the samples taken at rest and in motion, since the
+/// accelerometer's share of the model differs.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Consistency {
+    /// (sum of NIS, samples): [in motion, at rest].
+    parts: [(f64, u64); 2],
+}
+
+impl Consistency {
+    #[inline]
+    fn push(&mut self, nis: f64, at_rest: bool) {
+        if nis.is_finite() {
+            let p = &mut self.parts[at_rest as usize];
+            p.0 += nis;
+            p.1 += 1;
+        }
+    }
+
+    fn mean(sum: f64, n: u64) -> Option<f64> {
+        (n > 0).then(|| sum / n as f64)
+    }
+
+    /// The mean NIS of all fused barometer samples so far (`None` before any).
+    pub fn mean_nis(&self) -> Option<f64> {
+        let [m, r] = self.parts;
+        Self::mean(m.0 + r.0, m.1 + r.1)
+    }
+
+    /// The mean NIS of the samples fused in motion.
+    pub fn mean_nis_moving(&self) -> Option<f64> {
+        Self::mean(self.parts[0].0, self.parts[0].1)
+    }
+
+    /// The mean NIS of the samples fused at rest.
+    pub fn mean_nis_at_rest(&self) -> Option<f64> {
+        Self::mean(self.parts[1].0, self.parts[1].1)
+    }
+
+    /// Barometer samples it is taken over.
+    pub fn samples(&self) -> u64 {
+        self.parts[0].1 + self.parts[1].1
+    }
+}
+
 /// What the filter did, for a side thread to read and log (plain counts).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FuseCounters {
@@ -321,6 +369,9 @@ pub struct Fuse {
     origin_m: Option<f64>,
     pending_flags: u32,
     counters: FuseCounters,
+    consistency: Consistency,
+    /// The last IMU sample was at rest.
+    resting: bool,
     /// [1, the world's up in the sensor frame] of the last valid sample.
     up: [f64; 4],
     // Parameters.
@@ -413,6 +464,8 @@ impl Fuse {
             origin_m: None,
             pending_flags: 0,
             counters: FuseCounters::default(),
+            consistency: Consistency::default(),
+            resting: false,
             up: [1.0, 0.0, 0.0, 1.0],
             bias_frame: cfg.bias_frame,
             motion_rel: cfg.motion_accel_error,
@@ -442,6 +495,12 @@ impl Fuse {
 
     pub fn counters(&self) -> FuseCounters {
         self.counters
+    }
+
+    /// How the barometer's innovations compare with what the filter
+    /// expected of them (see [`Consistency`]).
+    pub fn consistency(&self) -> Consistency {
+        self.consistency
     }
 
     /// The estimated weather residual (what the barometer shows beyond the
@@ -608,6 +667,7 @@ impl Fuse {
 
         let mut flags = core::mem::take(&mut self.pending_flags);
         let rest = !paper && valid && t.is_finite() && self.at_rest(t);
+        self.resting = rest;
         if !rest {
             self.accel_noise.interrupt();
         }
@@ -798,6 +858,7 @@ impl Fuse {
         }
         match self.core.baro_update(z, r) {
             Ok(_) => {
+                self.consistency.push(inn.nis(), self.resting);
                 self.counters.baro_fused += 1;
                 self.pending_flags |= EST_BARO_FUSED;
                 self.last_fused = Some((t, z));

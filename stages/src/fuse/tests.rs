@@ -268,6 +268,10 @@ struct Synth {
     baro_std: f64,
     baro_q: f64,
     baro_offset: f64,
+    /// A coloured part of the barometer's error besides the white one:
+    /// first-order Gauss-Markov (std m, time constant s), as a phone's
+    /// low-passed pressure and the air indoors give.
+    baro_coloured: Option<(f64, f64)>,
 }
 
 impl Synth {
@@ -280,6 +284,7 @@ impl Synth {
             baro_std: 0.1,
             baro_q: 0.0,
             baro_offset: 350.0,
+            baro_coloured: None,
         }
     }
     fn mtig() -> Self {
@@ -308,12 +313,22 @@ impl Synth {
         let baro_every = self.imu_hz / self.baro_hz;
         let mut next_baro = 0.0;
         let mut out = HeightEstimate::default();
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut coloured = match self.baro_coloured {
+            Some((std, _)) => std * unit.sample(&mut rng),
+            None => 0.0,
+        };
         for i in 0..n {
             let t = i as f64 / self.imu_hz;
             let (h, v, a) = truth(t);
             if i as f64 >= next_baro {
                 next_baro += baro_every;
-                let mut z = h + nb.sample(&mut rng);
+                if let Some((std, tau)) = self.baro_coloured {
+                    let phi = (-1.0 / (self.baro_hz * tau)).exp();
+                    coloured =
+                        phi * coloured + std * (1.0 - phi * phi).sqrt() * unit.sample(&mut rng);
+                }
+                let mut z = h + coloured + nb.sample(&mut rng);
                 if self.baro_q > 0.0 {
                     z = (z / self.baro_q).round() * self.baro_q;
                 }
@@ -1026,4 +1041,58 @@ fn weather_left_by_the_reference_is_learned_at_rest() {
     assert_eq!(w_off, 0.0);
     assert!(h_on.abs() < 0.06, "with it the height stays: {h_on}");
     assert!(w_on > 0.15, "and the state holds the weather: {w_on}");
+}
+
+/// The barometer innovations' NIS is 1 on average when the noise model is
+/// right, and shows a barometer whose error is not white: a coloured part
+/// (as the phones in ../shared/data have) is averaged by the filter as if it
+/// were white, and its height std is then far too small.
+#[test]
+fn the_innovations_show_a_barometer_noise_that_is_not_white() {
+    let run = |coloured: Option<(f64, f64)>, model: bool| {
+        let synth = Synth {
+            baro_std: 0.03,
+            baro_coloured: coloured,
+            ..Synth::phone()
+        };
+        let mut c = FilterConfig::default();
+        if let (true, Some((std, tau))) = (model, coloured) {
+            // the coloured part as a state: the Gauss-Markov weather state
+            c.weather_state = true;
+            c.weather_unreferenced_std_m = std;
+            c.weather_tau_s = tau;
+        }
+        let mut fuse = Fuse::new(&c);
+        let mut err = Vec::new();
+        synth.run(&mut fuse, 5, 600.0, sway, |_, t, h, _, e| {
+            if t > 30.0 {
+                err.push((e.height_m - h, e.height_std_m));
+            }
+        });
+        // height is relative to the start: remove the mean offset
+        let m = err.iter().map(|x| x.0).sum::<f64>() / err.len() as f64;
+        let nees = err
+            .iter()
+            .map(|x| (x.0 - m).powi(2) / (x.1 * x.1))
+            .sum::<f64>()
+            / err.len() as f64;
+        let c = fuse.consistency();
+        assert_eq!(c.samples(), fuse.counters().baro_fused);
+        (c.mean_nis().unwrap(), nees)
+    };
+    let (nis, nees) = run(None, false);
+    assert!(nis > 0.9 && nis < 1.1, "white: NIS {nis}");
+    assert!(nees > 0.5 && nees < 2.0, "white: height NEES {nees}");
+    for coloured in [(0.1, 2.0), (0.1, 10.0)] {
+        let (nis, nees) = run(Some(coloured), false);
+        assert!(nis > 1.6, "{coloured:?}: NIS {nis}");
+        // what the NIS does not show: the height error is many times its std
+        assert!(nees > 20.0, "{coloured:?}: height NEES {nees}");
+        let (nis, nees) = run(Some(coloured), true);
+        assert!(nis > 0.8 && nis < 1.25, "{coloured:?} modelled: NIS {nis}");
+        assert!(
+            nees > 0.5 && nees < 2.0,
+            "{coloured:?} modelled: height NEES {nees}"
+        );
+    }
 }

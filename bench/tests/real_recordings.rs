@@ -1,0 +1,66 @@
+//! `altifuse-bench real` on the recordings in ../shared/data (needed: the
+//! test fails without them): what #5 asks of every IPIN trial holds, no
+//! estimate is non-finite, and the filter's self-check is reported.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn data() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
+    assert!(
+        d.is_dir(),
+        "{} is missing: the real recordings are needed",
+        d.display()
+    );
+    d
+}
+
+#[test]
+fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("real.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_altifuse-bench"))
+        .arg("real")
+        .arg("--data")
+        .arg(data())
+        .arg("--plots")
+        .arg(dir.path())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("running altifuse-bench");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("| recording | NIS in motion / at rest |"),
+        "{stdout}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let ipin = j["ipin"].as_array().unwrap();
+    assert_eq!(ipin.len(), 4);
+    for t in ipin {
+        let name = t["trial"].as_str().unwrap();
+        assert_eq!(
+            t["assigned_right"], t["landmarks"],
+            "{name}: a landmark off its floor"
+        );
+        assert_eq!(t["non_finite"], 0, "{name}");
+        let nis = t["self_check"]["nis_moving"].as_f64().unwrap();
+        assert!(nis.is_finite() && nis > 0.0, "{name}: NIS {nis}");
+        assert!(dir
+            .path()
+            .join(format!("real_{}.png", name.trim_end_matches(".txt")))
+            .is_file());
+    }
+    assert_eq!(j["phyphox"]["non_finite"], 0);
+    let cm = j["coremotion"].as_array().unwrap();
+    assert_eq!(cm.len(), 6);
+    for e in cm {
+        assert_eq!(e["non_finite"], 0, "{}", e["episode"]);
+    }
+}
