@@ -241,6 +241,8 @@ fn disturbance_flags_write_a_readable_irregular_recording() {
             "0.5",
             "--imu-drop-prob",
             "0.01",
+            "--baro-coloured-m",
+            "0.1",
         ],
     );
     let c = read(&out);
@@ -250,6 +252,10 @@ fn disturbance_flags_write_a_readable_irregular_recording() {
     assert_eq!(c.imu, c.truth);
     let text = std::fs::read_to_string(&out).unwrap();
     assert!(text.contains("# disturbances = 4 pressure spikes/min"));
+    assert!(
+        text.contains("coloured barometer error 0.1 m (tau 3 s)"),
+        "the default τ"
+    );
     let bad = altifuse(&[
         "simulate",
         "--scenario",
@@ -262,5 +268,22 @@ fn disturbance_flags_write_a_readable_irregular_recording() {
     assert!(!bad.status.success());
     assert!(
         String::from_utf8_lossy(&bad.stderr).contains("imu_drop_prob must be between 0 and 0.5")
+    );
+    let bad = altifuse(&[
+        "simulate",
+        "--scenario",
+        "lift",
+        "--baro-coloured-m",
+        "0.1",
+        "--baro-coloured-tau-s",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("baro_coloured_tau_s must be between 0.01 and 3600 s"),
+        "{err}"
     );
 }

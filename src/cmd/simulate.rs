@@ -41,6 +41,14 @@ pub struct Args {
     /// Probability that an IMU sample is lost.
     #[arg(long, default_value_t = 0.0)]
     pub imu_drop_prob: f64,
+    /// A coloured error of the worn barometer besides its white noise:
+    /// Gauss-Markov, this std in m (0 = none; the phones in ../shared/data
+    /// show about 0.1 m). Its time constant: --baro-coloured-tau-s.
+    #[arg(long, default_value_t = 0.0)]
+    pub baro_coloured_m: f64,
+    /// Time constant of --baro-coloured-m, s.
+    #[arg(long, default_value_t = 3.0)]
+    pub baro_coloured_tau_s: f64,
     /// A noise-free reference barometer (the weather exactly), to see what
     /// the reference's noise costs (`altifuse-bench accuracy`'s error budget).
     #[arg(long)]
@@ -89,6 +97,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         pressure_spikes_per_min: args.pressure_spikes_per_min,
         imu_jitter_s: args.imu_jitter_ms / 1000.0,
         imu_drop_prob: args.imu_drop_prob,
+        baro_coloured_m: args.baro_coloured_m,
+        baro_coloured_tau_s: args.baro_coloured_tau_s,
     };
     let sim = Simulator::new(&spec)
         .and_then(|s| s.with_disturbances(disturbances))
@@ -121,8 +131,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     header.extend(sim.params().describe());
     if disturbances != Disturbances::default() {
         header.push(format!(
-            "disturbances = {} pressure spikes/min, IMU timestamp jitter {} ms, IMU drop probability {}",
-            args.pressure_spikes_per_min, args.imu_jitter_ms, args.imu_drop_prob
+            "disturbances = {} pressure spikes/min, IMU timestamp jitter {} ms, IMU drop probability {}, coloured barometer error {} m (tau {} s)",
+            args.pressure_spikes_per_min,
+            args.imu_jitter_ms,
+            args.imu_drop_prob,
+            args.baro_coloured_m,
+            args.baro_coloured_tau_s
         ));
     }
     header.push(format!(

@@ -124,6 +124,12 @@ pub struct Disturbances {
     pub imu_jitter_s: f64,
     /// Probability that an IMU sample (and its truth row) is lost.
     pub imu_drop_prob: f64,
+    /// A coloured error of the worn barometer besides its white noise: a
+    /// first-order Gauss-Markov height error of this std, m (0 = none), as
+    /// the phones in ../shared/data show (a low-passed sensor, indoor air).
+    pub baro_coloured_m: f64,
+    /// Its time constant, s.
+    pub baro_coloured_tau_s: f64,
 }
 
 /// Error sources the simulator can leave out, one at a time, to show what
@@ -172,6 +178,7 @@ const STREAM_BARO: u64 = 4;
 const STREAM_REF: u64 = 5;
 const STREAM_TIMING: u64 = 6;
 const STREAM_SPIKES: u64 = 7;
+const STREAM_COLOURED: u64 = 8;
 
 fn stream(seed: u64, s: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
@@ -235,6 +242,11 @@ pub struct Simulator {
     rng_timing: ChaCha8Rng,
     /// Pressure transients of one run: (start s, duration s, amplitude Pa).
     spikes: Vec<(f64, f64, f64)>,
+    /// The worn barometer's coloured error: its process, its value (m) and
+    /// its own random stream (so the other draws stay as without it).
+    coloured_proc: Option<GaussMarkov>,
+    coloured_m: f64,
+    rng_coloured: ChaCha8Rng,
 }
 
 impl Simulator {
@@ -345,6 +357,9 @@ impl Simulator {
             disturbances: Disturbances::default(),
             rng_timing: stream(spec.seed, STREAM_TIMING),
             spikes: Vec::new(),
+            coloured_proc: None,
+            coloured_m: 0.0,
+            rng_coloured: stream(spec.seed, STREAM_COLOURED),
         })
     }
 
@@ -366,7 +381,36 @@ impl Simulator {
         if !(d.imu_drop_prob.is_finite() && (0.0..=0.5).contains(&d.imu_drop_prob)) {
             return Err(bad("imu_drop_prob", "between 0 and 0.5", d.imu_drop_prob));
         }
+        if !(d.baro_coloured_m.is_finite() && (0.0..=10.0).contains(&d.baro_coloured_m)) {
+            return Err(bad(
+                "baro_coloured_m",
+                "between 0 and 10 m",
+                d.baro_coloured_m,
+            ));
+        }
+        if d.baro_coloured_m > 0.0
+            && !(d.baro_coloured_tau_s.is_finite()
+                && (0.01..=3600.0).contains(&d.baro_coloured_tau_s))
+        {
+            return Err(bad(
+                "baro_coloured_tau_s",
+                "between 0.01 and 3600 s",
+                d.baro_coloured_tau_s,
+            ));
+        }
         self.disturbances = d;
+        self.coloured_proc = (d.baro_coloured_m > 0.0).then(|| {
+            GaussMarkov::new(
+                d.baro_coloured_m,
+                d.baro_coloured_tau_s,
+                1.0 / self.params.baro_rate_hz,
+            )
+        });
+        self.rng_coloured = stream(self.spec.seed, STREAM_COLOURED);
+        self.coloured_m = match self.coloured_proc {
+            Some(_) => d.baro_coloured_m * self.rng_coloured.sample::<f64, _>(StandardNormal),
+            None => 0.0,
+        };
         let mut rng = stream(self.spec.seed, STREAM_SPIKES);
         self.spikes.clear();
         if d.pressure_spikes_per_min > 0.0 {
@@ -593,9 +637,12 @@ impl Simulator {
         } else {
             let t = self.baro_time();
             self.baro_j += 1;
+            if let Some(g) = self.coloured_proc {
+                self.coloured_m = g.step(self.coloured_m, &mut self.rng_coloured);
+            }
             (
                 t,
-                self.height_at(t),
+                self.height_at(t) + self.coloured_m,
                 self.params.baro_noise_pa,
                 self.params.baro_quant_pa,
             )

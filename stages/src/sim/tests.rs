@@ -566,6 +566,7 @@ fn disturbances_are_off_by_default_and_do_what_they_say() {
         pressure_spikes_per_min: 6.0,
         imu_jitter_s: 0.001,
         imu_drop_prob: 0.02,
+        ..Disturbances::default()
     };
     let sim = Simulator::new(&s).unwrap().with_disturbances(d).unwrap();
     let n_spikes = sim.spikes.len();
@@ -619,6 +620,67 @@ fn disturbances_are_off_by_default_and_do_what_they_say() {
         .err()
         .unwrap();
     assert!(e.to_string().contains("imu_drop_prob"), "{e}");
+}
+
+/// The coloured barometer error: a Gauss-Markov height error of the std and
+/// time constant asked for, on the worn barometer only, every other draw as
+/// without it.
+#[test]
+fn a_coloured_barometer_error_has_its_std_and_time_constant() {
+    let s = spec(Scenario::Office, SensorKind::Phone, 4);
+    let plain = run(&s);
+    let d = Disturbances {
+        baro_coloured_m: 0.1,
+        baro_coloured_tau_s: 3.0,
+        ..Disturbances::default()
+    };
+    let sim = Simulator::new(&s).unwrap().with_disturbances(d).unwrap();
+    let rate = sim.params.baro_rate_hz;
+    let site = sim.params.site_altitude_m;
+    let col: Vec<Record> = sim.collect();
+    assert_eq!(imu(&plain), imu(&col), "the IMU is as without it");
+    assert_eq!(
+        baro(&plain, true),
+        baro(&col, true),
+        "the reference sees none of it"
+    );
+    // the difference of the two worn barometers is the coloured error alone
+    // (the same white noise draws), in height: Δp ≈ −ρ·g·Δh at the site
+    let slope = profile::pressure_at(site + 1.0) - profile::pressure_at(site);
+    let e: Vec<f64> = baro(&plain, false)
+        .iter()
+        .zip(baro(&col, false))
+        .map(|(a, b)| (b.pressure_pa - a.pressure_pa) / slope)
+        .collect();
+    assert!(e.len() > 10_000, "{}", e.len());
+    let n = e.len() as f64;
+    let m = e.iter().sum::<f64>() / n;
+    let var = e.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+    // quantisation of both adds a little; 600 s holds ~200 time constants
+    assert!((var.sqrt() - 0.1).abs() < 0.02, "std {}", var.sqrt());
+    let lag = (rate * 3.0).round() as usize;
+    let cov = e
+        .iter()
+        .zip(&e[lag..])
+        .map(|(a, b)| (a - m) * (b - m))
+        .sum::<f64>()
+        / (n - lag as f64);
+    let rho = cov / var;
+    assert!(
+        (rho - (-1.0f64).exp()).abs() < 0.1,
+        "autocorrelation at τ {rho}"
+    );
+    // a time constant is needed
+    let e = Simulator::new(&s)
+        .unwrap()
+        .with_disturbances(Disturbances {
+            baro_coloured_m: 0.1,
+            baro_coloured_tau_s: 0.0,
+            ..Disturbances::default()
+        })
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("baro_coloured_tau_s"), "{e}");
 }
 
 /// The scripted invariants hold for every seed, not only the ones above.
