@@ -18,9 +18,10 @@ use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
 use altifuse_stages::steps::StepClassifier;
-use altifuse_stages::Estimator;
-use altifuse_stages::{Consistency, FuseCounters};
+use altifuse_stages::{Consistency, Estimator, FuseCounters};
 use anyhow::{bail, Context};
+
+use crate::pipeline::stats::filter_line;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FilterArg {
@@ -413,58 +414,6 @@ fn count(s: &mut Summary, rec: &Record) {
         Record::Baro(_) => s.baro += 1,
         _ => {}
     }
-}
-
-/// One line on what the filter did: barometer samples fused and rejected by
-/// the innovation gate, re-openings, zero-velocity updates, rest, resets.
-pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
-    let mut line = format!(
-        "filter: {} barometer samples fused, {} rejected by the gate",
-        c.baro_fused, c.baro_rejected
-    );
-    if c.gate_reopens > 0 {
-        line += &format!(" (re-opened {} times)", c.gate_reopens);
-    }
-    if c.baro_invalid > 0 {
-        line += &format!(", {} invalid", c.baro_invalid);
-    }
-    let rest = if c.imu_samples > 0 {
-        100.0 * c.stationary_samples as f64 / c.imu_samples as f64
-    } else {
-        0.0
-    };
-    line += &format!(
-        "; {} zero-velocity updates, at rest {rest:.0} % of IMU samples",
-        c.zupts
-    );
-    if c.accel_invalid > 0 {
-        line += &format!("; {} IMU samples not integrated", c.accel_invalid);
-    }
-    if c.time_gaps > 0 {
-        line += &format!("; {} IMU time gaps", c.time_gaps);
-    }
-    if c.time_backwards > 0 {
-        line += &format!("; {} IMU timestamps not increasing", c.time_backwards);
-    }
-    if c.filter_resets > 0 {
-        line += &format!("; {} filter resets", c.filter_resets);
-    }
-    if let Some(mean) = nis.mean_nis() {
-        line += &format!("; barometer innovations: mean NIS {mean:.2}");
-        let part = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
-        line += &format!(
-            " (in motion {}, at rest {})",
-            part(nis.mean_nis_moving()),
-            part(nis.mean_nis_at_rest())
-        );
-        if mean > 2.0 {
-            line += &format!(
-                " (more than the noise model expects: the height std is about {:.1}× too small)",
-                mean.sqrt()
-            );
-        }
-    }
-    line
 }
 
 /// Loads the configuration with the command line's overrides applied.

@@ -195,6 +195,11 @@ fn fuse(
             }
         }
         if !v_open && !h_open && m.pending() == 0 {
+            tracing::info!(
+                stage = "fuse",
+                "{}",
+                super::stats::filter_line(&stage.counters(), &stage.consistency())
+            );
             return;
         }
     }

@@ -440,6 +440,11 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
         }
     }
     log_wait("fuse", &w);
+    tracing::info!(
+        stage = "fuse",
+        "{}",
+        super::stats::filter_line(&stage.counters(), &stage.consistency())
+    );
     Ok(())
 }
 

@@ -3,6 +3,7 @@
 
 use altifuse_pipeline::transport::StageStats;
 use altifuse_pipeline::wire::monotonic_ns;
+use altifuse_stages::{Consistency, FuseCounters};
 
 pub const REPORT_PERIOD_NS: u64 = 1_000_000_000;
 
@@ -129,4 +130,97 @@ pub fn log_report(name: &str, s: &StageStats) {
         latency_max_us = format_args!("{:.1}", s.latency_max_us),
         "stats"
     );
+}
+
+/// One line on what the filter did: barometer samples fused and rejected by
+/// the innovation gate, re-openings, zero-velocity updates, rest, resets.
+pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
+    let mut line = format!(
+        "filter: {} barometer samples fused, {} rejected by the gate",
+        c.baro_fused, c.baro_rejected
+    );
+    if c.gate_reopens > 0 {
+        line += &format!(" (re-opened {} times)", c.gate_reopens);
+    }
+    if c.baro_invalid > 0 {
+        line += &format!(", {} invalid", c.baro_invalid);
+    }
+    let rest = if c.imu_samples > 0 {
+        100.0 * c.stationary_samples as f64 / c.imu_samples as f64
+    } else {
+        0.0
+    };
+    line += &format!(
+        "; {} zero-velocity updates, at rest {rest:.0} % of IMU samples",
+        c.zupts
+    );
+    if c.accel_invalid > 0 {
+        line += &format!("; {} IMU samples not integrated", c.accel_invalid);
+    }
+    if c.time_gaps > 0 {
+        line += &format!("; {} IMU time gaps", c.time_gaps);
+    }
+    if c.time_backwards > 0 {
+        line += &format!("; {} IMU timestamps not increasing", c.time_backwards);
+    }
+    if c.filter_resets > 0 {
+        line += &format!("; {} filter resets", c.filter_resets);
+    }
+    if let Some(mean) = nis.mean_nis() {
+        line += &format!("; barometer innovations: mean NIS {mean:.2}");
+        let part = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+        line += &format!(
+            " (in motion {}, at rest {})",
+            part(nis.mean_nis_moving()),
+            part(nis.mean_nis_at_rest())
+        );
+        if mean > 2.0 {
+            line += &format!(
+                " (more than the noise model expects: the height std is optimistic, √NIS = {:.1})",
+                mean.sqrt()
+            );
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_filter_line_names_what_happened_and_only_that() {
+        let quiet = FuseCounters {
+            imu_samples: 200,
+            stationary_samples: 50,
+            baro_fused: 10,
+            zupts: 3,
+            ..FuseCounters::default()
+        };
+        assert_eq!(
+            filter_line(&quiet, &Consistency::default()),
+            "filter: 10 barometer samples fused, 0 rejected by the gate; \
+             3 zero-velocity updates, at rest 25 % of IMU samples"
+        );
+        let busy = FuseCounters {
+            baro_rejected: 2,
+            gate_reopens: 1,
+            baro_invalid: 4,
+            accel_invalid: 5,
+            time_gaps: 6,
+            time_backwards: 7,
+            filter_resets: 8,
+            ..quiet
+        };
+        assert_eq!(
+            filter_line(&busy, &Consistency::default()),
+            "filter: 10 barometer samples fused, 2 rejected by the gate (re-opened 1 times), \
+             4 invalid; 3 zero-velocity updates, at rest 25 % of IMU samples; 5 IMU samples \
+             not integrated; 6 IMU time gaps; 7 IMU timestamps not increasing; 8 filter resets"
+        );
+        // no IMU sample: no division by zero
+        assert!(
+            filter_line(&FuseCounters::default(), &Consistency::default()).contains("at rest 0 %")
+        );
+    }
 }
