@@ -68,12 +68,16 @@ pub struct SelfCheck {
     /// Time at rest in spans of at least [`MIN_REST_SPAN_S`], s.
     pub rest_s: f64,
     /// (τ s, Allan deviation m, the same for white noise of `baro_white_std_m`)
-    /// over those rests, where they hold two blocks of τ.
+    /// over those rests, where they hold at least [`MIN_ALLAN_PAIRS`] pairs
+    /// of neighbouring blocks of τ.
     pub baro_allan_at_rest: Vec<(f64, f64, f64)>,
 }
 
 /// Rest spans shorter than this are not used for the Allan deviation.
 pub const MIN_REST_SPAN_S: f64 = 2.0;
+/// Fewer pairs of blocks than this give no Allan deviation (one pair is one
+/// squared difference, not a statistic).
+pub const MIN_ALLAN_PAIRS: usize = 4;
 /// The averaging times of the Allan deviation at rest.
 pub const ALLAN_TAUS_S: [f64; 3] = [0.2, 0.5, 1.0];
 
@@ -141,6 +145,7 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
             .iter()
             .filter_map(|&tau| {
                 eval::allan_deviation(&raw.0, &raw.1, &spans, tau)
+                    .filter(|&(_, pairs)| pairs >= MIN_ALLAN_PAIRS)
                     .map(|(s, _)| (tau, s, white / (tau * baro_rate_hz).max(1.0).sqrt()))
             })
             .collect(),

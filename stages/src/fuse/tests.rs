@@ -1049,14 +1049,15 @@ fn weather_left_by_the_reference_is_learned_at_rest() {
 /// were white, and its height std is then far too small.
 #[test]
 fn the_innovations_show_a_barometer_noise_that_is_not_white() {
-    let run = |coloured: Option<(f64, f64)>, model: bool| {
+    // (the barometer's coloured part, the one the filter models): (std m, τ s)
+    let run = |coloured: Option<(f64, f64)>, model: Option<(f64, f64)>| {
         let synth = Synth {
             baro_std: 0.03,
             baro_coloured: coloured,
             ..Synth::phone()
         };
         let mut c = FilterConfig::default();
-        if let (true, Some((std, tau))) = (model, coloured) {
+        if let Some((std, tau)) = model {
             // the coloured part as a state: the Gauss-Markov weather state
             c.weather_state = true;
             c.weather_unreferenced_std_m = std;
@@ -1070,29 +1071,36 @@ fn the_innovations_show_a_barometer_noise_that_is_not_white() {
             }
         });
         // height is relative to the start: remove the mean offset
-        let m = err.iter().map(|x| x.0).sum::<f64>() / err.len() as f64;
+        let n = err.len() as f64;
+        let m = err.iter().map(|x| x.0).sum::<f64>() / n;
         let nees = err
             .iter()
             .map(|x| (x.0 - m).powi(2) / (x.1 * x.1))
             .sum::<f64>()
-            / err.len() as f64;
+            / n;
+        let rms = (err.iter().map(|x| (x.0 - m).powi(2)).sum::<f64>() / n).sqrt();
         let c = fuse.consistency();
         assert_eq!(c.samples(), fuse.counters().baro_fused);
-        (c.mean_nis().unwrap(), nees)
+        (c.mean_nis().unwrap(), nees, rms)
     };
-    let (nis, nees) = run(None, false);
+    let (nis, nees, white_rms) = run(None, None);
     assert!(nis > 0.9 && nis < 1.1, "white: NIS {nis}");
     assert!(nees > 0.5 && nees < 2.0, "white: height NEES {nees}");
     for coloured in [(0.1, 2.0), (0.1, 10.0)] {
-        let (nis, nees) = run(Some(coloured), false);
+        let (nis, nees, rms) = run(Some(coloured), None);
         assert!(nis > 1.6, "{coloured:?}: NIS {nis}");
         // what the NIS does not show: the height error is many times its std
         assert!(nees > 20.0, "{coloured:?}: height NEES {nees}");
-        let (nis, nees) = run(Some(coloured), true);
+        let (nis, nees, modelled_rms) = run(Some(coloured), Some(coloured));
         assert!(nis > 0.8 && nis < 1.25, "{coloured:?} modelled: NIS {nis}");
         assert!(
             nees > 0.5 && nees < 2.0,
             "{coloured:?} modelled: height NEES {nees}"
         );
+        assert!(modelled_rms < rms, "{coloured:?}: {modelled_rms} vs {rms}");
     }
+    // the model where the barometer is white: a worse height, its std overstated
+    let (_, nees, rms) = run(None, Some((0.1, 2.0)));
+    assert!(rms > 1.5 * white_rms, "{rms} vs {white_rms}");
+    assert!(nees < 0.1, "height NEES {nees}");
 }
