@@ -56,6 +56,15 @@ fn flows_at_200_hz_and_late_consumers_come_and_go_undisturbed() {
     }
     let fuse = st.iter().find(|s| s.0 == "fuse").unwrap();
     assert!((180.0..=220.0).contains(&fuse.2), "{st:?}");
+    // the filter's own report: barometer samples fused, none rejected on the
+    // plain simulator, and a noise model that fits it (mean NIS near 1; the
+    // real phones in ../shared/data give 13 and more)
+    let f = ns.filter_status().expect("no filter report");
+    assert_eq!(f["pid"].as_u64(), Some(fuse.1 as u64), "{f}");
+    assert!(f["baro_fused"].as_u64().unwrap() > 20, "{f}");
+    assert_eq!(f["baro_rejected"].as_u64(), Some(0), "{f}");
+    let nis = f["mean_nis"].as_f64().unwrap();
+    assert!(nis > 0.3 && nis < 3.0, "{f}");
     drop(stages);
 
     drop(first);

@@ -1,10 +1,11 @@
 //! `altifuse status`: each stage's pid, rate, drops and latency, from the
-//! once-a-second reports the stages publish on `<prefix>/status`.
+//! once-a-second reports the stages publish on `<prefix>/status`, and what
+//! the filter has done, from fuse's report on `<prefix>/filter`.
 
 use std::path::PathBuf;
 
 use altifuse_pipeline::transport::{
-    install_stop_handlers, stop_requested, Transport, Waiter, STAGE_NAMES, STATUS,
+    install_stop_handlers, stop_requested, Transport, Waiter, FILTER, STAGE_NAMES, STATUS,
 };
 use altifuse_pipeline::wire::monotonic_ns;
 
@@ -25,16 +26,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = crate::pipeline::load_config(args.config.as_deref())?;
     let t = Transport::new("altifuse.status", &cfg.ipc)?;
     let input = t.subscriber(&STATUS)?;
-    let waiter = Waiter::new(&[input.fd()])?;
+    let filter = t.subscriber(&FILTER)?;
+    let waiter = Waiter::new(&[input.fd(), filter.fd()])?;
     let mut latest = [None; STAGE_NAMES.len()];
+    let mut health = None;
     let end = monotonic_ns() + (args.wait.max(0.1) * 1e9) as u64;
     while !stop_requested() && monotonic_ns() < end {
         waiter.wait(100);
         input.clear_events();
+        filter.clear_events();
         while let Some(s) = input.receive() {
             if let Some(slot) = latest.get_mut(s.stage as usize) {
                 *slot = Some(s);
             }
+        }
+        while let Some(h) = filter.receive() {
+            health = Some(h);
         }
     }
     if latest.iter().all(Option::is_none) {
@@ -76,6 +83,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ),
             None if i < 4 && !args.json => println!("{name:<9} {:>7}", "-"),
             None => {}
+        }
+    }
+    if let Some(h) = health {
+        let (counters, nis) = crate::pipeline::stats::from_health(&h);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "filter": {
+                        "pid": h.pid, "imu_samples": h.imu_samples,
+                        "stationary_samples": h.stationary_samples, "zupts": h.zupts,
+                        "baro_fused": h.baro_fused, "baro_rejected": h.baro_rejected,
+                        "baro_invalid": h.baro_invalid, "gate_reopens": h.gate_reopens,
+                        "accel_invalid": h.accel_invalid, "time_gaps": h.time_gaps,
+                        "time_backwards": h.time_backwards, "filter_resets": h.filter_resets,
+                        "mean_nis": nis.mean_nis(), "mean_nis_moving": nis.mean_nis_moving(),
+                        "mean_nis_at_rest": nis.mean_nis_at_rest(),
+                        "baro_noise_std_m": h.baro_noise_std_m,
+                    }
+                })
+            );
+        } else {
+            println!("{}", crate::pipeline::stats::filter_line(&counters, &nis));
         }
     }
     Ok(())

@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 
 use altifuse_pipeline::config::Config;
 use altifuse_pipeline::transport::{
-    is_eos, remove_dead_nodes, stop_requested, Held, Inlet, Transport, BARO, ESTIMATE, HEIGHT, IMU,
-    PROGRESS, STATUS, VERTICAL,
+    is_eos, remove_dead_nodes, stop_requested, Held, Inlet, Transport, BARO, ESTIMATE, FILTER,
+    HEIGHT, IMU, PROGRESS, STATUS, VERTICAL,
 };
 use altifuse_pipeline::wire::HeightEstimate;
 use anyhow::Context;
@@ -133,6 +133,7 @@ pub fn run_daemon(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<DaemonSu
         t.hold(&HEIGHT)?,
         t.hold(&ESTIMATE)?,
         t.hold(&STATUS)?,
+        t.hold(&FILTER)?,
         t.hold(&PROGRESS)?,
     ];
     let config_file = write_effective_config(cfg)?;

@@ -17,9 +17,10 @@ use altifuse_pipeline::config::Config;
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::sources::Pacer;
 use altifuse_pipeline::transport::{
-    eos_header, is_eos, ms_until, stop_requested, Inlet, Outlet, Progress, StageStats, Transport,
-    WaitOutcome, Waiter, BARO, ESTIMATE, HEIGHT, IMU, PROGRESS, STAGE_ACQUIRE, STAGE_BAROCORR,
-    STAGE_FUSE, STAGE_NAMES, STAGE_PROJECT, STAGE_RECORDER, STATUS, VERTICAL,
+    eos_header, is_eos, ms_until, stop_requested, FilterHealth, Inlet, Outlet, Progress,
+    StageStats, Transport, WaitOutcome, Waiter, BARO, ESTIMATE, FILTER, HEIGHT, IMU, PROGRESS,
+    STAGE_ACQUIRE, STAGE_BAROCORR, STAGE_FUSE, STAGE_NAMES, STAGE_PROJECT, STAGE_RECORDER, STATUS,
+    VERTICAL,
 };
 use altifuse_pipeline::wait::StageWait;
 use altifuse_pipeline::wire::{
@@ -333,6 +334,7 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
         None
     };
     let mut rep = Reporter::new(t, STAGE_FUSE)?;
+    let mut health: Outlet<FilterHealth> = t.publisher(&FILTER)?;
     let fds = [vin.fd(), hin.fd()];
     let waiter = Waiter::new(&fds)?;
     let mut w = stage_wait(cfg);
@@ -348,6 +350,9 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     tracing::info!(pid = std::process::id(), replay, "fuse running");
     while !stop_requested() {
         let now = monotonic_ns();
+        if rep.counters.due(now) {
+            health.send(&super::stats::filter_health(&stage, now));
+        }
         rep.tick(now);
         let mut timeout = rep.timeout_ms(now);
         if !replay && m.pending() > 0 {

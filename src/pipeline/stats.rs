@@ -1,9 +1,9 @@
 //! Per-stage counters: updated on the per-sample path with plain integer
 //! arithmetic, turned into a [`StageStats`] once a second.
 
-use altifuse_pipeline::transport::StageStats;
+use altifuse_pipeline::transport::{FilterHealth, StageStats};
 use altifuse_pipeline::wire::monotonic_ns;
-use altifuse_stages::{Consistency, FuseCounters};
+use altifuse_stages::{Consistency, Fuse, FuseCounters};
 
 pub const REPORT_PERIOD_NS: u64 = 1_000_000_000;
 
@@ -182,6 +182,56 @@ pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
         }
     }
     line
+}
+
+/// The fuse stage's once-a-second [`FilterHealth`] report.
+pub fn filter_health(f: &Fuse, now_ns: u64) -> FilterHealth {
+    let c = f.counters();
+    let [(sm, nm), (sr, nr)] = f.consistency().parts();
+    FilterHealth {
+        at_ns: now_ns,
+        pid: std::process::id(),
+        _reserved: 0,
+        imu_samples: c.imu_samples,
+        stationary_samples: c.stationary_samples,
+        zupts: c.zupts,
+        baro_fused: c.baro_fused,
+        baro_rejected: c.baro_rejected,
+        baro_invalid: c.baro_invalid,
+        gate_reopens: c.gate_reopens,
+        accel_invalid: c.accel_invalid,
+        time_gaps: c.time_gaps,
+        time_backwards: c.time_backwards,
+        filter_resets: c.filter_resets,
+        nis_sum_moving: sm,
+        nis_count_moving: nm,
+        nis_sum_at_rest: sr,
+        nis_count_at_rest: nr,
+        baro_noise_std_m: f.baro_noise_var().sqrt(),
+    }
+}
+
+/// A [`FilterHealth`] report read back as the counters and the NIS it carries.
+pub fn from_health(h: &FilterHealth) -> (FuseCounters, Consistency) {
+    (
+        FuseCounters {
+            imu_samples: h.imu_samples,
+            stationary_samples: h.stationary_samples,
+            zupts: h.zupts,
+            baro_fused: h.baro_fused,
+            baro_rejected: h.baro_rejected,
+            baro_invalid: h.baro_invalid,
+            gate_reopens: h.gate_reopens,
+            accel_invalid: h.accel_invalid,
+            time_gaps: h.time_gaps,
+            time_backwards: h.time_backwards,
+            filter_resets: h.filter_resets,
+        },
+        Consistency::from_parts([
+            (h.nis_sum_moving, h.nis_count_moving),
+            (h.nis_sum_at_rest, h.nis_count_at_rest),
+        ]),
+    )
 }
 
 #[cfg(test)]

@@ -131,8 +131,8 @@ impl Namespace {
         }
     }
 
-    /// `altifuse status --json` → (stage, pid, rate_hz, dropped) per reporting stage.
-    pub fn status(&self) -> Vec<(String, u32, f64, u64)> {
+    /// `altifuse status --json`'s lines.
+    fn status_json(&self) -> Vec<serde_json::Value> {
         let out = self
             .cmd("status")
             .args(["--json", "--wait", "1.2"])
@@ -141,6 +141,21 @@ impl Namespace {
         String::from_utf8_lossy(&out.stdout)
             .lines()
             .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .collect()
+    }
+
+    /// `altifuse status --json`'s filter report (fuse's `<prefix>/filter`), if any.
+    pub fn filter_status(&self) -> Option<serde_json::Value> {
+        self.status_json()
+            .into_iter()
+            .find_map(|v| v.get("filter").cloned())
+    }
+
+    /// `altifuse status --json` → (stage, pid, rate_hz, dropped) per reporting stage.
+    pub fn status(&self) -> Vec<(String, u32, f64, u64)> {
+        self.status_json()
+            .into_iter()
+            .filter(|v| v.get("stage").is_some())
             .map(|v| {
                 (
                     v["stage"].as_str().unwrap_or("").to_string(),

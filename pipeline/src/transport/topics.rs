@@ -85,19 +85,22 @@ pub const HEIGHT: Topic<BaroHeight> = Topic::new("height", Kind::Data);
 pub const ESTIMATE: Topic<HeightEstimate> = Topic::new("estimate", Kind::Data);
 /// Once-a-second [`StageStats`] of every stage.
 pub const STATUS: Topic<StageStats> = Topic::new("status", Kind::Status);
+/// Once-a-second [`FilterHealth`] of the fuse stage.
+pub const FILTER: Topic<FilterHealth> = Topic::new("filter", Kind::Status);
 /// [`Progress`] acknowledgements that pace a replay to the chain.
 pub const PROGRESS: Topic<Progress> = Topic::new("progress", Kind::Progress);
 /// Step and transit events from the step classifier (`altifuse steps`).
 pub const EVENTS: Topic<StepEvent> = Topic::new("events", Kind::Data);
 
 /// Every service name suffix, for documentation and `status`.
-pub const ALL_SUFFIXES: [&str; 8] = [
+pub const ALL_SUFFIXES: [&str; 9] = [
     IMU.suffix,
     BARO.suffix,
     VERTICAL.suffix,
     HEIGHT.suffix,
     ESTIMATE.suffix,
     STATUS.suffix,
+    FILTER.suffix,
     PROGRESS.suffix,
     EVENTS.suffix,
 ];
@@ -158,6 +161,36 @@ pub struct StageStats {
     pub flow_waits: u64,
 }
 
+/// What the fuse stage's filter has done since it started, once a second on
+/// [`FILTER`]: its counters, and the barometer innovations' NIS (sum and
+/// count, in motion and at rest: the mean is 1 when the noise model fits).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("altifuse.FilterHealth.v1")]
+pub struct FilterHealth {
+    /// CLOCK_MONOTONIC of this report, ns.
+    pub at_ns: u64,
+    pub pid: u32,
+    pub _reserved: u32,
+    pub imu_samples: u64,
+    pub stationary_samples: u64,
+    pub zupts: u64,
+    pub baro_fused: u64,
+    pub baro_rejected: u64,
+    pub baro_invalid: u64,
+    pub gate_reopens: u64,
+    pub accel_invalid: u64,
+    pub time_gaps: u64,
+    pub time_backwards: u64,
+    pub filter_resets: u64,
+    pub nis_sum_moving: f64,
+    pub nis_count_moving: u64,
+    pub nis_sum_at_rest: f64,
+    pub nis_count_at_rest: u64,
+    /// The barometer noise std in use (white, with quantisation), m.
+    pub baro_noise_std_m: f64,
+}
+
 /// "Everything up to `seq` has been consumed by `stage`": the replay flow control.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -170,3 +203,4 @@ pub struct Progress {
 
 const _: () = assert!(core::mem::size_of::<StageStats>() == 88);
 const _: () = assert!(core::mem::size_of::<Progress>() == 16);
+const _: () = assert!(core::mem::size_of::<FilterHealth>() == 144);

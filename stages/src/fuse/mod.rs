@@ -75,6 +75,16 @@ impl Consistency {
         Self::mean(self.parts[1].0, self.parts[1].1)
     }
 
+    /// (sum of NIS, samples): [in motion, at rest].
+    pub fn parts(&self) -> [(f64, u64); 2] {
+        self.parts
+    }
+
+    /// The value [`parts`](Self::parts) gave (a report read back).
+    pub fn from_parts(parts: [(f64, u64); 2]) -> Self {
+        Self { parts }
+    }
+
     /// Barometer samples it is taken over.
     pub fn samples(&self) -> u64 {
         self.parts[0].1 + self.parts[1].1
