@@ -11,7 +11,7 @@ use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::recording::{Record, RecordingWriter};
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
-use altifuse_stages::eval::{self, Score, Window, WARMUP_S};
+use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
 use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 use altifuse_stages::Estimator;
 use anyhow::Context;
@@ -80,24 +80,47 @@ pub struct Row {
     pub baro_centred_rms_m: f64,
     pub ratio_centred: f64,
     pub meets_targets: bool,
+    /// The default filter's stated height std against its error: NEES
+    /// (1 if honest) mean and worst over the seeds, and the shares of the
+    /// samples within 1σ and 2σ (0.68 and 0.95 if honest), mean over seeds.
+    pub std_nees_mean: f64,
+    pub std_nees_max: f64,
+    pub std_within_1: f64,
+    pub std_within_2: f64,
 }
 
 pub(crate) fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
+    let (t, h, _) = run_filter_std(records, cfg);
+    (t, h)
+}
+
+/// [`run_filter`] with the stated height std of every estimate.
+pub(crate) fn run_filter_std(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let mut est = Estimator::new(cfg);
     let mut e = HeightEstimate::default();
-    let mut t = Vec::new();
-    let mut h = Vec::new();
+    let (mut t, mut h, mut sd) = (Vec::new(), Vec::new(), Vec::new());
     for r in records {
         if est.push(r, &mut e) {
             t.push(e.header.sensor_time_s);
             h.push(e.height_m);
+            sd.push(e.height_std_m);
         }
     }
-    (t, h)
+    (t, h, sd)
 }
 
-/// Scores of one simulated run: (baro-only trailing, paper, default, baro-only centred).
-pub fn score_run(spec: &SimSpec, cfg: &Config) -> anyhow::Result<(Score, Score, Score, Score)> {
+/// Scores of one simulated run.
+pub struct RunScores {
+    pub baro: Score,
+    pub paper: Score,
+    pub default: Score,
+    pub baro_centred: Score,
+    /// The default filter's stated height std against its error.
+    pub default_std: Option<StdCheck>,
+}
+
+/// Scores of one simulated run.
+pub fn score_run(spec: &SimSpec, cfg: &Config) -> anyhow::Result<RunScores> {
     let records: Vec<Record> = Simulator::new(spec)?.collect();
     let truth = eval::truth_of(&records);
     let mut cfg = cfg.clone();
@@ -109,9 +132,16 @@ pub fn score_run(spec: &SimSpec, cfg: &Config) -> anyhow::Result<(Score, Score, 
     let (t, h) = run_filter(&records, &cfg);
     let paper = eval::score(&truth, &t, &h, WARMUP_S).context("paper: nothing scored")?;
     cfg.filter.mode = FilterMode::Default;
-    let (t, h) = run_filter(&records, &cfg);
+    let (t, h, sd) = run_filter_std(&records, &cfg);
     let default = eval::score(&truth, &t, &h, WARMUP_S).context("default: nothing scored")?;
-    Ok((baro, paper, default, centred))
+    let default_std = eval::std_check(&truth, &t, &h, &sd, WARMUP_S, default.mean_offset_m);
+    Ok(RunScores {
+        baro,
+        paper,
+        default,
+        baro_centred: centred,
+        default_std,
+    })
 }
 
 pub fn accuracy_table(
@@ -127,6 +157,8 @@ pub fn accuracy_table(
             let mut centred = 0.0;
             let mut worst = [0.0f64; 3];
             let mut worst_rms = 0.0f64;
+            let mut nees = Vec::new();
+            let (mut within_1, mut within_2) = (0.0, 0.0);
             for seed in 1..=seeds {
                 let spec = SimSpec {
                     scenario,
@@ -135,12 +167,20 @@ pub fn accuracy_table(
                     imu_rate_hz: 200.0,
                 };
                 let scores = score_run(&spec, cfg)?;
-                for (k, s) in [scores.0, scores.1, scores.2].iter().enumerate() {
+                for (k, s) in [scores.baro, scores.paper, scores.default]
+                    .iter()
+                    .enumerate()
+                {
                     acc[k][0] += s.rms_m;
                     worst[k] = worst[k].max(s.max_m);
                 }
-                worst_rms = worst_rms.max(scores.2.rms_m);
-                centred += scores.3.rms_m;
+                worst_rms = worst_rms.max(scores.default.rms_m);
+                centred += scores.baro_centred.rms_m;
+                if let Some(c) = scores.default_std {
+                    nees.push(c.nees);
+                    within_2 += c.within_2;
+                    within_1 += c.within_1;
+                }
                 bar.inc(1);
             }
             let n = seeds as f64;
@@ -161,6 +201,10 @@ pub fn accuracy_table(
                 baro_centred_rms_m: centred / n,
                 ratio_centred: centred / acc[2][0],
                 meets_targets: worst_rms <= rms_t && worst[2] <= max_t && ratio >= MIN_RATIO,
+                std_nees_mean: nees.iter().sum::<f64>() / nees.len().max(1) as f64,
+                std_nees_max: nees.iter().copied().fold(f64::NAN, f64::max),
+                std_within_1: within_1 / nees.len().max(1) as f64,
+                std_within_2: within_2 / nees.len().max(1) as f64,
             });
         }
     }
@@ -346,6 +390,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if r.meets_targets { "met" } else { "MISSED" },
             r.baro_centred_rms_m,
             r.ratio_centred
+        )?;
+    }
+    writeln!(
+        out,
+        "\nThe default filter's height std against its error (NEES: 1 if the std is honest; shares of samples within 1σ / 2σ: 68 / 95 % if honest), same runs."
+    )?;
+    writeln!(
+        out,
+        "| scenario | sensor | NEES mean / worst seed | within 1σ / 2σ |"
+    )?;
+    writeln!(out, "|---|---|---|---|")?;
+    for r in &rows {
+        writeln!(
+            out,
+            "| {} | {} | {:.2} / {:.2} | {:.0} % / {:.0} % |",
+            r.scenario,
+            r.sensor,
+            r.std_nees_mean,
+            r.std_nees_max,
+            100.0 * r.std_within_1,
+            100.0 * r.std_within_2
         )?;
     }
     let budget = crate::budget::table(&scenarios, seeds, &cfg)?;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use altifuse_pipeline::estimate::{read_estimates, EstimateRow};
 use altifuse_pipeline::recording::{Record, RecordingReader};
 use altifuse_pipeline::Config;
-use altifuse_stages::eval::{self, Score, Window, WARMUP_S};
+use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
 use anyhow::{bail, Context};
 
 use crate::plot::{self, Line, Panel};
@@ -35,6 +35,8 @@ pub struct Evaluation {
     pub baro_only: Score,
     /// Barometer only, 1 s centred (non-causal) moving average.
     pub baro_only_centred: Score,
+    /// The fused height std against the fused error (`None` without stds).
+    pub std: Option<StdCheck>,
 }
 
 /// Reads a whole recording, stopping at the first bad line with its location.
@@ -68,10 +70,13 @@ pub fn evaluate(
     };
     let baro_only = baro(Window::Trailing)?;
     let baro_only_centred = baro(Window::Centred)?;
+    let sd: Vec<f64> = est.iter().map(|r| r.height_std_m).collect();
+    let std = eval::std_check(&truth, &t, &h, &sd, WARMUP_S, fused.mean_offset_m);
     Ok(Evaluation {
         fused,
         baro_only,
         baro_only_centred,
+        std,
     })
 }
 
@@ -87,7 +92,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "{}",
             serde_json::json!({"fused": j(&ev.fused), "baro_only": j(&ev.baro_only),
                 "baro_only_centred": j(&ev.baro_only_centred),
-                "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m})
+                "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m,
+                "height_std": ev.std.map(|c| serde_json::json!({
+                    "within_1_sigma": c.within_1, "within_2_sigma": c.within_2,
+                    "nees": c.nees, "n": c.n}))})
         );
     } else {
         println!(
@@ -110,6 +118,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ev.baro_only_centred.rms_m / ev.fused.rms_m,
             ev.fused.n
         );
+        if let Some(c) = ev.std {
+            println!(
+                "fused height std: the error is within 1σ / 2σ of it {:.0} % / {:.0} % of the time (68 / 95 % if honest), NEES {:.2} (1 if honest)",
+                100.0 * c.within_1,
+                100.0 * c.within_2,
+                c.nees
+            );
+        }
     }
     if let Some(p) = &args.plot {
         plot_eval(p, &args.recording, &records, &est, &cfg, &ev)?;

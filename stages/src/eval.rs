@@ -92,6 +92,52 @@ pub fn score(truth: &[TruthSample], t: &[f64], h: &[f64], warmup_s: f64) -> Opti
     })
 }
 
+/// How honest an estimate's stated height std is against the truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StdCheck {
+    /// Share of the scored samples whose error (mean offset removed) is
+    /// within ±1 and ±2 of their stated std: 0.68 and 0.95 for an honest
+    /// Gaussian error.
+    pub within_1: f64,
+    pub within_2: f64,
+    /// Mean of (error / std)²: 1 for an honest std.
+    pub nees: f64,
+    pub n: usize,
+}
+
+/// Scores the stated height std `sd` against the truth, over the samples
+/// [`score`] scores, with its mean offset removed (height is relative).
+pub fn std_check(
+    truth: &[TruthSample],
+    t: &[f64],
+    h: &[f64],
+    sd: &[f64],
+    warmup_s: f64,
+    mean_offset_m: f64,
+) -> Option<StdCheck> {
+    let tt: Vec<f64> = truth.iter().map(|s| s.t_s).collect();
+    let th: Vec<f64> = truth.iter().map(|s| s.height_m).collect();
+    let t_first = *t.first()?;
+    let (t_lo, t_hi) = (*tt.first()?, *tt.last()?);
+    let (mut n, mut w1, mut w2, mut nees) = (0usize, 0usize, 0usize, 0.0);
+    for ((&ti, &hi), &si) in t.iter().zip(h).zip(sd) {
+        if ti < t_first + warmup_s || ti < t_lo || ti > t_hi || !(si > 0.0 && si.is_finite()) {
+            continue;
+        }
+        let z = (hi - interp(&tt, &th, ti)? - mean_offset_m) / si;
+        n += 1;
+        w1 += (z.abs() <= 1.0) as usize;
+        w2 += (z.abs() <= 2.0) as usize;
+        nees += z * z;
+    }
+    (n > 0).then(|| StdCheck {
+        within_1: w1 as f64 / n as f64,
+        within_2: w2 as f64 / n as f64,
+        nees: nees / n as f64,
+        n,
+    })
+}
+
 /// Where the moving-average window of the barometer-only baseline sits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Window {
@@ -263,6 +309,31 @@ mod tests {
         let h: Vec<f64> = t.iter().map(|&x| x / 10.0).collect();
         let s = score(&tr, &t, &h, 0.0).unwrap();
         assert!((s.drift_m_per_h - 360.0).abs() < 1e-6, "{s:?}");
+    }
+
+    #[test]
+    fn std_check_counts_errors_against_their_std() {
+        let tr = truth(|_| 0.0);
+        let t: Vec<f64> = tr.iter().map(|s| s.t_s).collect();
+        // errors ±0.09 around an offset of 2 m, with stated stds of 0.2 and 0.05
+        let h: Vec<f64> = (0..t.len())
+            .map(|i| 2.0 + if i % 2 == 0 { 0.09 } else { -0.09 })
+            .collect();
+        let sd: Vec<f64> = (0..t.len())
+            .map(|i| if i % 4 < 2 { 0.2 } else { 0.05 })
+            .collect();
+        let c = std_check(&tr, &t, &h, &sd, 0.0, 2.0).unwrap();
+        assert_eq!(c.n, t.len());
+        // half within 1σ (0.45σ of 0.2), the other half at 1.8σ (of 0.05)
+        assert!((c.within_1 - 0.5).abs() < 0.01, "{c:?}");
+        assert!((c.within_2 - 1.0).abs() < 1e-12, "{c:?}");
+        assert!(
+            (c.nees - (0.45f64.powi(2) + 1.8f64.powi(2)) / 2.0).abs() < 0.01,
+            "{c:?}"
+        );
+        // stds that are not positive and finite are not scored
+        let bad = vec![f64::NAN; t.len()];
+        assert!(std_check(&tr, &t, &h, &bad, 0.0, 2.0).is_none());
     }
 
     #[test]
