@@ -26,6 +26,14 @@ fn at_rest() -> String {
     s
 }
 
+/// `altifuse replay REC --out EST`.
+fn replay(rec: &str, est: &str) -> std::process::Output {
+    altifuse()
+        .args(["replay", rec, "--out", est])
+        .output()
+        .unwrap()
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -58,15 +66,7 @@ fn replay_writes_one_estimate_per_imu_sample() {
     let dir = tempfile::tempdir().unwrap();
     let rec = write(dir.path(), "rest.csv", &at_rest());
     let est = dir.path().join("est.csv");
-    let out = altifuse()
-        .args([
-            "replay",
-            rec.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = replay(rec.to_str().unwrap(), est.to_str().unwrap());
     assert!(
         out.status.success(),
         "{}",
@@ -99,15 +99,7 @@ fn a_bad_line_stops_with_its_line_number_and_keeps_what_was_good() {
     }
     let rec = write(dir.path(), "bad.csv", &text);
     let est = dir.path().join("est.csv");
-    let out = altifuse()
-        .args([
-            "replay",
-            rec.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = replay(rec.to_str().unwrap(), est.to_str().unwrap());
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.csv:102"), "{err}");
@@ -140,15 +132,7 @@ fn time_going_backwards_is_reported() {
     let text = format!("{}{}{}", imu(1.0), imu(2.0), imu(1.5));
     let rec = write(dir.path(), "back.csv", &text);
     let est = dir.path().join("est.csv");
-    let out = altifuse()
-        .args([
-            "replay",
-            rec.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = replay(rec.to_str().unwrap(), est.to_str().unwrap());
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -162,28 +146,12 @@ fn missing_and_empty_files() {
     let dir = tempfile::tempdir().unwrap();
     let est = dir.path().join("est.csv");
     let missing = dir.path().join("nope.csv");
-    let out = altifuse()
-        .args([
-            "replay",
-            missing.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = replay(missing.to_str().unwrap(), est.to_str().unwrap());
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nope.csv"));
 
     let empty = write(dir.path(), "empty.csv", "");
-    let out = altifuse()
-        .args([
-            "replay",
-            empty.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = replay(empty.to_str().unwrap(), est.to_str().unwrap());
     assert!(out.status.success(), "an empty recording is not an error");
     assert_eq!(rows(&est), 0);
 }
@@ -258,15 +226,7 @@ fn replay_reports_what_the_filter_did() {
     assert_ne!(spiked, at_rest(), "the spike is in");
     let rec = write(dir.path(), "spike.csv", &spiked);
     let est = dir.path().join("spike.est");
-    let out = altifuse()
-        .args([
-            "replay",
-            rec.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let out = replay(rec.to_str().unwrap(), est.to_str().unwrap());
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     let line = err
