@@ -1,5 +1,6 @@
 //! Per-stage counters: updated on the per-sample path with plain integer
-//! arithmetic, turned into a [`StageStats`] once a second.
+//! arithmetic, turned into a [`StageStats`] once a second; and the fuse
+//! stage's [`FilterHealth`] and its one-line summary.
 
 use altifuse_pipeline::transport::{FilterHealth, StageStats};
 use altifuse_pipeline::wire::monotonic_ns;
@@ -139,8 +140,10 @@ pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
         "filter: {} barometer samples fused, {} rejected by the gate",
         c.baro_fused, c.baro_rejected
     );
-    if c.gate_reopens > 0 {
-        line += &format!(" (re-opened {} times)", c.gate_reopens);
+    match c.gate_reopens {
+        0 => {}
+        1 => line += " (re-opened once)",
+        n => line += &format!(" (re-opened {n} times)"),
     }
     if c.baro_invalid > 0 {
         line += &format!(", {} invalid", c.baro_invalid);
@@ -264,7 +267,7 @@ mod tests {
         };
         assert_eq!(
             filter_line(&busy, &Consistency::default()),
-            "filter: 10 barometer samples fused, 2 rejected by the gate (re-opened 1 times), \
+            "filter: 10 barometer samples fused, 2 rejected by the gate (re-opened once), \
              4 invalid; 3 zero-velocity updates, at rest 25 % of IMU samples; 5 IMU samples \
              not integrated; 6 IMU time gaps; 7 IMU timestamps not increasing; 8 filter resets"
         );

@@ -35,8 +35,10 @@ pub enum FuseInput {
 
 /// The normalised innovation squared (NIS, y²/s) of the fused barometer
 /// samples: 1 on average when the filter's noise model is right, more when
-/// it trusts itself too much (its height std is then too small by about the
-/// square root).
+/// it trusts itself too much. Its height std is then too small, by how much
+/// the NIS alone cannot tell: a coloured barometer error is followed as if
+/// it were height and shows in the innovations only in part (see the test
+/// `the_innovations_show_a_barometer_noise_that_is_not_white`).
 /// Kept apart for the samples taken at rest and in motion, since the
 /// accelerometer's share of the model differs.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
