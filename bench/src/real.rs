@@ -170,7 +170,20 @@ pub struct FloorStats {
     /// Mean height relative to floor 0's mean, m.
     pub rel_height_m: f64,
     pub baro_rel_height_m: f64,
+    /// The spread's excess over barometer-only (fused − baro, m) when every
+    /// landmark time is shifted by the same δ in [−1, 1] s (steps of 0.1 s,
+    /// [`SHIFTS`] of them): its least and largest value, and at how many
+    /// shifts it is over the 0.05 m that #5 allows. A POSI landmark is a tap
+    /// while walking, so its time is uncertain by some tenths of a second.
+    pub shifted_excess_min_m: f64,
+    pub shifted_excess_max_m: f64,
+    pub shifts_over_target: usize,
 }
+
+/// Landmark time shifts tried (δ = −1.0, −0.9, …, +1.0 s).
+pub const SHIFTS: usize = 21;
+/// How much larger than barometer-only a floor's spread may be (#5).
+pub const SPREAD_EXCESS_TARGET_M: f64 = 0.05;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct IpinResult {
@@ -234,10 +247,30 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
     let (baro_right, baro) = floor_table(&lm, baro_at);
     let f0 = fused.get(&0).map(|v| mean(v));
     let b0 = baro.get(&0).map(|v| mean(v));
+    // the excess of each floor at each shift of the landmark times
+    let mut shifted: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
+    for k in 0..SHIFTS {
+        let d = (k as f64 - (SHIFTS / 2) as f64) * 0.1;
+        let at = |f: &dyn Fn(f64) -> f64| {
+            let mut m: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
+            for &(t, fl) in &lm {
+                m.entry(fl).or_default().push(f(t + d));
+            }
+            m
+        };
+        let (fs, bs) = (at(&fused_at), at(&baro_at));
+        for (fl, v) in &fs {
+            shifted
+                .entry(*fl)
+                .or_default()
+                .push(spread(v) - spread(&bs[fl]));
+        }
+    }
     let floors = fused
         .iter()
         .map(|(&f, v)| {
             let bv = &baro[&f];
+            let ex = &shifted[&f];
             FloorStats {
                 floor: f,
                 visits: v.len(),
@@ -245,6 +278,9 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
                 baro_spread_m: spread(bv),
                 rel_height_m: f0.map_or(f64::NAN, |z| mean(v) - z),
                 baro_rel_height_m: b0.map_or(f64::NAN, |z| mean(bv) - z),
+                shifted_excess_min_m: ex.iter().copied().fold(f64::INFINITY, f64::min),
+                shifted_excess_max_m: ex.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                shifts_over_target: ex.iter().filter(|&&e| e > SPREAD_EXCESS_TARGET_M).count(),
             }
         })
         .collect();
@@ -548,6 +584,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.non_finite
         )?;
         ipin_results.push(r);
+    }
+    writeln!(
+        out,
+        "\nEach floor's spread beyond barometer-only (fused − baro, m; target ≤ {SPREAD_EXCESS_TARGET_M}), at the landmark times and with all of them shifted by the same δ in [−1, 1] s (a landmark is a tap while walking):"
+    )?;
+    writeln!(out, "| trial | floor: excess at the landmark times; over all {SHIFTS} shifts min … max, shifts over the target |")?;
+    writeln!(out, "|---|---|")?;
+    for r in &ipin_results {
+        let floors: Vec<String> = r
+            .floors
+            .iter()
+            .map(|f| {
+                format!(
+                    "{}: {:+.2}; {:+.2} … {:+.2}, {}/{SHIFTS}",
+                    f.floor,
+                    f.spread_m - f.baro_spread_m,
+                    f.shifted_excess_min_m,
+                    f.shifted_excess_max_m,
+                    f.shifts_over_target
+                )
+            })
+            .collect();
+        writeln!(out, "| {} | {} |", r.trial, floors.join("; "))?;
     }
     let ph = phyphox(&args.data.join("phyphox-iphone"), &cfg, plots)?;
     writeln!(

@@ -50,6 +50,19 @@ fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
             "{name}: a landmark off its floor"
         );
         assert_eq!(t["non_finite"], 0, "{name}");
+        for f in t["floors"].as_array().unwrap() {
+            let (lo, hi) = (
+                f["shifted_excess_min_m"].as_f64().unwrap(),
+                f["shifted_excess_max_m"].as_f64().unwrap(),
+            );
+            let at = f["spread_m"].as_f64().unwrap() - f["baro_spread_m"].as_f64().unwrap();
+            // δ = 0 is one of the shifts
+            assert!(lo <= at + 1e-12 && at <= hi + 1e-12, "{name}: {f}");
+            assert!(
+                f["shifts_over_target"].as_u64().unwrap() <= 21,
+                "{name}: {f}"
+            );
+        }
         let nis = t["self_check"]["nis_moving"].as_f64().unwrap();
         assert!(nis.is_finite() && nis > 0.0, "{name}: NIS {nis}");
         assert!(dir
