@@ -136,6 +136,9 @@ pub struct HeightEstimate {
     /// Height relative to the start of the run, m.
     pub height_m: f64,
     pub velocity_mps: f64,
+    /// Std of `height_m`'s error, m: the filter's own, plus the weather the
+    /// reference barometer may have left in the barometric height (unless
+    /// `[filter] weather_state` holds that as a state).
     pub height_std_m: f64,
     pub accel_bias_mps2: f64,
     /// The vertical acceleration that drove this step, bias removed.

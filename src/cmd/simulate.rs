@@ -98,7 +98,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         imu_jitter_s: args.imu_jitter_ms / 1000.0,
         imu_drop_prob: args.imu_drop_prob,
         baro_coloured_m: args.baro_coloured_m,
-        baro_coloured_tau_s: args.baro_coloured_tau_s,
+        // the time constant is only one with a coloured error
+        baro_coloured_tau_s: if args.baro_coloured_m != 0.0 {
+            args.baro_coloured_tau_s
+        } else {
+            0.0
+        },
     };
     let sim = Simulator::new(&spec)
         .and_then(|s| s.with_disturbances(disturbances))
@@ -130,14 +135,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ];
     header.extend(sim.params().describe());
     if disturbances != Disturbances::default() {
-        header.push(format!(
-            "disturbances = {} pressure spikes/min, IMU timestamp jitter {} ms, IMU drop probability {}, coloured barometer error {} m (tau {} s)",
-            args.pressure_spikes_per_min,
-            args.imu_jitter_ms,
-            args.imu_drop_prob,
-            args.baro_coloured_m,
-            args.baro_coloured_tau_s
-        ));
+        let mut line = format!(
+            "disturbances = {} pressure spikes/min, IMU timestamp jitter {} ms, IMU drop probability {}",
+            args.pressure_spikes_per_min, args.imu_jitter_ms, args.imu_drop_prob
+        );
+        if disturbances.baro_coloured_m > 0.0 {
+            line += &format!(
+                ", coloured barometer error {} m (tau {} s)",
+                disturbances.baro_coloured_m, disturbances.baro_coloured_tau_s
+            );
+        }
+        header.push(line);
     }
     header.push(format!(
         "truth steps = {} (step,t,rise_m: one row per foot placement)",

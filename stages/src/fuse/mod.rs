@@ -384,6 +384,11 @@ pub struct Fuse {
     consistency: Consistency,
     /// The last IMU sample was at rest.
     resting: bool,
+    /// Variance of the weather the reference barometer may have left in the
+    /// barometric height (its filter's drift std, squared), m²: part of the
+    /// height's error the filter itself does not see, so added to the stated
+    /// std. 0 without a reference, and with the weather state (which holds it).
+    weather_left_var: f64,
     /// [1, the world's up in the sensor frame] of the last valid sample.
     up: [f64; 4],
     // Parameters.
@@ -478,6 +483,7 @@ impl Fuse {
             counters: FuseCounters::default(),
             consistency: Consistency::default(),
             resting: false,
+            weather_left_var: 0.0,
             up: [1.0, 0.0, 0.0, 1.0],
             bias_frame: cfg.bias_frame,
             motion_rel: cfg.motion_accel_error,
@@ -706,7 +712,7 @@ impl Fuse {
             header: v.header,
             height_m: self.core.height(),
             velocity_mps: self.core.velocity(),
-            height_std_m: self.core.var(H).max(0.0).sqrt(),
+            height_std_m: (self.core.var(H).max(0.0) + self.weather_left_var).sqrt(),
             accel_bias_mps2: b,
             accel_up_mps2: if valid { a - b } else { 0.0 },
             flags,
@@ -822,6 +828,14 @@ impl Fuse {
             }
         }
 
+        self.weather_left_var = if !paper_or_weather(self.mode, self.core.has_weather())
+            && b.referenced != 0
+            && b.reference_drift_std_m.is_finite()
+        {
+            b.reference_drift_std_m * b.reference_drift_std_m
+        } else {
+            0.0
+        };
         if self.core.has_weather() {
             self.weather_var = if b.referenced != 0 && b.reference_drift_std_m.is_finite() {
                 (self.weather_factor * b.reference_drift_std_m).powi(2)
@@ -878,6 +892,13 @@ impl Fuse {
             Err(_) => self.reset_covariance(),
         }
     }
+}
+
+/// The paper's filter states σ_baro alone; the weather state holds the
+/// reference's uncertainty itself.
+#[inline]
+fn paper_or_weather(mode: FilterMode, weather: bool) -> bool {
+    mode == FilterMode::Paper || weather
 }
 
 impl Fuse {

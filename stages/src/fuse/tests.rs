@@ -1043,6 +1043,50 @@ fn weather_left_by_the_reference_is_learned_at_rest() {
     assert!(w_on > 0.15, "and the state holds the weather: {w_on}");
 }
 
+/// The weather the reference barometer may have left in the barometric
+/// height (its filter's drift std) is part of the height's error the filter
+/// cannot see: the stated std includes it, unless the weather state holds it
+/// or the paper's filter runs.
+#[test]
+fn the_stated_std_includes_the_weather_the_reference_may_have_left() {
+    let run = |mode: FilterMode, weather_state: bool, drift_std: f64, referenced: u32| {
+        let mut fuse = Fuse::new(&FilterConfig {
+            weather_state,
+            ..cfg(mode, SensorProfile::Phone)
+        });
+        let mut out = HeightEstimate::default();
+        for i in 0..200 * 20 {
+            let t = i as f64 * 0.005;
+            if i % 8 == 0 {
+                let b = FuseInput::Baro(BaroHeight {
+                    header: header(t),
+                    height_m: 50.0,
+                    valid: 1,
+                    referenced,
+                    reference_drift_std_m: drift_std,
+                    ..BaroHeight::default()
+                });
+                fuse.process(&b, &mut out);
+            }
+            fuse.process(&vertical(t, 0.0, 0.01), &mut out);
+        }
+        (out.height_std_m, fuse.core.var(H).sqrt())
+    };
+    let (sd, own) = run(FilterMode::Default, false, 0.3, 1);
+    assert!(close(sd, (own * own + 0.09).sqrt(), 1e-12), "{sd} vs {own}");
+    assert!(sd > 0.3);
+    // without a reference, or a reference that cannot say, nothing is added
+    for (drift, referenced) in [(0.3, 0), (f64::NAN, 1), (0.0, 1)] {
+        let (sd, own) = run(FilterMode::Default, false, drift, referenced);
+        assert_eq!(sd, own, "drift {drift} referenced {referenced}");
+    }
+    // the weather state holds it; the paper's filter states σ_baro alone
+    let (sd, own) = run(FilterMode::Default, true, 0.3, 1);
+    assert_eq!(sd, own);
+    let (sd, own) = run(FilterMode::Paper, false, 0.3, 1);
+    assert_eq!(sd, own);
+}
+
 /// The barometer innovations' NIS is 1 on average when the noise model is
 /// right, and shows a barometer whose error is not white: a coloured part
 /// (as the phones in ../shared/data have) is averaged by the filter as if it
