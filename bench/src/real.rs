@@ -128,7 +128,7 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     let b0 = baro.1.first().copied().unwrap_or(0.0);
     let baro = (baro.0, baro.1.iter().map(|v| v - b0).collect());
     let consistency = est.fuse.consistency();
-    let raw = eval::baro_only(records, &cfg.barometer, 1e-9, eval::Window::Trailing);
+    let raw = eval::baro_heights(records, &cfg.barometer);
     let spans = rest_spans(&t, &rest);
     let baro_rate_hz = match (raw.0.first(), raw.0.last()) {
         (Some(a), Some(b)) if b > a => (raw.0.len() - 1) as f64 / (b - a),

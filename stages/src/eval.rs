@@ -147,18 +147,12 @@ pub enum Window {
     Centred,
 }
 
-/// Barometer-only height: corrected barometric height (reference removed),
-/// moving average over `window_s`. Returns `(t, h)`.
-pub fn baro_only(
-    records: &[Record],
-    cfg: &BarometerConfig,
-    window_s: f64,
-    window: Window,
-) -> (Vec<f64>, Vec<f64>) {
+/// The corrected barometric height of every valid mobile sample (reference
+/// subtracted), unaveraged: (t, h).
+pub fn baro_heights(records: &[Record], cfg: &BarometerConfig) -> (Vec<f64>, Vec<f64>) {
     let mut stage = BaroCorrect::new(cfg);
     let mut out = BaroHeight::default();
-    let mut t = Vec::new();
-    let mut h = Vec::new();
+    let (mut t, mut h) = (Vec::new(), Vec::new());
     for r in records {
         if let Record::Baro(b) = r {
             if stage.process(b, &mut out) && out.valid != 0 && out.height_m.is_finite() {
@@ -167,6 +161,18 @@ pub fn baro_only(
             }
         }
     }
+    (t, h)
+}
+
+/// Barometer-only height: corrected barometric height (reference removed),
+/// moving average over `window_s`. Returns `(t, h)`.
+pub fn baro_only(
+    records: &[Record],
+    cfg: &BarometerConfig,
+    window_s: f64,
+    window: Window,
+) -> (Vec<f64>, Vec<f64>) {
+    let (t, h) = baro_heights(records, cfg);
     let avg = match window {
         Window::Trailing => trailing_average(&t, &h, window_s),
         Window::Centred => moving_average(&t, &h, window_s),
