@@ -15,8 +15,9 @@ use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::events::EventWriter;
 use altifuse_pipeline::import::{self, Format};
 use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
-use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel, BARO_REFERENCE};
 use altifuse_pipeline::Config;
+use altifuse_stages::barocorr::ReferenceTrack;
 use altifuse_stages::steps::StepClassifier;
 use altifuse_stages::{Consistency, Estimator, FuseCounters};
 use anyhow::{bail, Context};
@@ -58,6 +59,11 @@ pub struct Args {
     /// neither set: transits only).
     #[arg(long, value_name = "M")]
     pub floor_height_m: Option<f64>,
+    /// Smooth the estimates offline (Rauch–Tung–Striebel: each height from
+    /// the barometer before and after it, not only before). Holds the whole
+    /// run in memory (~0.6 KB per IMU sample) and writes at the end.
+    #[arg(long)]
+    pub smooth: bool,
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
@@ -79,6 +85,9 @@ pub struct Summary {
     pub filter: FuseCounters,
     /// NIS of the fused barometer samples (1 on average when the noise model fits).
     pub consistency: Consistency,
+    /// With smoothing: links of the filter's chain it could not bridge
+    /// (0 normally; there it kept the filter's own estimate).
+    pub unbridged: Option<u64>,
 }
 
 /// The step classifier and where its events go (`--events`).
@@ -97,9 +106,9 @@ impl<W: Write> EventsOut<W> {
         }
     }
 
-    fn push(&mut self, est: &Estimator, e: &HeightEstimate) {
+    fn push(&mut self, vertical: &VerticalAccel, e: &HeightEstimate) {
         let (w, err) = (&mut self.writer, &mut self.error);
-        self.classifier.push(e, est.last_vertical(), &mut |ev| {
+        self.classifier.push(e, vertical, &mut |ev| {
             if let Err(x) = w.write(ev) {
                 err.get_or_insert(x);
             }
@@ -126,6 +135,88 @@ impl<W: Write> EventsOut<W> {
 pub struct Options {
     pub skip_bad_lines: bool,
     pub progress: bool,
+    /// Smooth offline (`--smooth`).
+    pub smooth: bool,
+}
+
+/// Where the estimates go: written as they come, or, when smoothing, held
+/// until the recording is in, smoothed, and then written.
+struct Sink<'a, W: Write, V: Write> {
+    out: &'a mut EstimateWriter<W>,
+    events: Option<&'a mut EventsOut<V>>,
+    /// Smoothing: the estimates so far, and what the step classifier reads
+    /// of each sample's vertical acceleration (its value, the specific force).
+    held: Option<(Vec<HeightEstimate>, Vec<[f64; 2]>)>,
+}
+
+impl<'a, W: Write, V: Write> Sink<'a, W, V> {
+    /// `track`: smoothing, with the recording's smoothed reference.
+    fn new(
+        est: &mut Estimator,
+        track: Option<ReferenceTrack>,
+        out: &'a mut EstimateWriter<W>,
+        events: Option<&'a mut EventsOut<V>>,
+    ) -> Self {
+        let smooth = track.is_some();
+        if let Some(track) = track {
+            est.use_reference_track(track);
+            est.record_trace();
+        }
+        Self {
+            out,
+            events,
+            held: smooth.then(|| (Vec::new(), Vec::new())),
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, est: &Estimator, e: &HeightEstimate) -> anyhow::Result<()> {
+        match &mut self.held {
+            None => {
+                self.out.write(e).context("cannot write estimates")?;
+                if let Some(ev) = self.events.as_deref_mut() {
+                    ev.push(est.last_vertical(), e);
+                }
+            }
+            Some((held, verticals)) => {
+                held.push(*e);
+                if self.events.is_some() {
+                    let v = est.last_vertical();
+                    verticals.push([v.accel_up_mps2, v.specific_force_norm_mps2]);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Smooths what is held (if anything), writes it, flushes, and finishes
+    /// the events; on a bad line too, so that nothing good is lost.
+    fn finish(mut self, est: &mut Estimator, s: &mut Summary) -> anyhow::Result<()> {
+        if let Some((mut held, verticals)) = self.held.take() {
+            s.unbridged = est.smooth(&mut held);
+            if s.unbridged.is_none() {
+                bail!("internal error: the smoother's trace does not match the estimates");
+            }
+            for (i, e) in held.iter().enumerate() {
+                self.out.write(e).context("cannot write estimates")?;
+                if let Some(ev) = self.events.as_deref_mut() {
+                    let [a, f] = verticals[i];
+                    let v = VerticalAccel {
+                        header: e.header,
+                        accel_up_mps2: a,
+                        specific_force_norm_mps2: f,
+                        ..VerticalAccel::default()
+                    };
+                    ev.push(&v, e);
+                }
+            }
+        }
+        self.out.flush().context("cannot write estimates")?;
+        if let Some(ev) = self.events {
+            s.events = ev.finish()?;
+        }
+        Ok(())
+    }
 }
 
 /// Counts bytes read, for the progress bar.
@@ -289,6 +380,11 @@ pub fn replay<W: Write, V: Write>(
     let start = Instant::now();
     let file =
         File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    let track = if opts.smooth {
+        Some(reference_track(path, cfg, opts.skip_bad_lines)?)
+    } else {
+        None
+    };
     let total = file.metadata().map(|m| m.len()).unwrap_or(0);
     let done = Arc::new(AtomicU64::new(0));
     let progress = Progress::new(opts.progress, total, done.clone());
@@ -300,7 +396,7 @@ pub fn replay<W: Write, V: Write>(
             done,
         };
         let reader = RecordingReader::new(input, path);
-        return replay_from(reader, cfg, opts, out, events, progress, start);
+        return replay_from(reader, cfg, opts, track, out, events, progress, start);
     }
     let input = BufReader::with_capacity(
         1 << 16,
@@ -310,21 +406,51 @@ pub fn replay<W: Write, V: Write>(
         },
     );
     let reader = RecordingReader::new(input, path);
-    replay_from(reader, cfg, opts, out, events, progress, start)
+    replay_from(reader, cfg, opts, track, out, events, progress, start)
 }
 
+/// The pre-pass of `--smooth`: the recording's reference samples, smoothed
+/// (as far as the replay will read: to the first bad line unless skipping).
+fn reference_track(
+    path: &Path,
+    cfg: &Config,
+    skip_bad_lines: bool,
+) -> anyhow::Result<ReferenceTrack> {
+    // opened again: a clone of the replay's handle would share its offset
+    let file =
+        File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    let mut reader = RecordingReader::new(BufReader::with_capacity(1 << 16, file), path);
+    let mut rec = Record::Step(altifuse_pipeline::recording::TruthStep {
+        t_s: 0.0,
+        rise_m: 0.0,
+    });
+    let mut references = Vec::new();
+    while let Some(item) = reader.next_checked_into(&mut rec) {
+        match (item, &rec) {
+            (Ok(()), Record::Baro(b)) if b.source == BARO_REFERENCE => references.push(*b),
+            (Ok(()), _) => {}
+            (Err(_), _) if skip_bad_lines => {}
+            (Err(_), _) => break,
+        }
+    }
+    Ok(ReferenceTrack::from_samples(&cfg.barometer, &references))
+}
+
+#[allow(clippy::too_many_arguments)]
 fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
     mut reader: RecordingReader<R>,
     cfg: &Config,
     opts: &Options,
+    track: Option<ReferenceTrack>,
     out: &mut EstimateWriter<W>,
-    mut events: Option<&mut EventsOut<V>>,
+    events: Option<&mut EventsOut<V>>,
     mut progress: Progress,
     start: Instant,
 ) -> anyhow::Result<Summary> {
     let mut est = Estimator::new(cfg);
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
+    let mut sink = Sink::new(&mut est, track, out, events);
     let mut n = 0u64;
     // every record is read into this one value and stamped in place
     let mut rec = Record::Step(altifuse_pipeline::recording::TruthStep {
@@ -347,27 +473,18 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
             }
             Err(err) => {
                 progress.finish();
-                out.flush().context("cannot write estimates")?;
-                if let Some(ev) = events.as_deref_mut() {
-                    ev.finish()?;
-                }
+                sink.finish(&mut est, &mut s)?;
                 bail!("{err} (use --skip-bad-lines to skip bad lines)");
             }
         }
         count(&mut s, &rec);
         if est.push_stamping(&mut rec, &mut e) {
-            out.write(&e).context("cannot write estimates")?;
+            sink.push(&est, &e)?;
             s.estimates += 1;
-            if let Some(ev) = events.as_deref_mut() {
-                ev.push(&est, &e);
-            }
         }
     }
     progress.finish();
-    out.flush().context("cannot write estimates")?;
-    if let Some(ev) = events {
-        s.events = ev.finish()?;
-    }
+    sink.finish(&mut est, &mut s)?;
     let (gaps, gap_count) = reader.gaps();
     s.gaps = gaps.to_vec();
     s.gap_count = gap_count;
@@ -381,27 +498,30 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
 pub fn replay_records<W: Write, V: Write>(
     records: &[Record],
     cfg: &Config,
+    smooth: bool,
     out: &mut EstimateWriter<W>,
-    mut events: Option<&mut EventsOut<V>>,
+    events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
     let mut est = Estimator::new(cfg);
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
+    let track = smooth.then(|| {
+        let references = records.iter().filter_map(|r| match r {
+            Record::Baro(b) if b.source == BARO_REFERENCE => Some(b),
+            _ => None,
+        });
+        ReferenceTrack::from_samples(&cfg.barometer, references)
+    });
+    let mut sink = Sink::new(&mut est, track, out, events);
     for rec in records {
         count(&mut s, rec);
         if est.push(rec, &mut e) {
-            out.write(&e).context("cannot write estimates")?;
+            sink.push(&est, &e)?;
             s.estimates += 1;
-            if let Some(ev) = events.as_deref_mut() {
-                ev.push(&est, &e);
-            }
         }
     }
-    out.flush().context("cannot write estimates")?;
-    if let Some(ev) = events {
-        s.events = ev.finish()?;
-    }
+    sink.finish(&mut est, &mut s)?;
     s.filter = est.fuse.counters();
     s.consistency = est.fuse.consistency();
     s.elapsed = start.elapsed();
@@ -452,6 +572,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &Options {
                 skip_bad_lines: args.skip_bad_lines,
                 progress: !args.quiet && std::io::stderr().is_terminal(),
+                smooth: args.smooth,
             },
             &mut out,
             events.as_mut(),
@@ -464,7 +585,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 )
             })?;
             let imported = import::import(format, &args.recording)?;
-            replay_records(&imported.records, &cfg, &mut out, events.as_mut())?
+            replay_records(
+                &imported.records,
+                &cfg,
+                args.smooth,
+                &mut out,
+                events.as_mut(),
+            )?
         }
     };
     if !args.quiet {
@@ -479,6 +606,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.display()
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
+        match s.unbridged {
+            Some(0) => eprintln!("smoothed offline (each height from the barometer before and after it)"),
+            Some(n) => eprintln!(
+                "smoothed offline; at {n} samples the smoother could not bridge the filter's chain and kept its estimate"
+            ),
+            None => {}
+        }
         if let Some(p) = &args.events {
             eprintln!("{} step and transit events -> {}", s.events, p.display());
         }
@@ -540,6 +674,7 @@ mod tests {
                 reader,
                 &cfg,
                 &Options::default(),
+                None,
                 &mut out,
                 None::<&mut EventsOut<std::io::Sink>>,
                 Progress::new(false, 0, done),

@@ -51,10 +51,25 @@ const REFERENCE_NOISE_SETTLE: u32 = 20;
 /// No barometer is better than 1 cm (0.12 Pa), m².
 const REFERENCE_NOISE_FLOOR_VAR: f64 = 0.01 * 0.01;
 
+/// One accepted reference sample in the reference filter's log (for the
+/// offline smoother): its time, its state before and after the update, and
+/// the time step the prediction took.
+#[derive(Debug, Clone, Copy)]
+struct ReferenceStep {
+    t_s: f64,
+    dt: f64,
+    prior: ([f64; 3], [[f64; 3]; 3]),
+    post: ([f64; 3], [[f64; 3]; 3]),
+}
+
 #[derive(Debug, Clone)]
 pub struct BaroCorrect {
     cfg: BarometerConfig,
     reference: Option<Reference>,
+    /// Offline: the reference filter's steps, recorded for smoothing.
+    reference_log: Option<Vec<ReferenceStep>>,
+    /// Offline: the smoothed reference, used instead of the causal filter.
+    track: Option<ReferenceTrack>,
     last_height_m: f64,
     last_raw_m: f64,
     invalid_mobile: u64,
@@ -67,6 +82,8 @@ impl BaroCorrect {
         Self {
             cfg: cfg.clone(),
             reference: None,
+            reference_log: None,
+            track: None,
             last_height_m: 0.0,
             last_raw_m: 0.0,
             invalid_mobile: 0,
@@ -113,12 +130,21 @@ impl BaroCorrect {
             let var = self.reference_var(&noise);
             let s0 = self.cfg.reference_rate_std_mps;
             // The first sample is the level plus noise; the change is 0 by definition.
-            self.reference = Some(Reference {
+            let r = Reference {
                 t_s: t,
                 x: [h, 0.0, 0.0],
                 p: [[var, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, s0 * s0]],
                 noise,
-            });
+            };
+            if let Some(log) = &mut self.reference_log {
+                log.push(ReferenceStep {
+                    t_s: t,
+                    dt: 0.0,
+                    prior: (r.x, r.p),
+                    post: (r.x, r.p),
+                });
+            }
+            self.reference = Some(r);
             return;
         };
         let dt = t - r.t_s;
@@ -138,6 +164,7 @@ impl BaroCorrect {
         p[1][1] = p11 + 2.0 * dt * p12 + dt * dt * p22 + q * dt * dt * dt / 3.0;
         p[1][2] = p12 + dt * p22 + q * dt * dt / 2.0;
         p[2][2] = p22 + q * dt;
+        let prior = (r.x, *p);
         // Update with z = level + change + noise.
         let ph = [p[0][0] + p[0][1], p[0][1] + p[1][1], p[0][2] + p[1][2]];
         let s = ph[0] + ph[1] + var;
@@ -158,12 +185,23 @@ impl BaroCorrect {
         for (i, row) in p.iter_mut().enumerate() {
             row[i] = row[i].max(0.0);
         }
+        if let Some(log) = &mut self.reference_log {
+            log.push(ReferenceStep {
+                t_s: t,
+                dt,
+                prior,
+                post: (r.x, r.p),
+            });
+        }
         self.reference = Some(r);
     }
 
     /// The reference's height change since its first sample at time `t`,
     /// the std of its error, and whether it is still current there.
     fn drift_at(&self, t: f64) -> (f64, f64, bool) {
+        if let Some(track) = &self.track {
+            return track.at(t, self.cfg.reference_extrapolate_s);
+        }
         match &self.reference {
             None => (0.0, 0.0, false),
             Some(r) => {
@@ -181,6 +219,137 @@ impl BaroCorrect {
                 (r.x[1] + r.x[2] * reach, var.max(0.0).sqrt(), age <= horizon)
             }
         }
+    }
+}
+
+impl BaroCorrect {
+    /// For an offline replay that knows the whole reference record
+    /// beforehand: from now on the weather subtracted at each mobile sample
+    /// is the smoothed one (see [`ReferenceTrack`]), not the causal filter's.
+    pub fn use_reference_track(&mut self, track: ReferenceTrack) {
+        self.track = Some(track);
+    }
+}
+
+/// The reference barometer's weather over a whole recording, smoothed
+/// (offline): the causal filter of [`BaroCorrect`] run over every reference
+/// sample, then a Rauch–Tung–Striebel pass back over it, so that the change
+/// at each time is known from the reference samples on both sides. The
+/// causal filter has to guess the weather's rate from the samples so far
+/// (at the start, from few); the smoothed track does not.
+#[derive(Debug, Clone, Default)]
+pub struct ReferenceTrack {
+    t_s: Vec<f64>,
+    change_m: Vec<f64>,
+    rate_mps: Vec<f64>,
+    var_m2: Vec<f64>,
+}
+
+impl ReferenceTrack {
+    /// Smooths the reference samples among `samples` (others are ignored; a
+    /// disabled reference, `use_reference = false`, gives an empty track).
+    pub fn from_samples<'a>(
+        cfg: &BarometerConfig,
+        samples: impl IntoIterator<Item = &'a BaroSample>,
+    ) -> Self {
+        let mut stage = BaroCorrect::new(cfg);
+        stage.reference_log = Some(Vec::new());
+        let mut out = BaroHeight::default();
+        for s in samples {
+            if s.source == BARO_REFERENCE {
+                stage.process(s, &mut out);
+            }
+        }
+        let log = stage.reference_log.take().unwrap_or_default();
+        Self::smooth(&log)
+    }
+
+    /// Reference samples in the track.
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+
+    fn smooth(log: &[ReferenceStep]) -> Self {
+        use nalgebra::{Matrix3, Vector3};
+        let m = log.len();
+        let mut track = Self {
+            t_s: vec![0.0; m],
+            change_m: vec![0.0; m],
+            rate_mps: vec![0.0; m],
+            var_m2: vec![0.0; m],
+        };
+        let Some(last) = log.last() else {
+            return track;
+        };
+        let vec = |x: &[f64; 3]| Vector3::new(x[0], x[1], x[2]);
+        let mat = |p: &[[f64; 3]; 3]| Matrix3::from_fn(|i, j| p[i.min(j)][i.max(j)]);
+        let (mut xs, mut ps) = (vec(&last.post.0), mat(&last.post.1));
+        for k in (0..m).rev() {
+            let step = &log[k];
+            if k + 1 < m {
+                let next = &log[k + 1];
+                let (xf, pf) = (vec(&step.post.0), mat(&step.post.1));
+                let (xp, pp) = (vec(&next.prior.0), mat(&next.prior.1));
+                let f = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, next.dt, 0.0, 0.0, 1.0);
+                let bridged = pp.cholesky().map(|ch| {
+                    let ct = ch.solve(&(f * pf));
+                    let c = ct.transpose();
+                    let p = pf + c * (ps - pp) * ct;
+                    (xf + c * (xs - xp), (p + p.transpose()) * 0.5)
+                });
+                match bridged {
+                    Some((x, p)) if x.iter().chain(p.iter()).all(|v| v.is_finite()) => {
+                        xs = x;
+                        ps = p;
+                    }
+                    _ => {
+                        xs = xf;
+                        ps = pf;
+                    }
+                }
+            }
+            track.t_s[k] = step.t_s;
+            track.change_m[k] = xs[1];
+            track.rate_mps[k] = xs[2];
+            track.var_m2[k] = ps[(1, 1)].max(0.0);
+        }
+        track
+    }
+
+    /// The smoothed change at time `t`, its std, and whether a reference
+    /// sample is within `horizon_s` of `t`: between samples interpolated,
+    /// past either end carried by the rate for at most `horizon_s`.
+    fn at(&self, t: f64, horizon_s: f64) -> (f64, f64, bool) {
+        let n = self.t_s.len();
+        if n == 0 {
+            return (0.0, 0.0, false);
+        }
+        let i = self.t_s.partition_point(|&x| x <= t);
+        let carry = |k: usize| {
+            let d = t - self.t_s[k];
+            let reach = d.clamp(-horizon_s, horizon_s);
+            (
+                self.change_m[k] + self.rate_mps[k] * reach,
+                self.var_m2[k].sqrt(),
+                d.abs() <= horizon_s,
+            )
+        };
+        if i == 0 {
+            return carry(0);
+        }
+        if i == n {
+            return carry(n - 1);
+        }
+        let (a, b) = (i - 1, i);
+        let w = (t - self.t_s[a]) / (self.t_s[b] - self.t_s[a]);
+        let change = self.change_m[a] + w * (self.change_m[b] - self.change_m[a]);
+        let var = self.var_m2[a] + w * (self.var_m2[b] - self.var_m2[a]);
+        let near = (t - self.t_s[a]).min(self.t_s[b] - t);
+        (change, var.max(0.0).sqrt(), near <= horizon_s)
     }
 }
 

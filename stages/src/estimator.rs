@@ -5,6 +5,7 @@ use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::wire::{BaroHeight, HeightEstimate, VerticalAccel};
 use altifuse_pipeline::Config;
 
+use crate::barocorr::ReferenceTrack;
 use crate::{BaroCorrect, Fuse, FuseInput, Project, Sequencer, Stage};
 
 #[derive(Debug, Clone)]
@@ -32,6 +33,35 @@ impl Estimator {
     /// The vertical acceleration of the last IMU sample (what drove the last estimate).
     pub fn last_vertical(&self) -> &VerticalAccel {
         &self.vertical
+    }
+
+    /// Subtracts the smoothed reference weather (offline: the whole
+    /// recording's reference samples, see [`ReferenceTrack`]) instead of the
+    /// causal filter's.
+    pub fn use_reference_track(&mut self, track: ReferenceTrack) {
+        self.barocorr.use_reference_track(track);
+    }
+
+    /// Records what [`Estimator::smooth`] needs from now on (offline only:
+    /// ~0.5 KB per IMU sample).
+    pub fn record_trace(&mut self) {
+        self.fuse.record_trace();
+    }
+
+    /// Replaces `estimates` — every estimate [`push`](Self::push) gave since
+    /// [`record_trace`](Self::record_trace), in order — by the smoothed ones
+    /// (see [`crate::fuse::smooth`]); recording stops. Returns the links the
+    /// smoother could not bridge (0 normally), or `None` when no trace was
+    /// recorded or its length differs from `estimates`'s.
+    pub fn smooth(&mut self, estimates: &mut [HeightEstimate]) -> Option<u64> {
+        let mut trace = self.fuse.take_trace()?;
+        if trace.len() != estimates.len() {
+            return None;
+        }
+        for (s, e) in trace.smooth().iter().zip(estimates.iter_mut()) {
+            s.apply_to(e);
+        }
+        Some(trace.unbridged())
     }
 
     /// Feeds one record; returns `true` when `out` holds a new estimate

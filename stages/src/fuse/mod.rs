@@ -12,6 +12,7 @@ pub mod gate;
 pub mod kalman;
 pub mod noise;
 pub mod rest;
+pub mod smooth;
 
 use altifuse_pipeline::config::{BiasFrame, FilterConfig, FilterMode};
 use altifuse_pipeline::wire::{
@@ -25,6 +26,7 @@ use gate::{GateDecision, InnovationGate};
 use kalman::{Innovation, Kalman, KalmanError};
 use noise::{AccelNoiseEstimator, BaroNoiseEstimator, NoiseLevels};
 use rest::{BaroRate, ImuStillness};
+use smooth::Trace;
 
 /// The two inputs of `fuse`, in acquisition order.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -413,6 +415,11 @@ pub struct Fuse {
     rest_accel_std: f64,
     rest_gyro_rps: f64,
     rest_baro_rate: f64,
+    /// The forward states for the offline smoother, when recording
+    /// ([`Fuse::record_trace`]); `None` in the daemon.
+    trace: Option<Box<Trace>>,
+    /// `filter_resets` when the last posterior was recorded.
+    trace_resets: u64,
 }
 
 impl Fuse {
@@ -508,6 +515,43 @@ impl Fuse {
             rest_accel_std: cfg.rest_accel_std_mps2,
             rest_gyro_rps: cfg.rest_gyro_rps,
             rest_baro_rate: cfg.rest_baro_rate_mps,
+            trace: None,
+            trace_resets: 0,
+        }
+    }
+
+    /// From the next IMU sample on, records what the offline smoother needs
+    /// ([`smooth`]); offline replay only: it grows by ~0.5 KB per IMU sample.
+    pub fn record_trace(&mut self) {
+        let n = each_core!(&self.core, k => k.x.len());
+        self.trace = Some(Box::new(Trace::new(n)));
+        self.trace_resets = self.counters.filter_resets;
+    }
+
+    /// The recorded trace, with the last sample's posterior (the state now)
+    /// written; recording stops.
+    pub fn take_trace(&mut self) -> Option<Trace> {
+        self.trace_close();
+        self.trace.take().map(|t| *t)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn trace_close(&mut self) {
+        if let Some(tr) = self.trace.as_deref_mut() {
+            each_core!(&self.core, k => tr.close(k.x.as_slice(), k.p.as_slice()));
+            self.trace_resets = self.counters.filter_resets;
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn trace_open(&mut self, dt: f64, phi: f64, decay: f64) {
+        let linked = self.counters.filter_resets == self.trace_resets;
+        if let Some(tr) = self.trace.as_deref_mut() {
+            let (up, left) = (self.up, self.weather_left_var);
+            each_core!(&self.core, k => tr.open(
+                k.x.as_slice(), k.p.as_slice(), dt, &up, phi, decay, left, linked));
         }
     }
 
@@ -602,6 +646,9 @@ impl Fuse {
     #[inline(always)]
     fn on_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
         self.counters.imu_samples += 1;
+        if self.trace.is_some() {
+            self.trace_close();
+        }
         let t = v.header.sensor_time_s;
         let dt = self.time_step(t);
         let a = v.accel_up_mps2;
@@ -646,6 +693,7 @@ impl Fuse {
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         };
+        let (mut phi, mut decay) = (1.0, 1.0);
         if dt > 0.0 {
             if valid {
                 let gyro = if v.gyro_norm_rps.is_finite() {
@@ -663,24 +711,22 @@ impl Fuse {
             } else {
                 self.imu_still.interrupt();
             }
+            let weather = self.weather_step(dt);
+            phi = weather.0;
             if self
                 .core
-                .predict(
-                    dt,
-                    a_m,
-                    var_a,
-                    &self.bias_rw,
-                    &self.up,
-                    self.weather_step(dt),
-                )
+                .predict(dt, a_m, var_a, &self.bias_rw, &self.up, weather)
                 .is_err()
             {
                 self.reset_covariance();
             }
             if stale {
-                self.core
-                    .scale_velocity((-dt / STALE_VELOCITY_DECAY_S).exp());
+                decay = (-dt / STALE_VELOCITY_DECAY_S).exp();
+                self.core.scale_velocity(decay);
             }
+        }
+        if self.trace.is_some() {
+            self.trace_open(dt, phi, decay);
         }
 
         let mut flags = core::mem::take(&mut self.pending_flags);

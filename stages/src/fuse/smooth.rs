@@ -1,0 +1,303 @@
+//! Offline smoothing of the fusion filter (Rauch–Tung–Striebel).
+//!
+//! The real-time filter estimates the height at each IMU sample from what
+//! came before it. Replaying a recording, the whole of it is known: the
+//! fixed-interval smoother adds what came after, in one backward pass over
+//! the filter's own states. It is the same model, the same noise and the
+//! same decisions (gating, rest, zero-velocity updates) as the forward
+//! filter, which it only re-weighs: the height at a sample is then known
+//! from the barometer on both sides of it, so the lag of the causal filter
+//! after a fast move and the drift it integrates between barometer samples
+//! are gone.
+//!
+//! The forward filter records into a [`Trace`] (enabled by
+//! [`Fuse::record_trace`](super::Fuse::record_trace); off, it costs a
+//! branch per sample): per IMU sample its state after the time update (the
+//! prior), its state after every update up to the next IMU sample (the
+//! posterior), and the transition between the two. Then [`Trace::smooth`]:
+//!
+//!   C_k = P_k Fᵀ (P⁻_{k+1})⁻¹,  x̂_k = x_k + C_k (x̂_{k+1} − x⁻_{k+1}),
+//!   P̂_k = P_k + C_k (P̂_{k+1} − P⁻_{k+1}) C_kᵀ
+//!
+//! A covariance reset of the forward filter (a numerical failure) breaks
+//! the chain there: the smoother starts again from the filter's state.
+//! Memory: the trace holds two states with their covariances per IMU
+//! sample, ~0.5 KB for the 6-state filter (~370 MB per hour at 200 Hz);
+//! this is an offline tool, the daemon never records one.
+
+use altifuse_pipeline::wire::HeightEstimate;
+use nalgebra::{SMatrix, SVector};
+
+/// What the smoother gives for one IMU sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Smoothed {
+    pub height_m: f64,
+    pub velocity_mps: f64,
+    /// The smoothed height's std, plus what the forward filter added to its
+    /// own (the weather the reference may have left), m.
+    pub height_std_m: f64,
+    /// The accelerometer error along the vertical, m/s² (0 in paper mode).
+    pub accel_bias_mps2: f64,
+}
+
+impl Smoothed {
+    /// Writes the smoothed values into the forward filter's estimate of the
+    /// same sample; the bias-free acceleration follows the smoothed bias.
+    pub fn apply_to(&self, e: &mut HeightEstimate) {
+        if e.accel_up_mps2 != 0.0 {
+            e.accel_up_mps2 += e.accel_bias_mps2 - self.accel_bias_mps2;
+        }
+        e.height_m = self.height_m;
+        e.velocity_mps = self.velocity_mps;
+        e.height_std_m = self.height_std_m;
+        e.accel_bias_mps2 = self.accel_bias_mps2;
+    }
+}
+
+/// The transition parameters stored with each prior, and bookkeeping.
+const LINK: usize = 9;
+const L_DT: usize = 0;
+const L_U: usize = 1; // four values
+const L_PHI: usize = 5;
+const L_DECAY: usize = 6;
+const L_LEFT_VAR: usize = 7;
+const L_LINKED: usize = 8;
+
+/// The forward filter's states per IMU sample (see the module's text).
+#[derive(Debug, Clone)]
+pub struct Trace {
+    n: usize,
+    data: Vec<f64>,
+    /// The last sample's posterior has not been written yet.
+    open: bool,
+    /// Chain breaks the smoother could not bridge (a prior covariance it
+    /// could not factor), counted by [`Trace::smooth`].
+    unbridged: u64,
+}
+
+fn tri(n: usize) -> usize {
+    n * (n + 1) / 2
+}
+
+impl Trace {
+    pub(super) fn new(n: usize) -> Self {
+        Self {
+            n,
+            data: Vec::new(),
+            open: false,
+            unbridged: 0,
+        }
+    }
+
+    fn stride(&self) -> usize {
+        2 * self.n + 2 * tri(self.n) + LINK
+    }
+
+    /// IMU samples recorded.
+    pub fn len(&self) -> usize {
+        self.data.len() / self.stride()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.data.capacity() * core::mem::size_of::<f64>()
+    }
+
+    /// Links the smoother could not bridge in its last run (0 normally).
+    pub fn unbridged(&self) -> u64 {
+        self.unbridged
+    }
+
+    fn push_state(&mut self, x: &[f64], p: &[f64], n: usize) {
+        self.data.extend_from_slice(&x[..n]);
+        for i in 0..n {
+            for j in i..n {
+                self.data.push(p[i * n + j]);
+            }
+        }
+    }
+
+    /// A new IMU sample's prior (after its time update) and the transition
+    /// from the previous posterior; `linked` is false when the covariance
+    /// was reset in between.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn open(
+        &mut self,
+        x: &[f64],
+        p: &[f64],
+        dt: f64,
+        u: &[f64; 4],
+        phi: f64,
+        decay: f64,
+        left_var: f64,
+        linked: bool,
+    ) {
+        let n = self.n;
+        // every open is closed first; were one not, its posterior is this
+        self.close(x, p);
+        self.push_state(x, p, n);
+        // the posterior's place, written by `close`
+        self.data.resize(self.data.len() + n + tri(n), f64::NAN);
+        self.data.extend_from_slice(&[
+            dt,
+            u[0],
+            u[1],
+            u[2],
+            u[3],
+            phi,
+            decay,
+            left_var,
+            if linked { 1.0 } else { 0.0 },
+        ]);
+        self.open = true;
+    }
+
+    /// The open sample's posterior (its state just before the next IMU
+    /// sample's time update, or at the end).
+    pub(super) fn close(&mut self, x: &[f64], p: &[f64]) {
+        if !self.open {
+            return;
+        }
+        let n = self.n;
+        let at = self.data.len() - LINK - n - tri(n);
+        self.data[at..at + n].copy_from_slice(&x[..n]);
+        let mut k = at + n;
+        for i in 0..n {
+            for j in i..n {
+                self.data[k] = p[i * n + j];
+                k += 1;
+            }
+        }
+        self.open = false;
+    }
+
+    fn state<const N: usize>(&self, k: usize, post: bool) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        let s = &self.data[k * self.stride()..];
+        let s = if post { &s[N + tri(N)..] } else { s };
+        let x = SVector::<f64, N>::from_fn(|i, _| s[i]);
+        let mut p = SMatrix::<f64, N, N>::zeros();
+        let mut at = N;
+        for i in 0..N {
+            for j in i..N {
+                p[(i, j)] = s[at];
+                p[(j, i)] = s[at];
+                at += 1;
+            }
+        }
+        (x, p)
+    }
+
+    fn link(&self, k: usize) -> &[f64] {
+        let s = (k + 1) * self.stride();
+        &self.data[s - LINK..s]
+    }
+
+    /// The transition from sample k−1's posterior to sample k's prior.
+    fn transition<const N: usize>(link: &[f64]) -> SMatrix<f64, N, N> {
+        let dt = link[L_DT];
+        let mut f = SMatrix::<f64, N, N>::identity();
+        f[(0, 1)] = dt;
+        if N >= 6 {
+            let c = 0.5 * dt * dt;
+            for j in 0..4 {
+                let u = link[L_U + j];
+                f[(0, 2 + j)] = -c * u;
+                f[(1, 2 + j)] = -dt * u;
+            }
+            for k in 6..N {
+                f[(k, k)] = link[L_PHI];
+            }
+        }
+        // a velocity decayed after the prediction (a stale barometer)
+        let decay = link[L_DECAY];
+        for j in 0..N {
+            f[(1, j)] *= decay;
+        }
+        f
+    }
+
+    fn output<const N: usize>(
+        &self,
+        k: usize,
+        x: &SVector<f64, N>,
+        p: &SMatrix<f64, N, N>,
+    ) -> Smoothed {
+        let link = self.link(k);
+        let bias = if N >= 6 {
+            (0..4).map(|j| link[L_U + j] * x[2 + j]).sum()
+        } else {
+            0.0
+        };
+        Smoothed {
+            height_m: x[0],
+            velocity_mps: x[1],
+            height_std_m: (p[(0, 0)].max(0.0) + link[L_LEFT_VAR]).sqrt(),
+            accel_bias_mps2: bias,
+        }
+    }
+
+    fn smooth_n<const N: usize>(&mut self) -> Vec<Smoothed> {
+        let m = self.len();
+        let mut out = vec![Smoothed::default(); m];
+        if m == 0 {
+            return out;
+        }
+        let mut unbridged = 0;
+        let (mut xs, mut ps) = self.state::<N>(m - 1, true);
+        out[m - 1] = self.output(m - 1, &xs, &ps);
+        for k in (0..m - 1).rev() {
+            let (xf, pf) = self.state::<N>(k, true);
+            let link = self.link(k + 1);
+            let bridged = if link[L_LINKED] != 0.0 {
+                let (xp, pp) = self.state::<N>(k + 1, false);
+                let f = Self::transition::<N>(link);
+                // Cᵀ = (P⁻)⁻¹ F P, P⁻ symmetric positive definite
+                match pp.cholesky() {
+                    Some(ch) => {
+                        let ct = ch.solve(&(f * pf));
+                        let c = ct.transpose();
+                        let x = xf + c * (xs - xp);
+                        let p = pf + c * (ps - pp) * ct;
+                        let p = (p + p.transpose()) * 0.5;
+                        if x.iter().chain(p.iter()).all(|v| v.is_finite()) {
+                            xs = x;
+                            ps = p;
+                            true
+                        } else {
+                            unbridged += 1;
+                            false
+                        }
+                    }
+                    None => {
+                        unbridged += 1;
+                        false
+                    }
+                }
+            } else {
+                false
+            };
+            if !bridged {
+                xs = xf;
+                ps = pf;
+            }
+            out[k] = self.output(k, &xs, &ps);
+        }
+        self.unbridged = unbridged;
+        out
+    }
+
+    /// The smoothed height, velocity, std and bias at every recorded IMU
+    /// sample, in order.
+    pub fn smooth(&mut self) -> Vec<Smoothed> {
+        match self.n {
+            2 => self.smooth_n::<2>(),
+            6 => self.smooth_n::<6>(),
+            7 => self.smooth_n::<7>(),
+            n => unreachable!("no filter has {n} states"),
+        }
+    }
+}
