@@ -240,3 +240,104 @@ fn replay_reports_what_the_filter_did() {
     assert!(line.contains("zero-velocity updates, at rest"), "{line}");
     assert!(line.contains("barometer innovations: mean NIS"), "{line}");
 }
+
+/// `altifuse eval REC EST --json`'s fused RMS and max, m.
+fn fused_score(rec: &Path, est: &Path) -> (f64, f64) {
+    let out = altifuse()
+        .args([
+            "eval",
+            rec.to_str().unwrap(),
+            est.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    (
+        v["fused"]["rms_m"].as_f64().unwrap(),
+        v["fused"]["max_m"].as_f64().unwrap(),
+    )
+}
+
+#[test]
+fn smoothing_offline_knows_each_height_from_both_sides() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("lift.csv");
+    assert!(altifuse()
+        .args([
+            "simulate",
+            "--scenario",
+            "lift",
+            "--sensor",
+            "phone",
+            "--seed",
+            "10"
+        ])
+        .args(["--out", rec.to_str().unwrap()])
+        .output()
+        .unwrap()
+        .status
+        .success());
+    let r = rec.to_str().unwrap();
+    let causal = dir.path().join("causal.est");
+    assert!(replay(r, causal.to_str().unwrap()).status.success());
+    let smoothed = dir.path().join("smoothed.est");
+    let events = dir.path().join("smoothed.events");
+    let out = altifuse()
+        .args(["replay", r, "--smooth", "--out", smoothed.to_str().unwrap()])
+        .args(["--events", events.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("smoothed offline"), "{err}");
+    assert_eq!(rows(&smoothed), rows(&causal));
+    assert!(events.exists());
+    let (c_rms, c_max) = fused_score(&rec, &causal);
+    let (s_rms, s_max) = fused_score(&rec, &smoothed);
+    // measured: causal 0.038 / 0.122 m, smoothed 0.009 / 0.031 m
+    assert!(
+        s_rms < 0.5 * c_rms && s_max < 0.5 * c_max,
+        "causal {c_rms:.3} / {c_max:.3} m, smoothed {s_rms:.3} / {s_max:.3} m"
+    );
+    assert!(s_rms < 0.02 && s_max < 0.06, "{s_rms} / {s_max}");
+}
+
+#[test]
+fn smoothing_keeps_what_came_before_a_bad_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = at_rest();
+    let at = text.match_indices("imu,").nth(1500).unwrap().0;
+    text.insert_str(at, "baro,7.5,not-a-pressure,20.5\n");
+    let rec = write(dir.path(), "bad.csv", &text);
+    let est = dir.path().join("est.csv");
+    let out = altifuse()
+        .args(["replay", rec.to_str().unwrap(), "--smooth"])
+        .args(["--out", est.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.csv:"), "{err}");
+    assert_eq!(
+        rows(&est),
+        1500,
+        "the estimates before the bad line, smoothed"
+    );
+    let last = std::fs::read_to_string(&est).unwrap();
+    let h: f64 = last
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(h.abs() < 0.5, "{h}");
+}

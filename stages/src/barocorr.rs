@@ -667,4 +667,77 @@ mod tests {
         };
         assert_eq!(run(), run());
     }
+
+    /// Two minutes of a 1 Hz reference (0.05 m, 0.6 Pa noise) under +190
+    /// Pa/h: the change the causal filter and the smoothed track subtract
+    /// at each mobile time (25 Hz), against the true change.
+    fn reference_errors(seed: u64) -> (f64, f64, ReferenceTrack) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let noise = Normal::new(0.0, 0.6).unwrap();
+        let drift_pa_per_s = 190.0 / 3600.0;
+        let cfg = BarometerConfig::default();
+        let mut refs = Vec::new();
+        let mut tr = 0.3;
+        while tr < 120.0 {
+            let p = 100_540.0 + drift_pa_per_s * tr + noise.sample(&mut rng);
+            refs.push(baro(tr, p, BARO_REFERENCE));
+            tr += 1.0;
+        }
+        let track = ReferenceTrack::from_samples(&cfg, &refs);
+        let mut causal = BaroCorrect::new(&cfg);
+        let mut smoothed = BaroCorrect::new(&cfg);
+        smoothed.use_reference_track(track.clone());
+        let (mut out_c, mut out_s) = (BaroHeight::default(), BaroHeight::default());
+        let (mut se_c, mut se_s, mut n) = (0.0, 0.0, 0.0);
+        let mut next_ref = refs.iter().peekable();
+        let mut tm = 0.0;
+        while tm < 120.0 {
+            while let Some(r) = next_ref.next_if(|r| r.header.sensor_time_s <= tm) {
+                causal.process(r, &mut out_c);
+                smoothed.process(r, &mut out_s);
+            }
+            let m = baro(tm, 100_500.0, BARO_MOBILE);
+            assert!(causal.process(&m, &mut out_c));
+            assert!(smoothed.process(&m, &mut out_s));
+            if tm >= 0.3 {
+                // the true height change of the reference since its first sample
+                let truth = pressure_to_height_m(100_540.0 + drift_pa_per_s * tm, P0)
+                    - pressure_to_height_m(100_540.0 + drift_pa_per_s * 0.3, P0);
+                se_c += (out_c.reference_drift_m - truth).powi(2);
+                se_s += (out_s.reference_drift_m - truth).powi(2);
+                n += 1.0;
+                assert!(out_s.reference_drift_std_m.is_finite());
+                assert_eq!(out_s.referenced, 1);
+            }
+            tm += 0.04;
+        }
+        ((se_c / n).sqrt(), (se_s / n).sqrt(), track)
+    }
+
+    #[test]
+    fn the_smoothed_reference_knows_the_weather_from_both_sides() {
+        let (mut sc, mut ss) = (0.0, 0.0);
+        for seed in 1..=10 {
+            let (causal, smoothed, track) = reference_errors(seed);
+            assert_eq!(track.len(), 120);
+            // the causal filter must learn the rate from the samples so far
+            assert!(
+                smoothed < causal,
+                "seed {seed}: causal {causal:.4} m, smoothed {smoothed:.4} m"
+            );
+            sc += causal * causal;
+            ss += smoothed * smoothed;
+        }
+        let (sc, ss) = ((sc / 10.0).sqrt(), (ss / 10.0).sqrt());
+        // measured: 0.028 and 0.012 m
+        assert!(ss < 0.6 * sc, "causal {sc:.4} m, smoothed {ss:.4} m");
+        // its change is 0 at the first reference sample, by definition
+        let (_, _, track) = reference_errors(6);
+        assert_eq!(track.at(0.3, 600.0).0, 0.0);
+        // past the ends it is carried by the rate, then no longer current
+        let (d_end, _, current) = track.at(119.3 + 10.0, 600.0);
+        assert!(current && d_end < track.at(119.3, 600.0).0);
+        assert!(!track.at(119.3 + 601.0, 600.0).2);
+        assert!(!ReferenceTrack::default().at(1.0, 600.0).2);
+    }
 }

@@ -301,3 +301,188 @@ impl Trace {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    const DT: f64 = 0.01;
+
+    /// A linear-Gaussian 2-state problem: a known input, a full-rank process
+    /// noise, the height measured every fourth step; `breaks`: steps whose
+    /// link is marked broken (a reset).
+    struct Problem {
+        steps: usize,
+        accel: Vec<f64>,
+        z: Vec<Option<f64>>,
+        q: Matrix2<f64>,
+        r: f64,
+        p0: Matrix2<f64>,
+    }
+
+    fn problem(seed: u64) -> Problem {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = Normal::new(0.0, 1.0).unwrap();
+        let steps = 80;
+        let accel = (0..steps).map(|_| 0.5 * n.sample(&mut rng)).collect();
+        let z = (0..steps)
+            .map(|k| (k % 4 == 1).then(|| 0.3 * n.sample(&mut rng)))
+            .collect();
+        Problem {
+            steps,
+            accel,
+            z,
+            q: Matrix2::new(1e-6, 2e-6, 2e-6, 1e-4),
+            r: 0.05 * 0.05,
+            p0: Matrix2::new(0.01, 0.0, 0.0, 0.04),
+        }
+    }
+
+    fn f() -> Matrix2<f64> {
+        Matrix2::new(1.0, DT, 0.0, 1.0)
+    }
+
+    fn b(a: f64) -> Vector2<f64> {
+        Vector2::new(0.5 * DT * DT * a, DT * a)
+    }
+
+    /// The forward Kalman filter, recording its trace as the fusion does.
+    fn forward(pr: &Problem, breaks: &[usize]) -> (Trace, Vec<(Vector2<f64>, Matrix2<f64>)>) {
+        let mut tr = Trace::new(2);
+        let (mut x, mut p) = (Vector2::zeros(), pr.p0);
+        let mut posts = Vec::new();
+        for k in 0..pr.steps {
+            tr.close(x.as_slice(), p.as_slice());
+            let dt = if k == 0 { 0.0 } else { DT };
+            if k > 0 {
+                x = f() * x + b(pr.accel[k]);
+                p = f() * p * f().transpose() + pr.q;
+            }
+            let u = [1.0, 0.0, 0.0, 1.0];
+            tr.open(
+                x.as_slice(),
+                p.as_slice(),
+                dt,
+                &u,
+                1.0,
+                1.0,
+                0.0,
+                !breaks.contains(&k),
+            );
+            if let Some(z) = pr.z[k] {
+                let s = p[(0, 0)] + pr.r;
+                let k_gain = p.column(0) / s;
+                x += k_gain * (z - x[0]);
+                p -= k_gain * k_gain.transpose() * s;
+            }
+            posts.push((x, p));
+        }
+        tr.close(x.as_slice(), p.as_slice());
+        (tr, posts)
+    }
+
+    /// The posterior of all states given all measurements, by solving the
+    /// normal equations of the whole problem at once: its mean and the
+    /// height's variance at every step.
+    fn batch(pr: &Problem) -> (DVector<f64>, Vec<f64>) {
+        let n = 2 * pr.steps;
+        let mut info = DMatrix::<f64>::zeros(n, n);
+        let mut rhs = DVector::<f64>::zeros(n);
+        let p0i = pr.p0.try_inverse().unwrap();
+        let qi = pr.q.try_inverse().unwrap();
+        let add = |info: &mut DMatrix<f64>, i: usize, j: usize, m: &Matrix2<f64>| {
+            for a in 0..2 {
+                for c in 0..2 {
+                    info[(2 * i + a, 2 * j + c)] += m[(a, c)];
+                }
+            }
+        };
+        add(&mut info, 0, 0, &p0i);
+        let f = f();
+        for k in 1..pr.steps {
+            // (x_k − F x_{k−1} − b)ᵀ Q⁻¹ (…)
+            add(&mut info, k, k, &qi);
+            add(&mut info, k - 1, k - 1, &(f.transpose() * qi * f));
+            add(&mut info, k, k - 1, &(-qi * f));
+            add(&mut info, k - 1, k, &(-f.transpose() * qi));
+            let bq = qi * b(pr.accel[k]);
+            let fbq = -f.transpose() * qi * b(pr.accel[k]);
+            for a in 0..2 {
+                rhs[2 * k + a] += bq[a];
+                rhs[2 * (k - 1) + a] += fbq[a];
+            }
+        }
+        for (k, z) in pr.z.iter().enumerate() {
+            if let Some(z) = z {
+                info[(2 * k, 2 * k)] += 1.0 / pr.r;
+                rhs[2 * k] += z / pr.r;
+            }
+        }
+        let cov = info.clone().try_inverse().unwrap();
+        let mean = &cov * rhs;
+        let var = (0..pr.steps).map(|k| cov[(2 * k, 2 * k)]).collect();
+        (mean, var)
+    }
+
+    #[test]
+    fn the_smoother_gives_the_posterior_of_the_whole_record() {
+        for seed in 1..=3 {
+            let pr = problem(seed);
+            let (mut tr, posts) = forward(&pr, &[]);
+            assert_eq!(tr.len(), pr.steps);
+            let sm = tr.smooth();
+            assert_eq!(tr.unbridged(), 0);
+            let (mean, var) = batch(&pr);
+            for k in 0..pr.steps {
+                let s = &sm[k];
+                assert!(
+                    (s.height_m - mean[2 * k]).abs() < 1e-9,
+                    "seed {seed} step {k}: {} vs {}",
+                    s.height_m,
+                    mean[2 * k]
+                );
+                assert!((s.velocity_mps - mean[2 * k + 1]).abs() < 1e-8);
+                assert!((s.height_std_m.powi(2) - var[k]).abs() < 1e-12, "step {k}");
+                // knowing the future can only narrow it
+                assert!(s.height_std_m.powi(2) <= posts[k].1[(0, 0)] + 1e-15);
+            }
+            // the last sample has no future: the filter's own
+            let last = posts.last().unwrap().0;
+            assert_eq!(sm[pr.steps - 1].height_m, last[0]);
+        }
+    }
+
+    #[test]
+    fn a_reset_of_the_filter_cuts_the_chain_there() {
+        let pr = problem(4);
+        let (mut tr, posts) = forward(&pr, &[40]);
+        let sm = tr.smooth();
+        // before the cut, nothing after it is known: the sample before it is
+        // the filter's own, and the two halves are smoothed on their own
+        // (the last measurement before the cut is at 37: 37–39 are the
+        // filter's own, 36 learns from 37)
+        assert_eq!(sm[39].height_m, posts[39].0[0]);
+        assert_eq!(sm[37].height_m, posts[37].0[0]);
+        assert_ne!(sm[36].height_m, posts[36].0[0]);
+        assert_ne!(sm[41].height_m, posts[41].0[0]);
+        let (mut whole, _) = forward(&pr, &[]);
+        let joined = whole.smooth();
+        assert_ne!(sm[20].height_m, joined[20].height_m);
+        assert_eq!(sm[60].height_m, joined[60].height_m);
+    }
+
+    #[test]
+    fn the_trace_keeps_its_layout_and_reports_its_size() {
+        let pr = problem(5);
+        let (tr, _) = forward(&pr, &[]);
+        assert_eq!(tr.len(), pr.steps);
+        assert!(!tr.is_empty());
+        // 2 states: two of (x, upper triangle) plus the link, per sample
+        assert!(tr.bytes() >= pr.steps * (2 * (2 + 3) + LINK) * 8);
+        assert!(Trace::new(6).smooth().is_empty());
+    }
+}
