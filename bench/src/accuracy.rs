@@ -11,6 +11,7 @@ use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::recording::{Record, RecordingWriter};
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
+use altifuse_stages::estimator::smooth_records;
 use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
 use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 use altifuse_stages::Estimator;
@@ -87,6 +88,15 @@ pub struct Row {
     pub std_nees_max: f64,
     pub std_within_1: f64,
     pub std_within_2: f64,
+    /// The default filter smoothed offline (`replay --smooth`): mean RMS,
+    /// worst max, worst-seed RMS, whether that meets the same targets, its
+    /// ratio to the centred (non-causal) barometer average, and its std's NEES.
+    pub smoothed_rms_m: f64,
+    pub smoothed_max_m: f64,
+    pub smoothed_worst_rms_m: f64,
+    pub smoothed_meets_targets: bool,
+    pub smoothed_ratio_centred: f64,
+    pub smoothed_nees_mean: f64,
 }
 
 pub(crate) fn run_filter(records: &[Record], cfg: &Config) -> (Vec<f64>, Vec<f64>) {
@@ -117,6 +127,9 @@ pub struct RunScores {
     pub baro_centred: Score,
     /// The default filter's stated height std against its error.
     pub default_std: Option<StdCheck>,
+    /// The default filter smoothed offline, and its std against its error.
+    pub smoothed: Score,
+    pub smoothed_std: Option<StdCheck>,
 }
 
 /// Scores of one simulated run.
@@ -135,12 +148,22 @@ pub fn score_run(spec: &SimSpec, cfg: &Config) -> anyhow::Result<RunScores> {
     let (t, h, sd) = run_filter_std(&records, &cfg);
     let default = eval::score(&truth, &t, &h, WARMUP_S).context("default: nothing scored")?;
     let default_std = eval::std_check(&truth, &t, &h, &sd, WARMUP_S, default.mean_offset_m);
+    let sm = smooth_records(&records, &cfg);
+    let (st, sh, ssd): (Vec<f64>, Vec<f64>, Vec<f64>) = (
+        sm.iter().map(|e| e.header.sensor_time_s).collect(),
+        sm.iter().map(|e| e.height_m).collect(),
+        sm.iter().map(|e| e.height_std_m).collect(),
+    );
+    let smoothed = eval::score(&truth, &st, &sh, WARMUP_S).context("smoothed: nothing scored")?;
+    let smoothed_std = eval::std_check(&truth, &st, &sh, &ssd, WARMUP_S, smoothed.mean_offset_m);
     Ok(RunScores {
         baro,
         paper,
         default,
         baro_centred: centred,
         default_std,
+        smoothed,
+        smoothed_std,
     })
 }
 
@@ -159,6 +182,8 @@ pub fn accuracy_table(
             let mut worst_rms = 0.0f64;
             let mut nees = Vec::new();
             let (mut within_1, mut within_2) = (0.0, 0.0);
+            let (mut s_rms, mut s_max, mut s_worst_rms) = (0.0, 0.0f64, 0.0f64);
+            let mut s_nees = Vec::new();
             for seed in 1..=seeds {
                 let spec = SimSpec {
                     scenario,
@@ -175,6 +200,12 @@ pub fn accuracy_table(
                     worst[k] = worst[k].max(s.max_m);
                 }
                 worst_rms = worst_rms.max(scores.default.rms_m);
+                s_rms += scores.smoothed.rms_m;
+                s_max = s_max.max(scores.smoothed.max_m);
+                s_worst_rms = s_worst_rms.max(scores.smoothed.rms_m);
+                if let Some(c) = scores.smoothed_std {
+                    s_nees.push(c.nees);
+                }
                 centred += scores.baro_centred.rms_m;
                 if let Some(c) = scores.default_std {
                     nees.push(c.nees);
@@ -205,6 +236,12 @@ pub fn accuracy_table(
                 std_nees_max: nees.iter().copied().fold(f64::NAN, f64::max),
                 std_within_1: within_1 / nees.len().max(1) as f64,
                 std_within_2: within_2 / nees.len().max(1) as f64,
+                smoothed_rms_m: s_rms / n,
+                smoothed_max_m: s_max,
+                smoothed_worst_rms_m: s_worst_rms,
+                smoothed_meets_targets: s_worst_rms <= rms_t && s_max <= max_t,
+                smoothed_ratio_centred: centred / s_rms,
+                smoothed_nees_mean: s_nees.iter().sum::<f64>() / s_nees.len().max(1) as f64,
             });
         }
     }
@@ -390,6 +427,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if r.meets_targets { "met" } else { "MISSED" },
             r.baro_centred_rms_m,
             r.ratio_centred
+        )?;
+    }
+    writeln!(
+        out,
+        "\nOffline, smoothed (`altifuse replay --smooth`: the same filter, each height from the barometer before and after it, and the reference barometer smoothed over the whole run), same runs; its non-causal counterpart is the centred barometer average."
+    )?;
+    writeln!(
+        out,
+        "| scenario | sensor | real time (default) RMS / max (m) | smoothed RMS / max (m) | smoothed worst-seed RMS | targets | RMS ratio vs baro centred MA | NEES of its std |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    for r in &rows {
+        let (rt, mt) = targets(SensorKind::from_name(&r.sensor).unwrap_or(SensorKind::Phone));
+        writeln!(
+            out,
+            "| {} | {} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {} (≤ {rt} / ≤ {mt}) | {:.1}× | {:.2} |",
+            r.scenario,
+            r.sensor,
+            r.default_rms_m,
+            r.default_max_m,
+            r.smoothed_rms_m,
+            r.smoothed_max_m,
+            r.smoothed_worst_rms_m,
+            if r.smoothed_meets_targets { "met" } else { "MISSED" },
+            r.smoothed_ratio_centred,
+            r.smoothed_nees_mean
         )?;
     }
     writeln!(

@@ -14,6 +14,7 @@ use altifuse_pipeline::import::{self, coremotion, Format};
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
+use altifuse_stages::estimator::smooth_records;
 use altifuse_stages::eval;
 use altifuse_stages::steps::StepConfig;
 use altifuse_stages::Estimator;
@@ -48,9 +49,13 @@ pub const IPIN_TRIALS: [&str; 4] = [
 pub struct Run {
     pub t: Vec<f64>,
     pub h: Vec<f64>,
+    /// The same estimator smoothed offline (`replay --smooth`), at `t`.
+    pub h_smoothed: Vec<f64>,
     pub non_finite: usize,
     /// Barometer-only height (1 s trailing moving average): (t, h).
     pub baro: (Vec<f64>, Vec<f64>),
+    /// The same with a centred 1 s average (non-causal, like the smoothed height).
+    pub baro_centred: (Vec<f64>, Vec<f64>),
     pub check: SelfCheck,
 }
 
@@ -127,7 +132,14 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     // relative to the start, like the fused height
     let b0 = baro.1.first().copied().unwrap_or(0.0);
     let baro = (baro.0, baro.1.iter().map(|v| v - b0).collect());
+    let centred = eval::baro_only(records, &cfg.barometer, 1.0, eval::Window::Centred);
+    let c0 = centred.1.first().copied().unwrap_or(0.0);
+    let baro_centred = (centred.0, centred.1.iter().map(|v| v - c0).collect());
     let consistency = est.fuse.consistency();
+    let h_smoothed = smooth_records(records, cfg)
+        .iter()
+        .map(|e| e.height_m)
+        .collect();
     let raw = eval::baro_heights(records, &cfg.barometer);
     let spans = rest_spans(&t, &rest);
     let baro_rate_hz = match (raw.0.first(), raw.0.last()) {
@@ -153,8 +165,10 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     Run {
         t,
         h,
+        h_smoothed,
         non_finite,
         baro,
+        baro_centred,
         check,
     }
 }
@@ -178,6 +192,15 @@ pub struct FloorStats {
     pub shifted_excess_min_m: f64,
     pub shifted_excess_max_m: f64,
     pub shifts_over_target: usize,
+    /// The same for the estimate smoothed offline (`replay --smooth`),
+    /// beside barometer-only with a centred 1 s average: both see the
+    /// barometer after the landmark as well as before it, and the spread
+    /// depends on that (the trailing average lags a walker by 0.5 s).
+    pub smoothed_spread_m: f64,
+    pub baro_centred_spread_m: f64,
+    pub smoothed_shifted_excess_min_m: f64,
+    pub smoothed_shifted_excess_max_m: f64,
+    pub smoothed_shifts_over_target: usize,
 }
 
 /// Landmark time shifts tried (δ = −1.0, −0.9, …, +1.0 s).
@@ -230,6 +253,34 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
+/// Each floor's spread minus barometer-only's, with every landmark time
+/// shifted by the same δ, for each of the [`SHIFTS`] shifts.
+fn shifted_excess(
+    lm: &[(f64, i32)],
+    fused_at: &dyn Fn(f64) -> f64,
+    baro_at: &dyn Fn(f64) -> f64,
+) -> BTreeMap<i32, Vec<f64>> {
+    let mut shifted: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
+    for k in 0..SHIFTS {
+        let d = (k as f64 - (SHIFTS / 2) as f64) * 0.1;
+        let at = |f: &dyn Fn(f64) -> f64| {
+            let mut m: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
+            for &(t, fl) in lm {
+                m.entry(fl).or_default().push(f(t + d));
+            }
+            m
+        };
+        let (fs, bs) = (at(fused_at), at(baro_at));
+        for (fl, v) in &fs {
+            shifted
+                .entry(*fl)
+                .or_default()
+                .push(spread(v) - spread(&bs[fl]));
+        }
+    }
+    shifted
+}
+
 pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result<IpinResult> {
     let imported = import::import(Format::Ipin, path)?;
     let recs = &imported.records;
@@ -245,32 +296,28 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
     let baro_at = |t: f64| eval::interp(&run.baro.0, &run.baro.1, t).unwrap_or(f64::NAN);
     let (right, fused) = floor_table(&lm, fused_at);
     let (baro_right, baro) = floor_table(&lm, baro_at);
+    let smoothed_at = |t: f64| eval::interp(&run.t, &run.h_smoothed, t).unwrap_or(f64::NAN);
+    let (_, smoothed) = floor_table(&lm, smoothed_at);
+    let centred_at =
+        |t: f64| eval::interp(&run.baro_centred.0, &run.baro_centred.1, t).unwrap_or(f64::NAN);
+    let (_, centred) = floor_table(&lm, centred_at);
     let f0 = fused.get(&0).map(|v| mean(v));
     let b0 = baro.get(&0).map(|v| mean(v));
-    // the excess of each floor at each shift of the landmark times
-    let mut shifted: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
-    for k in 0..SHIFTS {
-        let d = (k as f64 - (SHIFTS / 2) as f64) * 0.1;
-        let at = |f: &dyn Fn(f64) -> f64| {
-            let mut m: BTreeMap<i32, Vec<f64>> = BTreeMap::new();
-            for &(t, fl) in &lm {
-                m.entry(fl).or_default().push(f(t + d));
-            }
-            m
-        };
-        let (fs, bs) = (at(&fused_at), at(&baro_at));
-        for (fl, v) in &fs {
-            shifted
-                .entry(*fl)
-                .or_default()
-                .push(spread(v) - spread(&bs[fl]));
-        }
-    }
+    let shifted = shifted_excess(&lm, &fused_at, &baro_at);
+    let smoothed_shifted = shifted_excess(&lm, &smoothed_at, &centred_at);
+    let range = |ex: &[f64]| {
+        (
+            ex.iter().copied().fold(f64::INFINITY, f64::min),
+            ex.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            ex.iter().filter(|&&e| e > SPREAD_EXCESS_TARGET_M).count(),
+        )
+    };
     let floors = fused
         .iter()
         .map(|(&f, v)| {
             let bv = &baro[&f];
-            let ex = &shifted[&f];
+            let (lo, hi, over) = range(&shifted[&f]);
+            let (s_lo, s_hi, s_over) = range(&smoothed_shifted[&f]);
             FloorStats {
                 floor: f,
                 visits: v.len(),
@@ -278,9 +325,14 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
                 baro_spread_m: spread(bv),
                 rel_height_m: f0.map_or(f64::NAN, |z| mean(v) - z),
                 baro_rel_height_m: b0.map_or(f64::NAN, |z| mean(bv) - z),
-                shifted_excess_min_m: ex.iter().copied().fold(f64::INFINITY, f64::min),
-                shifted_excess_max_m: ex.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-                shifts_over_target: ex.iter().filter(|&&e| e > SPREAD_EXCESS_TARGET_M).count(),
+                shifted_excess_min_m: lo,
+                shifted_excess_max_m: hi,
+                shifts_over_target: over,
+                smoothed_spread_m: spread(&smoothed[&f]),
+                baro_centred_spread_m: spread(&centred[&f]),
+                smoothed_shifted_excess_min_m: s_lo,
+                smoothed_shifted_excess_max_m: s_hi,
+                smoothed_shifts_over_target: s_over,
             }
         })
         .collect();
@@ -309,6 +361,12 @@ pub fn ipin(path: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Result
                         t: &run.t,
                         v: &run.h,
                         color: plot::FUSED,
+                    },
+                    Line {
+                        label: "smoothed offline (replay --smooth)",
+                        t: &run.t,
+                        v: &run.h_smoothed,
+                        color: plot::SMOOTHED,
                     },
                     Line {
                         label: "at landmarks",
@@ -340,6 +398,9 @@ pub struct PhyphoxResult {
     /// Mean height over 95–110 s minus the start, m (the storey down).
     pub storey_m: f64,
     pub baro_storey_m: f64,
+    /// The same two, smoothed offline (`replay --smooth`).
+    pub smoothed_end_minus_start_m: f64,
+    pub smoothed_storey_m: f64,
     pub non_finite: usize,
     pub self_check: SelfCheck,
 }
@@ -368,6 +429,7 @@ pub fn phyphox(dir: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Resu
         )
     };
     let (fe, fs) = f(&run.t, &run.h);
+    let (se, ss) = f(&run.t, &run.h_smoothed);
     let (be, bs) = f(&run.baro.0, &run.baro.1);
     if let Some(d) = plot_to {
         plot::plot_panels(
@@ -388,6 +450,12 @@ pub fn phyphox(dir: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Resu
                         v: &run.h,
                         color: plot::FUSED,
                     },
+                    Line {
+                        label: "smoothed offline (replay --smooth)",
+                        t: &run.t,
+                        v: &run.h_smoothed,
+                        color: plot::SMOOTHED,
+                    },
                 ],
             }],
         )?;
@@ -397,6 +465,8 @@ pub fn phyphox(dir: &Path, cfg: &Config, plot_to: Option<&Path>) -> anyhow::Resu
         baro_end_minus_start_m: be,
         storey_m: fs,
         baro_storey_m: bs,
+        smoothed_end_minus_start_m: se,
+        smoothed_storey_m: ss,
         non_finite: run.non_finite,
         self_check: run.check,
     })
@@ -408,6 +478,8 @@ pub struct CoremotionResult {
     /// RMS of (ours − Apple's relativeAltitude) after removing the mean, m.
     pub rms_vs_apple_m: f64,
     pub baro_rms_vs_apple_m: f64,
+    /// The same, smoothed offline (`replay --smooth`).
+    pub smoothed_rms_vs_apple_m: f64,
     /// Height change over the episode: ours and Apple's, m.
     pub net_m: f64,
     pub apple_net_m: f64,
@@ -443,6 +515,7 @@ pub fn coremotion_episode(
     };
     let rms = diff_rms(&run.t, &run.h);
     let brms = diff_rms(&run.baro.0, &run.baro.1);
+    let srms = diff_rms(&run.t, &run.h_smoothed);
     let (events, _) = crate::steps::run_chain(&imported.records, &StepConfig::default())?;
     let mut transits = Vec::new();
     let mut steps = [0u32; 3];
@@ -461,6 +534,8 @@ pub fn coremotion_episode(
         // Apple's altitude starts at 0 with the episode; put ours on its origin
         let off = eval::interp(&run.t, &run.h, at[0]).unwrap_or(0.0) - ah[0];
         let h: Vec<f64> = run.h.iter().map(|v| v - off).collect();
+        let soff = eval::interp(&run.t, &run.h_smoothed, at[0]).unwrap_or(0.0) - ah[0];
+        let sh: Vec<f64> = run.h_smoothed.iter().map(|v| v - soff).collect();
         let boff = eval::interp(&run.baro.0, &run.baro.1, at[0]).unwrap_or(0.0) - ah[0];
         let bh: Vec<f64> = run.baro.1.iter().map(|v| v - boff).collect();
         let t0 = at[0];
@@ -469,7 +544,7 @@ pub fn coremotion_episode(
         let t_end = at[at.len() - 1];
         let n = run.t.partition_point(|&x| x <= t_end);
         let (tt, bt, att) = (rel(&run.t[..n]), rel(&run.baro.0), rel(&at));
-        let h = &h[..n];
+        let (h, sh) = (&h[..n], &sh[..n]);
         plot::plot_panels(
             &d.join(format!("real_coremotion_{name}.png")),
             &format!("CoreMotion {name} (10 Hz IMU): ours vs Apple CMAltimeter relativeAltitude"),
@@ -494,6 +569,12 @@ pub fn coremotion_episode(
                         v: h,
                         color: plot::FUSED,
                     },
+                    Line {
+                        label: "smoothed offline (ours, replay --smooth)",
+                        t: &tt,
+                        v: sh,
+                        color: plot::SMOOTHED,
+                    },
                 ],
             }],
         )?;
@@ -502,6 +583,7 @@ pub fn coremotion_episode(
         episode: name.into(),
         rms_vs_apple_m: rms,
         baro_rms_vs_apple_m: brms,
+        smoothed_rms_vs_apple_m: srms,
         // over the span the barometer file covers (it stops early in every episode)
         net_m: eval::interp(&run.t, &run.h, at[at.len() - 1]).unwrap_or(f64::NAN)
             - eval::interp(&run.t, &run.h, at[0]).unwrap_or(f64::NAN),
@@ -608,16 +690,41 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect();
         writeln!(out, "| {} | {} |", r.trial, floors.join("; "))?;
     }
+    writeln!(
+        out,
+        "\nThe same, smoothed offline (`altifuse replay --smooth`: each height from the barometer before and after it), beside barometer-only with a centred 1 s average (which also sees both sides):"
+    )?;
+    writeln!(out, "| trial | floor: spread smoothed / baro only centred (m), excess at the landmark times; over all {SHIFTS} shifts min … max, shifts over the target |")?;
+    writeln!(out, "|---|---|")?;
+    for r in &ipin_results {
+        let floors: Vec<String> = r
+            .floors
+            .iter()
+            .map(|f| {
+                format!(
+                    "{}: {:.2} / {:.2}, {:+.2}; {:+.2} … {:+.2}, {}/{SHIFTS}",
+                    f.floor,
+                    f.smoothed_spread_m,
+                    f.baro_centred_spread_m,
+                    f.smoothed_spread_m - f.baro_centred_spread_m,
+                    f.smoothed_shifted_excess_min_m,
+                    f.smoothed_shifted_excess_max_m,
+                    f.smoothed_shifts_over_target
+                )
+            })
+            .collect();
+        writeln!(out, "| {} | {} |", r.trial, floors.join("; "))?;
+    }
     let ph = phyphox(&args.data.join("phyphox-iphone"), &cfg, plots)?;
     writeln!(
         out,
-        "\nphyphox iPhone 13 mini: end − start {:+.2} m (baro only {:+.2} m); storey (95–110 s vs start) {:+.2} m (baro only {:+.2} m); non-finite {}",
-        ph.end_minus_start_m, ph.baro_end_minus_start_m, ph.storey_m, ph.baro_storey_m, ph.non_finite
+        "\nphyphox iPhone 13 mini: end − start {:+.2} m (baro only {:+.2} m, smoothed {:+.2} m); storey (95–110 s vs start) {:+.2} m (baro only {:+.2} m, smoothed {:+.2} m); non-finite {}",
+        ph.end_minus_start_m, ph.baro_end_minus_start_m, ph.smoothed_end_minus_start_m, ph.storey_m, ph.baro_storey_m, ph.smoothed_storey_m, ph.non_finite
     )?;
     let folder = args.data.join("coremotion-iphone");
     let episodes = coremotion::episodes(&folder.join("episodes.csv"))?;
     writeln!(out, "\nCoreMotion iPhone (10 Hz IMU, ~0.7 Hz barometer): ours vs Apple CMAltimeter relativeAltitude.")?;
-    writeln!(out, "| episode | RMS difference fused / baro only (m) | net height change ours / Apple (m) | non-finite | step classifier: transits (m); steps up/down/level |")?;
+    writeln!(out, "| episode | RMS difference fused / baro only / smoothed (m) | net height change ours / Apple (m) | non-finite | step classifier: transits (m); steps up/down/level |")?;
     writeln!(out, "|---|---|---|---|---|")?;
     let mut cm = Vec::new();
     for ep in &episodes {
@@ -625,10 +732,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("CoreMotion episode {}", ep.name))?;
         writeln!(
             out,
-            "| {} | {:.2} / {:.2} | {:+.2} / {:+.2} | {} | {}; {}/{}/{} |",
+            "| {} | {:.2} / {:.2} / {:.2} | {:+.2} / {:+.2} | {} | {}; {}/{}/{} |",
             r.episode,
             r.rms_vs_apple_m,
             r.baro_rms_vs_apple_m,
+            r.smoothed_rms_vs_apple_m,
             r.net_m,
             r.apple_net_m,
             r.non_finite,

@@ -62,6 +62,12 @@ fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
                 f["shifts_over_target"].as_u64().unwrap() <= 21,
                 "{name}: {f}"
             );
+            // smoothed offline, each floor's spread is within #5's 0.05 m of
+            // the barometer's centred average (both see the barometer on
+            // both sides of the landmark); measured: −0.21 … +0.04 m
+            let smoothed = f["smoothed_spread_m"].as_f64().unwrap()
+                - f["baro_centred_spread_m"].as_f64().unwrap();
+            assert!(smoothed <= 0.05, "{name}: smoothed {f}");
         }
         let nis = t["self_check"]["nis_moving"].as_f64().unwrap();
         assert!(nis.is_finite() && nis > 0.0, "{name}: NIS {nis}");
@@ -76,4 +82,9 @@ fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
     for e in cm {
         assert_eq!(e["non_finite"], 0, "{}", e["episode"]);
     }
+    // smoothed offline, our height is nearer Apple's fused altitude:
+    // measured, mean RMS difference 0.53 m real time, 0.28 m smoothed
+    let mean = |k: &str| cm.iter().map(|e| e[k].as_f64().unwrap()).sum::<f64>() / 6.0;
+    let (real_time, smoothed) = (mean("rms_vs_apple_m"), mean("smoothed_rms_vs_apple_m"));
+    assert!(smoothed < 0.75 * real_time, "{real_time} vs {smoothed}");
 }

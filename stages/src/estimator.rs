@@ -2,7 +2,7 @@
 //! in acquisition order, exactly as the daemon's processes drive them.
 
 use altifuse_pipeline::recording::Record;
-use altifuse_pipeline::wire::{BaroHeight, HeightEstimate, VerticalAccel};
+use altifuse_pipeline::wire::{BaroHeight, HeightEstimate, VerticalAccel, BARO_REFERENCE};
 use altifuse_pipeline::Config;
 
 use crate::barocorr::ReferenceTrack;
@@ -95,4 +95,30 @@ impl Estimator {
             _ => false,
         }
     }
+}
+
+/// Offline smoothing of records in memory, whole: the reference's samples
+/// smoothed first, then the estimator run over every record recording its
+/// trace, then the backward pass. One estimate per IMU sample, as
+/// [`Estimator::push`] gives them (`altifuse replay --smooth` does the same
+/// streaming from a file).
+pub fn smooth_records(records: &[Record], cfg: &Config) -> Vec<HeightEstimate> {
+    let references = records.iter().filter_map(|r| match r {
+        Record::Baro(b) if b.source == BARO_REFERENCE => Some(b),
+        _ => None,
+    });
+    let mut est = Estimator::new(cfg);
+    est.use_reference_track(ReferenceTrack::from_samples(&cfg.barometer, references));
+    est.record_trace();
+    let mut e = HeightEstimate::default();
+    let mut out = Vec::new();
+    for r in records {
+        if est.push(r, &mut e) {
+            out.push(e);
+        }
+    }
+    // the trace has one entry per estimate by construction
+    let smoothed = est.smooth(&mut out);
+    debug_assert!(smoothed.is_some());
+    out
 }
