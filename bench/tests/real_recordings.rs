@@ -77,6 +77,13 @@ fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
             .is_file());
     }
     assert_eq!(j["phyphox"]["non_finite"], 0);
+    // smoothed, the storey agrees with the barometer's (measured −2.66 against
+    // −2.69 m): before the smoother started from the noise the first pass
+    // learned, the 13 s the filter took to learn it put the start 1.5 m off
+    // and the storey at −3.05 m
+    let ph = &j["phyphox"];
+    let storey = ph["smoothed_storey_m"].as_f64().unwrap() - ph["baro_storey_m"].as_f64().unwrap();
+    assert!(storey.abs() < 0.15, "{ph}");
     let cm = j["coremotion"].as_array().unwrap();
     assert_eq!(cm.len(), 6);
     for e in cm {

@@ -15,9 +15,9 @@ use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::events::EventWriter;
 use altifuse_pipeline::import::{self, Format};
 use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
-use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel, BARO_REFERENCE};
+use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel};
 use altifuse_pipeline::Config;
-use altifuse_stages::barocorr::ReferenceTrack;
+use altifuse_stages::estimator::Prepass;
 use altifuse_stages::steps::StepClassifier;
 use altifuse_stages::{Consistency, Estimator, FuseCounters};
 use anyhow::{bail, Context};
@@ -150,18 +150,11 @@ struct Sink<'a, W: Write, V: Write> {
 }
 
 impl<'a, W: Write, V: Write> Sink<'a, W, V> {
-    /// `track`: smoothing, with the recording's smoothed reference.
     fn new(
-        est: &mut Estimator,
-        track: Option<ReferenceTrack>,
+        smooth: bool,
         out: &'a mut EstimateWriter<W>,
         events: Option<&'a mut EventsOut<V>>,
     ) -> Self {
-        let smooth = track.is_some();
-        if let Some(track) = track {
-            est.use_reference_track(track);
-            est.record_trace();
-        }
         Self {
             out,
             events,
@@ -380,8 +373,8 @@ pub fn replay<W: Write, V: Write>(
     let start = Instant::now();
     let file =
         File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
-    let track = if opts.smooth {
-        Some(reference_track(path, cfg, opts.skip_bad_lines)?)
+    let prepared = if opts.smooth {
+        Some(prepass(path, cfg, opts.skip_bad_lines)?)
     } else {
         None
     };
@@ -396,7 +389,7 @@ pub fn replay<W: Write, V: Write>(
             done,
         };
         let reader = RecordingReader::new(input, path);
-        return replay_from(reader, cfg, opts, track, out, events, progress, start);
+        return replay_from(reader, cfg, opts, prepared, out, events, progress, start);
     }
     let input = BufReader::with_capacity(
         1 << 16,
@@ -406,16 +399,13 @@ pub fn replay<W: Write, V: Write>(
         },
     );
     let reader = RecordingReader::new(input, path);
-    replay_from(reader, cfg, opts, track, out, events, progress, start)
+    replay_from(reader, cfg, opts, prepared, out, events, progress, start)
 }
 
-/// The pre-pass of `--smooth`: the recording's reference samples, smoothed
-/// (as far as the replay will read: to the first bad line unless skipping).
-fn reference_track(
-    path: &Path,
-    cfg: &Config,
-    skip_bad_lines: bool,
-) -> anyhow::Result<ReferenceTrack> {
+/// The first pass of `--smooth` ([`Prepass`]) over the recording, as far as
+/// the replay will read it (to the first bad line unless skipping): an
+/// estimator prepared for the smoothing pass.
+fn prepass(path: &Path, cfg: &Config, skip_bad_lines: bool) -> anyhow::Result<Estimator> {
     // opened again: a clone of the replay's handle would share its offset
     let file =
         File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
@@ -424,16 +414,15 @@ fn reference_track(
         t_s: 0.0,
         rise_m: 0.0,
     });
-    let mut references = Vec::new();
+    let mut pre = Prepass::new(cfg);
     while let Some(item) = reader.next_checked_into(&mut rec) {
-        match (item, &rec) {
-            (Ok(()), Record::Baro(b)) if b.source == BARO_REFERENCE => references.push(*b),
-            (Ok(()), _) => {}
-            (Err(_), _) if skip_bad_lines => {}
-            (Err(_), _) => break,
+        match item {
+            Ok(()) => pre.push(&rec),
+            Err(_) if skip_bad_lines => {}
+            Err(_) => break,
         }
     }
-    Ok(ReferenceTrack::from_samples(&cfg.barometer, &references))
+    Ok(pre.finish(cfg))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -441,16 +430,16 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
     mut reader: RecordingReader<R>,
     cfg: &Config,
     opts: &Options,
-    track: Option<ReferenceTrack>,
+    prepared: Option<Estimator>,
     out: &mut EstimateWriter<W>,
     events: Option<&mut EventsOut<V>>,
     mut progress: Progress,
     start: Instant,
 ) -> anyhow::Result<Summary> {
-    let mut est = Estimator::new(cfg);
+    let mut sink = Sink::new(prepared.is_some(), out, events);
+    let mut est = prepared.unwrap_or_else(|| Estimator::new(cfg));
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
-    let mut sink = Sink::new(&mut est, track, out, events);
     let mut n = 0u64;
     // every record is read into this one value and stamped in place
     let mut rec = Record::Step(altifuse_pipeline::recording::TruthStep {
@@ -503,17 +492,18 @@ pub fn replay_records<W: Write, V: Write>(
     events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
-    let mut est = Estimator::new(cfg);
+    let mut est = if smooth {
+        let mut pre = Prepass::new(cfg);
+        for r in records {
+            pre.push(r);
+        }
+        pre.finish(cfg)
+    } else {
+        Estimator::new(cfg)
+    };
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
-    let track = smooth.then(|| {
-        let references = records.iter().filter_map(|r| match r {
-            Record::Baro(b) if b.source == BARO_REFERENCE => Some(b),
-            _ => None,
-        });
-        ReferenceTrack::from_samples(&cfg.barometer, references)
-    });
-    let mut sink = Sink::new(&mut est, track, out, events);
+    let mut sink = Sink::new(smooth, out, events);
     for rec in records {
         count(&mut s, rec);
         if est.push(rec, &mut e) {

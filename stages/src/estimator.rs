@@ -2,7 +2,9 @@
 //! in acquisition order, exactly as the daemon's processes drive them.
 
 use altifuse_pipeline::recording::Record;
-use altifuse_pipeline::wire::{BaroHeight, HeightEstimate, VerticalAccel, BARO_REFERENCE};
+use altifuse_pipeline::wire::{
+    BaroHeight, BaroSample, HeightEstimate, VerticalAccel, BARO_REFERENCE,
+};
 use altifuse_pipeline::Config;
 
 use crate::barocorr::ReferenceTrack;
@@ -97,19 +99,60 @@ impl Estimator {
     }
 }
 
-/// Offline smoothing of records in memory, whole: the reference's samples
-/// smoothed first, then the estimator run over every record recording its
-/// trace, then the backward pass. One estimate per IMU sample, as
-/// [`Estimator::push`] gives them (`altifuse replay --smooth` does the same
-/// streaming from a file).
+/// The first pass of offline smoothing: the whole recording through the
+/// real-time estimator, keeping the reference barometer's samples. What it
+/// learns ([`Prepass::finish`]) prepares the smoothing pass: the reference
+/// weather smoothed over the whole run, and the noise levels the filter
+/// settled on, in use from the first sample.
+#[derive(Debug, Clone)]
+pub struct Prepass {
+    est: Estimator,
+    references: Vec<BaroSample>,
+    scratch: HeightEstimate,
+}
+
+impl Prepass {
+    pub fn new(cfg: &Config) -> Self {
+        Self {
+            est: Estimator::new(cfg),
+            references: Vec::new(),
+            scratch: HeightEstimate::default(),
+        }
+    }
+
+    pub fn push(&mut self, rec: &Record) {
+        if let Record::Baro(b) = rec {
+            if b.source == BARO_REFERENCE {
+                self.references.push(*b);
+            }
+        }
+        self.est.push(rec, &mut self.scratch);
+    }
+
+    /// A fresh estimator for the smoothing pass: the smoothed reference,
+    /// the learned noise, and its trace recording.
+    pub fn finish(self, cfg: &Config) -> Estimator {
+        let mut est = Estimator::new(cfg);
+        est.use_reference_track(ReferenceTrack::from_samples(
+            &cfg.barometer,
+            &self.references,
+        ));
+        est.fuse.learn_noise_from(&self.est.fuse);
+        est.record_trace();
+        est
+    }
+}
+
+/// Offline smoothing of records in memory, whole: the [`Prepass`], then the
+/// estimator run over every record recording its trace, then the backward
+/// pass. One estimate per IMU sample, as [`Estimator::push`] gives them
+/// (`altifuse replay --smooth` does the same streaming from a file).
 pub fn smooth_records(records: &[Record], cfg: &Config) -> Vec<HeightEstimate> {
-    let references = records.iter().filter_map(|r| match r {
-        Record::Baro(b) if b.source == BARO_REFERENCE => Some(b),
-        _ => None,
-    });
-    let mut est = Estimator::new(cfg);
-    est.use_reference_track(ReferenceTrack::from_samples(&cfg.barometer, references));
-    est.record_trace();
+    let mut pre = Prepass::new(cfg);
+    for r in records {
+        pre.push(r);
+    }
+    let mut est = pre.finish(cfg);
     let mut e = HeightEstimate::default();
     let mut out = Vec::new();
     for r in records {

@@ -520,6 +520,18 @@ impl Fuse {
         }
     }
 
+    /// Starts with the noise levels another run of the same configuration
+    /// ended with (offline: a first pass over the whole recording), as if
+    /// they had been learned already: the smoother then weighs the first
+    /// samples with what the whole recording says, not with the starting
+    /// guess the real-time filter has to use until it has learned them.
+    pub fn learn_noise_from(&mut self, other: &Fuse) {
+        self.baro_noise = other.baro_noise;
+        self.baro_noise.break_sequence();
+        self.accel_noise = other.accel_noise;
+        self.accel_noise.interrupt();
+    }
+
     /// From the next IMU sample on, records what the offline smoother needs
     /// ([`smooth`]); offline replay only: it grows by ~0.5 KB per IMU sample.
     pub fn record_trace(&mut self) {
@@ -541,6 +553,25 @@ impl Fuse {
         if let Some(tr) = self.trace.as_deref_mut() {
             each_core!(&self.core, k => tr.close(k.x.as_slice(), k.p.as_slice()));
             self.trace_resets = self.counters.filter_resets;
+        }
+    }
+
+    /// The covariance was widened between the open sample's prior and its
+    /// posterior (`before` is the filter before that): to the smoother it is
+    /// process noise of the transition into this sample, so the prior takes
+    /// the same widening (otherwise the posterior would be wider than the
+    /// prior, and the smoother would carry that back in time).
+    #[cold]
+    #[inline(never)]
+    fn trace_amend(&mut self, before: Option<Core>) {
+        let (Some(tr), Some(before)) = (self.trace.as_deref_mut(), before) else {
+            return;
+        };
+        match (&before, &self.core) {
+            (Core::Paper(a), Core::Paper(b)) => tr.amend_prior((b.p - a.p).as_slice()),
+            (Core::Bias(a), Core::Bias(b)) => tr.amend_prior((b.p - a.p).as_slice()),
+            (Core::Weather(a), Core::Weather(b)) => tr.amend_prior((b.p - a.p).as_slice()),
+            _ => {}
         }
     }
 
@@ -824,7 +855,9 @@ impl Fuse {
                 // The origin is one noisy sample: the height is that uncertain.
                 let r = self.baro_noise_var();
                 let d = (r - self.core.var(H)).max(0.0);
+                let before = self.trace.is_some().then_some(self.core);
                 self.core.inflate([d, 0.0, 0.0]);
+                self.trace_amend(before);
                 o
             }
         };
@@ -862,7 +895,9 @@ impl Fuse {
                 // 0.5 m off at 3σ (simulated lift, seed 10).
                 let f = self.baro_noise_var() / before;
                 if f > 1.0 && f.is_finite() {
+                    let before = self.trace.is_some().then_some(self.core);
                     self.core.scale_motion(f);
+                    self.trace_amend(before);
                 }
             }
         }
@@ -924,7 +959,9 @@ impl Fuse {
                     // that would explain it over the rejection time, ½·b·T² = y.
                     let y2 = inn.y * inn.y;
                     let t2 = self.gate_reopen_s * self.gate_reopen_s;
+                    let before = self.trace.is_some().then_some(self.core);
                     self.core.inflate([y2, y2 / t2, 4.0 * y2 / (t2 * t2)]);
+                    self.trace_amend(before);
                 }
             }
         }

@@ -156,6 +156,21 @@ impl Trace {
         self.open = true;
     }
 
+    /// Adds `dp` (n × n, symmetric) to the open sample's prior covariance.
+    pub(super) fn amend_prior(&mut self, dp: &[f64]) {
+        if !self.open {
+            return;
+        }
+        let n = self.n;
+        let mut k = self.data.len() - LINK - 2 * (n + tri(n)) + n;
+        for i in 0..n {
+            for j in i..n {
+                self.data[k] += dp[i * n + j];
+                k += 1;
+            }
+        }
+    }
+
     /// The open sample's posterior (its state just before the next IMU
     /// sample's time update, or at the end).
     pub(super) fn close(&mut self, x: &[f64], p: &[f64]) {
