@@ -337,6 +337,9 @@ mod tests {
         q: Matrix2<f64>,
         r: f64,
         p0: Matrix2<f64>,
+        /// A widening of the covariance at one step, after its time update
+        /// (the fusion's gate reopening, its origin): (step, added).
+        widen: Option<(usize, Matrix2<f64>)>,
     }
 
     fn problem(seed: u64) -> Problem {
@@ -354,6 +357,7 @@ mod tests {
             q: Matrix2::new(1e-6, 2e-6, 2e-6, 1e-4),
             r: 0.05 * 0.05,
             p0: Matrix2::new(0.01, 0.0, 0.0, 0.04),
+            widen: None,
         }
     }
 
@@ -388,6 +392,10 @@ mod tests {
                 0.0,
                 !breaks.contains(&k),
             );
+            if let Some((_, d)) = pr.widen.filter(|w| w.0 == k) {
+                p += d;
+                tr.amend_prior(d.as_slice());
+            }
             if let Some(z) = pr.z[k] {
                 let s = p[(0, 0)] + pr.r;
                 let k_gain = p.column(0) / s;
@@ -419,7 +427,11 @@ mod tests {
         add(&mut info, 0, 0, &p0i);
         let f = f();
         for k in 1..pr.steps {
-            // (x_k − F x_{k−1} − b)ᵀ Q⁻¹ (…)
+            // (x_k − F x_{k−1} − b)ᵀ Q⁻¹ (…), a widening being process noise
+            let qi = match pr.widen {
+                Some((at, d)) if at == k => (pr.q + d).try_inverse().unwrap(),
+                _ => qi,
+            };
             add(&mut info, k, k, &qi);
             add(&mut info, k - 1, k - 1, &(f.transpose() * qi * f));
             add(&mut info, k, k - 1, &(-qi * f));
@@ -468,6 +480,22 @@ mod tests {
             // the last sample has no future: the filter's own
             let last = posts.last().unwrap().0;
             assert_eq!(sm[pr.steps - 1].height_m, last[0]);
+        }
+    }
+
+    #[test]
+    fn a_widening_between_prior_and_posterior_is_process_noise_to_the_smoother() {
+        let mut pr = problem(6);
+        pr.widen = Some((33, Matrix2::new(0.02, 0.0, 0.0, 0.01)));
+        let (mut tr, _) = forward(&pr, &[]);
+        let sm = tr.smooth();
+        let (mean, var) = batch(&pr);
+        for k in 0..pr.steps {
+            assert!((sm[k].height_m - mean[2 * k]).abs() < 1e-9, "step {k}");
+            assert!(
+                (sm[k].height_std_m.powi(2) - var[k]).abs() < 1e-12,
+                "step {k}"
+            );
         }
     }
 
