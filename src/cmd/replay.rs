@@ -596,6 +596,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.display()
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
+        if s.unbridged.is_some() && cfg.filter.mode == FilterMode::Paper {
+            eprintln!(
+                "note: the paper filter has no accelerometer-bias state; smoothing it spreads an unmodelled bias over longer spans and can make it worse (the default filter is the one to smooth)"
+            );
+        }
         match s.unbridged {
             Some(0) => eprintln!("smoothed offline (each height from the barometer before and after it)"),
             Some(n) => eprintln!(
