@@ -370,7 +370,10 @@ mod tests {
     }
 
     /// The forward Kalman filter, recording its trace as the fusion does.
-    fn forward(pr: &Problem, breaks: &[usize]) -> (Trace, Vec<(Vector2<f64>, Matrix2<f64>)>) {
+    /// A state and its covariance.
+    type Gaussian = (Vector2<f64>, Matrix2<f64>);
+
+    fn forward(pr: &Problem, breaks: &[usize]) -> (Trace, Vec<Gaussian>) {
         let mut tr = Trace::new(2);
         let (mut x, mut p) = (Vector2::zeros(), pr.p0);
         let mut posts = Vec::new();
