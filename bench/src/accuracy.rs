@@ -480,6 +480,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     crate::budget::print(&mut out, &budget)?;
     let steps_rows = crate::steps::table(&scenarios, seeds)?;
     crate::steps::print(&mut out, &steps_rows)?;
+    let steps_smoothed = crate::steps::table_with(&scenarios, seeds, true)?;
+    crate::steps::print_comparison(&mut out, &steps_rows, &steps_smoothed)?;
     let tp = if args.no_throughput {
         None
     } else {
@@ -548,7 +550,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "replay_imu_samples_per_s": tp.map(|t| t.wall_per_s),
             "replay_imu_samples_per_cpu_s": tp.map(|t| t.cpu_per_s),
             "replay_throughput": tp,
-            "random_walk": walk, "eq4": eq4, "steps": steps_rows, "budget": budget });
+            "random_walk": walk, "eq4": eq4, "steps": steps_rows, "steps_smoothed": steps_smoothed, "budget": budget });
         std::fs::write(p, serde_json::to_string_pretty(&j)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }

@@ -15,6 +15,7 @@ use altifuse_pipeline::events::{EventKind, EventMode, StepEvent};
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
+use altifuse_stages::estimator::smooth_records;
 use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 use altifuse_stages::steps::{StepClassifier, StepConfig};
 use altifuse_stages::Estimator;
@@ -75,16 +76,42 @@ pub fn run_chain(
     records: &[Record],
     step_cfg: &StepConfig,
 ) -> anyhow::Result<(Vec<StepEvent>, Series)> {
-    let mut est = Estimator::new(&Config::default());
+    run_chain_with(records, step_cfg, false)
+}
+
+/// [`run_chain`], the classifier reading the estimate smoothed offline
+/// (`replay --smooth --events`) when `smooth`.
+pub fn run_chain_with(
+    records: &[Record],
+    step_cfg: &StepConfig,
+    smooth: bool,
+) -> anyhow::Result<(Vec<StepEvent>, Series)> {
+    let cfg = Config::default();
+    let mut est = Estimator::new(&cfg);
     let mut steps = StepClassifier::new(step_cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut out = HeightEstimate::default();
     let mut events = Vec::new();
     let mut fused = Vec::new();
+    // the vertical acceleration of each IMU sample does not depend on the fusion
+    let mut pairs = Vec::new();
     for r in records {
         if est.push(r, &mut out) {
-            fused.push((out.header.sensor_time_s, out.height_m));
-            steps.push(&out, est.last_vertical(), &mut |e| events.push(*e));
+            pairs.push((out, *est.last_vertical()));
         }
+    }
+    if smooth {
+        let smoothed = smooth_records(records, &cfg);
+        anyhow::ensure!(
+            smoothed.len() == pairs.len(),
+            "smoothed estimates do not match"
+        );
+        for (p, s) in pairs.iter_mut().zip(smoothed) {
+            p.0 = s;
+        }
+    }
+    for (e, v) in &pairs {
+        fused.push((e.header.sensor_time_s, e.height_m));
+        steps.push(e, v, &mut |ev| events.push(*ev));
     }
     steps.finish(&mut |e| events.push(*e));
     Ok((events, fused))
@@ -170,7 +197,14 @@ fn truth_moves(truth: &[(f64, f64)], stair_steps: &[f64]) -> Vec<Move> {
         .collect()
 }
 
-pub fn evaluate(scenario: Scenario, sensor: SensorKind, seed: u64) -> anyhow::Result<StepsRow> {
+/// One simulated run through the classifier against its truth; on the
+/// estimate smoothed offline when `smooth`.
+pub fn evaluate_with(
+    scenario: Scenario,
+    sensor: SensorKind,
+    seed: u64,
+    smooth: bool,
+) -> anyhow::Result<StepsRow> {
     let spec = SimSpec {
         scenario,
         sensor,
@@ -182,7 +216,7 @@ pub fn evaluate(scenario: Scenario, sensor: SensorKind, seed: u64) -> anyhow::Re
         floor_height_m: (scenario == Scenario::Stairs).then_some(STAIRS_RISE_M),
         ..StepConfig::default()
     };
-    let (events, fused) = run_chain(&records, &cfg)?;
+    let (events, fused) = run_chain_with(&records, &cfg, smooth)?;
     let truth: Vec<(f64, f64)> = records
         .iter()
         .filter_map(|r| match r {
@@ -322,15 +356,74 @@ pub fn evaluate(scenario: Scenario, sensor: SensorKind, seed: u64) -> anyhow::Re
 }
 
 pub fn table(scenarios: &[Scenario], seeds: u64) -> anyhow::Result<Vec<StepsRow>> {
+    table_with(scenarios, seeds, false)
+}
+
+pub fn table_with(
+    scenarios: &[Scenario],
+    seeds: u64,
+    smooth: bool,
+) -> anyhow::Result<Vec<StepsRow>> {
     let mut rows = Vec::new();
     for &scenario in scenarios {
         for sensor in SensorKind::ALL {
             for seed in 1..=seeds {
-                rows.push(evaluate(scenario, sensor, seed)?);
+                rows.push(evaluate_with(scenario, sensor, seed, smooth)?);
             }
         }
     }
     Ok(rows)
+}
+
+/// Per scenario × sensor, over the seeds: runs with both step counts within
+/// ±1, floor changes found / truth, invented transits, and the worst
+/// transit height error — real time beside smoothed offline.
+pub fn print_comparison(
+    out: &mut impl Write,
+    real_time: &[StepsRow],
+    smoothed: &[StepsRow],
+) -> anyhow::Result<()> {
+    writeln!(
+        out,
+        "\nThe step classifier on the real-time estimate and on the estimate smoothed offline (`altifuse replay --smooth --events`), same runs, over the seeds: runs with both step counts within ±1; floor changes found / truth; invented transits; worst transit height error (m)."
+    )?;
+    writeln!(
+        out,
+        "| scenario | sensor | counts within ±1, real time / smoothed | floor changes found | invented | worst height error (m) |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|")?;
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for r in real_time {
+        let k = (r.scenario.clone(), r.sensor.clone());
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (sc, se) in keys {
+        let pick = |rows: &[StepsRow]| -> (u32, u32, u32, u32, u32, f64) {
+            let rs: Vec<&StepsRow> = rows
+                .iter()
+                .filter(|r| r.scenario == sc && r.sensor == se)
+                .collect();
+            (
+                rs.iter().filter(|r| r.counts_within_1).count() as u32,
+                rs.len() as u32,
+                rs.iter().map(|r| r.moves_found).sum(),
+                rs.iter().map(|r| r.moves_truth).sum(),
+                rs.iter().map(|r| r.transits_invented).sum(),
+                rs.iter()
+                    .map(|r| r.worst_height_error_m)
+                    .fold(0.0, f64::max),
+            )
+        };
+        let (a, b) = (pick(real_time), pick(smoothed));
+        writeln!(
+            out,
+            "| {sc} | {se} | {}/{} / {}/{} | {}/{} / {}/{} | {} / {} | {:.2} / {:.2} |",
+            a.0, a.1, b.0, b.1, a.2, a.3, b.2, b.3, a.4, b.4, a.5, b.5
+        )?;
+    }
+    Ok(())
 }
 
 pub fn print(out: &mut impl Write, rows: &[StepsRow]) -> anyhow::Result<()> {
