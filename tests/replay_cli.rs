@@ -306,6 +306,63 @@ fn smoothing_offline_knows_each_height_from_both_sides() {
         "causal {c_rms:.3} / {c_max:.3} m, smoothed {s_rms:.3} / {s_max:.3} m"
     );
     assert!(s_rms < 0.02 && s_max < 0.06, "{s_rms} / {s_max}");
+
+    // bounded memory: a 5 s lag smooths and writes in windows as it goes
+    // (measured: within 0.007 m of the whole recording at once, here 10 s
+    // windows over 60 s)
+    let heights = |p: &Path| -> Vec<f64> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+            .collect()
+    };
+    let whole = dir.path().join("whole.est");
+    let lagged = dir.path().join("lagged.est");
+    for (lag, p) in [("0", &whole), ("5", &lagged)] {
+        let out = altifuse()
+            .args([
+                "replay",
+                r,
+                "--smooth",
+                "--smooth-lag",
+                lag,
+                "--out",
+                p.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let (a, b) = (heights(&whole), heights(&lagged));
+    assert_eq!(a.len(), b.len());
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(worst > 0.0 && worst < 0.03, "lagged vs whole: {worst} m");
+    let (l_rms, _) = fused_score(&rec, &lagged);
+    assert!(l_rms < 0.5 * c_rms, "{l_rms}");
+
+    let out = altifuse()
+        .args([
+            "replay",
+            r,
+            "--smooth",
+            "--smooth-lag=-1",
+            "--out",
+            lagged.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--smooth-lag"));
 }
 
 #[test]

@@ -60,10 +60,14 @@ pub struct Args {
     #[arg(long, value_name = "M")]
     pub floor_height_m: Option<f64>,
     /// Smooth the estimates offline (Rauch–Tung–Striebel: each height from
-    /// the barometer before and after it, not only before). Holds the whole
-    /// run in memory (~0.6 KB per IMU sample) and writes at the end.
+    /// the barometer before and after it, not only before).
     #[arg(long)]
     pub smooth: bool,
+    /// With --smooth: smooth each estimate with this much of what came
+    /// after it, holding ~2× this in memory (~0.65 KB per IMU sample);
+    /// 0 = the whole recording at once, written at the end.
+    #[arg(long, value_name = "S", default_value_t = DEFAULT_SMOOTH_LAG_S)]
+    pub smooth_lag: f64,
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
@@ -137,21 +141,33 @@ pub struct Options {
     pub progress: bool,
     /// Smooth offline (`--smooth`).
     pub smooth: bool,
+    /// Its lag (`--smooth-lag`): 0 = the whole recording at once.
+    pub smooth_lag_s: f64,
 }
+
+/// `--smooth-lag`'s default, s: each estimate is smoothed with at least
+/// this much of what came after it.
+pub const DEFAULT_SMOOTH_LAG_S: f64 = 120.0;
 
 /// Where the estimates go: written as they come, or, when smoothing, held
 /// until the recording is in, smoothed, and then written.
 struct Sink<'a, W: Write, V: Write> {
     out: &'a mut EstimateWriter<W>,
     events: Option<&'a mut EventsOut<V>>,
-    /// Smoothing: the estimates so far, and what the step classifier reads
-    /// of each sample's vertical acceleration (its value, the specific force).
+    /// Smoothing: the estimates not written yet, and what the step
+    /// classifier reads of each sample's vertical acceleration (its value,
+    /// the specific force).
     held: Option<(Vec<HeightEstimate>, Vec<[f64; 2]>)>,
+    /// Smoothing with bounded memory: estimates older than this behind the
+    /// newest are smoothed and written once twice this much is held; 0 =
+    /// the whole recording at once.
+    lag_s: f64,
 }
 
 impl<'a, W: Write, V: Write> Sink<'a, W, V> {
     fn new(
         smooth: bool,
+        lag_s: f64,
         out: &'a mut EstimateWriter<W>,
         events: Option<&'a mut EventsOut<V>>,
     ) -> Self {
@@ -159,11 +175,12 @@ impl<'a, W: Write, V: Write> Sink<'a, W, V> {
             out,
             events,
             held: smooth.then(|| (Vec::new(), Vec::new())),
+            lag_s,
         }
     }
 
     #[inline]
-    fn push(&mut self, est: &Estimator, e: &HeightEstimate) -> anyhow::Result<()> {
+    fn push(&mut self, est: &mut Estimator, e: &HeightEstimate) -> anyhow::Result<()> {
         match &mut self.held {
             None => {
                 self.out.write(e).context("cannot write estimates")?;
@@ -177,7 +194,33 @@ impl<'a, W: Write, V: Write> Sink<'a, W, V> {
                     let v = est.last_vertical();
                     verticals.push([v.accel_up_mps2, v.specific_force_norm_mps2]);
                 }
+                let t = e.header.sensor_time_s;
+                if self.lag_s > 0.0 && t - held[0].header.sensor_time_s >= 2.0 * self.lag_s {
+                    self.write_smoothed(est, t - self.lag_s)?;
+                }
             }
+        }
+        Ok(())
+    }
+
+    /// Smooths the held estimates up to time `until` (with all that came
+    /// after them so far), writes them and lets them go.
+    #[cold]
+    fn write_smoothed(&mut self, est: &mut Estimator, until: f64) -> anyhow::Result<()> {
+        let Some((held, verticals)) = &mut self.held else {
+            return Ok(());
+        };
+        let cut = held.partition_point(|e| e.header.sensor_time_s <= until);
+        let n = est.smooth_prefix(held, cut);
+        for (i, e) in held[..n].iter().enumerate() {
+            self.out.write(e).context("cannot write estimates")?;
+            if let Some(ev) = self.events.as_deref_mut() {
+                ev.push(&vertical_of(e, verticals[i]), e);
+            }
+        }
+        held.drain(..n);
+        if !verticals.is_empty() {
+            verticals.drain(..n);
         }
         Ok(())
     }
@@ -193,14 +236,7 @@ impl<'a, W: Write, V: Write> Sink<'a, W, V> {
             for (i, e) in held.iter().enumerate() {
                 self.out.write(e).context("cannot write estimates")?;
                 if let Some(ev) = self.events.as_deref_mut() {
-                    let [a, f] = verticals[i];
-                    let v = VerticalAccel {
-                        header: e.header,
-                        accel_up_mps2: a,
-                        specific_force_norm_mps2: f,
-                        ..VerticalAccel::default()
-                    };
-                    ev.push(&v, e);
+                    ev.push(&vertical_of(e, verticals[i]), e);
                 }
             }
         }
@@ -209,6 +245,17 @@ impl<'a, W: Write, V: Write> Sink<'a, W, V> {
             s.events = ev.finish()?;
         }
         Ok(())
+    }
+}
+
+/// What the step classifier reads of a sample's vertical acceleration,
+/// as the smoothing sink holds it.
+fn vertical_of(e: &HeightEstimate, [a, f]: [f64; 2]) -> VerticalAccel {
+    VerticalAccel {
+        header: e.header,
+        accel_up_mps2: a,
+        specific_force_norm_mps2: f,
+        ..VerticalAccel::default()
     }
 }
 
@@ -436,7 +483,7 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
     mut progress: Progress,
     start: Instant,
 ) -> anyhow::Result<Summary> {
-    let mut sink = Sink::new(prepared.is_some(), out, events);
+    let mut sink = Sink::new(prepared.is_some(), opts.smooth_lag_s, out, events);
     let mut est = prepared.unwrap_or_else(|| Estimator::new(cfg));
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
@@ -468,7 +515,7 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
         }
         count(&mut s, &rec);
         if est.push_stamping(&mut rec, &mut e) {
-            sink.push(&est, &e)?;
+            sink.push(&mut est, &e)?;
             s.estimates += 1;
         }
     }
@@ -487,11 +534,12 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
 pub fn replay_records<W: Write, V: Write>(
     records: &[Record],
     cfg: &Config,
-    smooth: bool,
+    smooth_lag_s: Option<f64>,
     out: &mut EstimateWriter<W>,
     events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
+    let smooth = smooth_lag_s.is_some();
     let mut est = if smooth {
         let mut pre = Prepass::new(cfg);
         for r in records {
@@ -503,11 +551,11 @@ pub fn replay_records<W: Write, V: Write>(
     };
     let mut e = HeightEstimate::default();
     let mut s = Summary::default();
-    let mut sink = Sink::new(smooth, out, events);
+    let mut sink = Sink::new(smooth, smooth_lag_s.unwrap_or(0.0), out, events);
     for rec in records {
         count(&mut s, rec);
         if est.push(rec, &mut e) {
-            sink.push(&est, &e)?;
+            sink.push(&mut est, &e)?;
             s.estimates += 1;
         }
     }
@@ -539,6 +587,12 @@ pub fn load_config(path: Option<&Path>, filter: Option<FilterArg>) -> anyhow::Re
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     use std::io::IsTerminal;
+    if !(args.smooth_lag >= 0.0 && args.smooth_lag.is_finite()) {
+        bail!(
+            "--smooth-lag {} is not a duration: give seconds ≥ 0 (0 = the whole recording at once)",
+            args.smooth_lag
+        );
+    }
     let cfg = load_config(args.config.as_deref(), args.filter)?;
     let out_file = File::create(&args.out)
         .with_context(|| format!("cannot create estimate file {}", args.out.display()))?;
@@ -563,6 +617,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 skip_bad_lines: args.skip_bad_lines,
                 progress: !args.quiet && std::io::stderr().is_terminal(),
                 smooth: args.smooth,
+                smooth_lag_s: args.smooth_lag,
             },
             &mut out,
             events.as_mut(),
@@ -578,7 +633,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             replay_records(
                 &imported.records,
                 &cfg,
-                args.smooth,
+                args.smooth.then_some(args.smooth_lag),
                 &mut out,
                 events.as_mut(),
             )?

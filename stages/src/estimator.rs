@@ -66,6 +66,22 @@ impl Estimator {
         Some(trace.unbridged())
     }
 
+    /// Fixed-lag part of [`Estimator::smooth`], for bounded memory: the
+    /// oldest `cut` of `estimates` (every estimate since recording began or
+    /// since the last call, in order) are replaced by their smoothed values,
+    /// each smoothed with everything pushed so far, and the trace forgets
+    /// them. Returns how many were smoothed (at most `cut`; never the newest,
+    /// whose state is still open), 0 without a trace.
+    pub fn smooth_prefix(&mut self, estimates: &mut [HeightEstimate], cut: usize) -> usize {
+        let Some(sm) = self.fuse.smooth_prefix(cut.min(estimates.len())) else {
+            return 0;
+        };
+        for (s, e) in sm.iter().zip(estimates.iter_mut()) {
+            s.apply_to(e);
+        }
+        sm.len()
+    }
+
     /// Feeds one record; returns `true` when `out` holds a new estimate
     /// (once per IMU sample). Truth and landmark rows are ignored.
     pub fn push(&mut self, rec: &Record, out: &mut HeightEstimate) -> bool {

@@ -547,6 +547,13 @@ impl Fuse {
         self.trace.take().map(|t| *t)
     }
 
+    /// Fixed-lag smoothing of the oldest `cut` recorded samples, which the
+    /// trace then forgets ([`Trace::smooth_prefix`]); `None` when no trace
+    /// is recorded.
+    pub fn smooth_prefix(&mut self, cut: usize) -> Option<Vec<smooth::Smoothed>> {
+        Some(self.trace.as_deref_mut()?.smooth_prefix(cut))
+    }
+
     #[cold]
     #[inline(never)]
     fn trace_close(&mut self) {

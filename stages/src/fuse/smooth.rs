@@ -107,7 +107,7 @@ impl Trace {
         self.data.capacity() * core::mem::size_of::<f64>()
     }
 
-    /// Links the smoother could not bridge in its last run (0 normally).
+    /// Links the smoother could not bridge, over all its passes (0 normally).
     pub fn unbridged(&self) -> u64 {
         self.unbridged
     }
@@ -255,16 +255,16 @@ impl Trace {
         }
     }
 
-    fn smooth_n<const N: usize>(&mut self) -> Vec<Smoothed> {
-        let m = self.len();
-        let mut out = vec![Smoothed::default(); m];
-        if m == 0 {
-            return out;
-        }
+    /// The backward pass from sample `last` (closed) down to 0; the
+    /// smoothed values of samples `0..cut` (`cut` ≤ `last` + 1).
+    fn smooth_n<const N: usize>(&mut self, last: usize, cut: usize) -> Vec<Smoothed> {
+        let mut out = vec![Smoothed::default(); cut];
         let mut unbridged = 0;
-        let (mut xs, mut ps) = self.state::<N>(m - 1, true);
-        out[m - 1] = self.output(m - 1, &xs, &ps);
-        for k in (0..m - 1).rev() {
+        let (mut xs, mut ps) = self.state::<N>(last, true);
+        if last < cut {
+            out[last] = self.output(last, &xs, &ps);
+        }
+        for k in (0..last).rev() {
             let (xf, pf) = self.state::<N>(k, true);
             let link = self.link(k + 1);
             let bridged = if link[L_LINKED] != 0.0 {
@@ -299,21 +299,48 @@ impl Trace {
                 xs = xf;
                 ps = pf;
             }
-            out[k] = self.output(k, &xs, &ps);
+            if k < cut {
+                out[k] = self.output(k, &xs, &ps);
+            }
         }
-        self.unbridged = unbridged;
+        self.unbridged += unbridged;
+        out
+    }
+
+    fn smooth_range(&mut self, last: usize, cut: usize) -> Vec<Smoothed> {
+        match self.n {
+            2 => self.smooth_n::<2>(last, cut),
+            6 => self.smooth_n::<6>(last, cut),
+            7 => self.smooth_n::<7>(last, cut),
+            n => unreachable!("no filter has {n} states"),
+        }
+    }
+
+    /// Fixed-lag smoothing, for bounded memory: the backward pass from the
+    /// newest closed sample, and the smoothed values of the oldest `cut`
+    /// samples, which are then forgotten (the next pass starts again from
+    /// the newest). Each is smoothed with everything up to the newest
+    /// sample: exact for a lag of (newest − its time). `cut` is clamped to
+    /// the closed samples.
+    pub fn smooth_prefix(&mut self, cut: usize) -> Vec<Smoothed> {
+        let closed = self.len() - usize::from(self.open);
+        let cut = cut.min(closed);
+        if cut == 0 {
+            return Vec::new();
+        }
+        let out = self.smooth_range(closed - 1, cut);
+        self.data.drain(..cut * self.stride());
         out
     }
 
     /// The smoothed height, velocity, std and bias at every recorded IMU
     /// sample, in order.
     pub fn smooth(&mut self) -> Vec<Smoothed> {
-        match self.n {
-            2 => self.smooth_n::<2>(),
-            6 => self.smooth_n::<6>(),
-            7 => self.smooth_n::<7>(),
-            n => unreachable!("no filter has {n} states"),
+        let m = self.len();
+        if m == 0 {
+            return Vec::new();
         }
+        self.smooth_range(m - 1, m)
     }
 }
 
@@ -500,6 +527,44 @@ mod tests {
                 "step {k}"
             );
         }
+    }
+
+    #[test]
+    fn a_prefix_is_smoothed_with_everything_so_far_and_then_forgotten() {
+        let mut pr = problem(7);
+        pr.steps = 60;
+        pr.accel.truncate(60);
+        pr.z.truncate(60);
+        let (mut tr, _) = forward(&pr, &[]);
+        let sm = tr.smooth_prefix(25);
+        assert_eq!((sm.len(), tr.len()), (25, 35));
+        let (mean, var) = batch(&pr);
+        for (k, s) in sm.iter().enumerate() {
+            assert!((s.height_m - mean[2 * k]).abs() < 1e-9, "step {k}");
+            assert!((s.height_std_m.powi(2) - var[k]).abs() < 1e-12, "step {k}");
+        }
+        // what is left smooths as the tail of the whole
+        let rest = tr.smooth();
+        for (k, s) in rest.iter().enumerate() {
+            assert!(
+                (s.height_m - mean[2 * (25 + k)]).abs() < 1e-9,
+                "step {}",
+                25 + k
+            );
+        }
+        // never the open sample
+        let mut open = Trace::new(2);
+        open.open(
+            &[0.0; 2],
+            &[1.0, 0.0, 0.0, 1.0],
+            0.0,
+            &[1.0, 0.0, 0.0, 1.0],
+            1.0,
+            1.0,
+            0.0,
+            true,
+        );
+        assert!(open.smooth_prefix(1).is_empty());
     }
 
     #[test]
