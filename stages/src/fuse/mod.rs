@@ -682,9 +682,9 @@ impl Fuse {
 
     // always inlined: `process_vertical` compiles it a second time with AVX2
     #[inline(always)]
-    fn on_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+    fn on_vertical<const TRACE: bool>(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
         self.counters.imu_samples += 1;
-        if self.trace.is_some() {
+        if TRACE {
             self.trace_close();
         }
         let t = v.header.sensor_time_s;
@@ -763,7 +763,7 @@ impl Fuse {
                 self.core.scale_velocity(decay);
             }
         }
-        if self.trace.is_some() {
+        if TRACE {
             self.trace_open(dt, phi, decay);
         }
 
@@ -998,21 +998,33 @@ impl Fuse {
     /// IMU sample in replay, measured; the isolated step's bench shows no
     /// difference): the same IEEE operations in the same order on wider
     /// registers (no FMA), so the same bits.
+    /// Recording a trace for the smoother (offline) takes a build of its own,
+    /// so that the real-time step is the same code as without the smoother.
     #[inline]
     pub fn process_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        if self.trace.is_some() {
+            self.on_vertical_traced(v, out);
+            return;
+        }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above; the check is cached).
             unsafe { self.on_vertical_avx2(v, out) };
             return;
         }
-        self.on_vertical(v, out);
+        self.on_vertical::<false>(v, out);
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn on_vertical_traced(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        self.on_vertical::<true>(v, out);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn on_vertical_avx2(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
-        self.on_vertical(v, out);
+        self.on_vertical::<false>(v, out);
     }
 }
 
