@@ -99,6 +99,8 @@ pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> anyhow::Result
             .lines
             .iter()
             .map(|l| (decimate(l.t, l.v, 4000), l))
+            // a line with nothing to draw gets no legend entry either
+            .filter(|(pts, _)| !pts.is_empty())
             .collect();
         let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
         for (pts, _) in &series {

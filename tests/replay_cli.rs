@@ -307,6 +307,30 @@ fn smoothing_offline_knows_each_height_from_both_sides() {
     );
     assert!(s_rms < 0.02 && s_max < 0.06, "{s_rms} / {s_max}");
 
+    // eval --compare scores (and plots) the smoothed file beside the first
+    let png = dir.path().join("both.png");
+    let out = altifuse()
+        .args(["eval", r, causal.to_str().unwrap(), "--json"])
+        .args([
+            "--compare",
+            smoothed.to_str().unwrap(),
+            "--plot",
+            png.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["fused"]["rms_m"].as_f64().unwrap(), c_rms);
+    assert_eq!(v["compare"]["rms_m"].as_f64().unwrap(), s_rms);
+    assert_eq!(v["compare"]["file"], "smoothed.est");
+    assert!(v["compare"]["height_std"]["nees"].as_f64().unwrap() > 0.0);
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+
     // bounded memory: a 5 s lag smooths and writes in windows as it goes
     // (measured: within 0.007 m of the whole recording at once, here 10 s
     // windows over 60 s)

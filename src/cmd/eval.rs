@@ -25,6 +25,43 @@ pub struct Args {
     /// Print the scores as one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// A second estimate file to score and plot beside the first (e.g. the
+    /// same recording replayed with `--smooth`).
+    #[arg(long, value_name = "EST2.csv")]
+    pub compare: Option<PathBuf>,
+}
+
+/// The second estimate file's scores (`--compare`).
+struct Compared {
+    name: String,
+    est: Vec<EstimateRow>,
+    score: Score,
+    std: Option<StdCheck>,
+}
+
+fn compared(path: &Path, records: &[Record]) -> anyhow::Result<Compared> {
+    let est = read_estimates(path)?;
+    let truth = eval::truth_of(records);
+    let t: Vec<f64> = est.iter().map(|r| r.t_s).collect();
+    let h: Vec<f64> = est.iter().map(|r| r.height_m).collect();
+    let sd: Vec<f64> = est.iter().map(|r| r.height_std_m).collect();
+    let score = eval::score(&truth, &t, &h, WARMUP_S).with_context(|| {
+        format!(
+            "{}: no estimates overlap the truth after the 5 s warm-up",
+            path.display()
+        )
+    })?;
+    let std = eval::std_check(&truth, &t, &h, &sd, WARMUP_S, score.mean_offset_m);
+    Ok(Compared {
+        name: path
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned(),
+        est,
+        score,
+        std,
+    })
 }
 
 /// Scores of one evaluation.
@@ -86,27 +123,47 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let est = read_estimates(&args.estimates)?;
     let ev = evaluate(&records, &est, &cfg)
         .with_context(|| format!("cannot evaluate {}", args.recording.display()))?;
+    let other = match &args.compare {
+        Some(p) => Some(compared(p, &records)?),
+        None => None,
+    };
     if args.json {
         let j = |s: &Score| serde_json::json!({"rms_m": s.rms_m, "max_m": s.max_m, "drift_m_per_h": s.drift_m_per_h, "n": s.n});
-        println!(
-            "{}",
-            serde_json::json!({"fused": j(&ev.fused), "baro_only": j(&ev.baro_only),
-                "baro_only_centred": j(&ev.baro_only_centred),
-                "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m,
-                "height_std": ev.std.map(|c| serde_json::json!({
-                    "within_1_sigma": c.within_1, "within_2_sigma": c.within_2,
-                    "nees": c.nees, "n": c.n}))})
-        );
+        let js = |c: &Option<StdCheck>| {
+            c.map(|c| {
+                serde_json::json!({
+                "within_1_sigma": c.within_1, "within_2_sigma": c.within_2,
+                "nees": c.nees, "n": c.n})
+            })
+        };
+        let mut v = serde_json::json!({"fused": j(&ev.fused), "baro_only": j(&ev.baro_only),
+            "baro_only_centred": j(&ev.baro_only_centred),
+            "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m,
+            "height_std": js(&ev.std)});
+        if let Some(o) = &other {
+            let mut c = j(&o.score);
+            c["file"] = o.name.clone().into();
+            c["height_std"] = js(&o.std).into();
+            v["compare"] = c;
+        }
+        println!("{v}");
     } else {
         println!(
             "{:<28} {:>9} {:>9} {:>12}",
             "estimator", "RMS (m)", "max (m)", "drift (m/h)"
         );
-        for (name, s) in [
-            ("fused", &ev.fused),
-            ("baro only, 1 s trailing MA", &ev.baro_only),
-            ("baro only, 1 s centred MA", &ev.baro_only_centred),
-        ] {
+        let mut rows = vec![
+            ("fused".to_string(), &ev.fused),
+            ("baro only, 1 s trailing MA".to_string(), &ev.baro_only),
+            (
+                "baro only, 1 s centred MA".to_string(),
+                &ev.baro_only_centred,
+            ),
+        ];
+        if let Some(o) = &other {
+            rows.insert(1, (o.name.clone(), &o.score));
+        }
+        for (name, s) in rows {
             println!(
                 "{:<28} {:>9.3} {:>9.3} {:>12.3}",
                 name, s.rms_m, s.max_m, s.drift_m_per_h
@@ -128,7 +185,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     if let Some(p) = &args.plot {
-        plot_eval(p, &args.recording, &records, &est, &cfg, &ev)?;
+        plot_eval(
+            p,
+            &args.recording,
+            &records,
+            &est,
+            &cfg,
+            &ev,
+            other.as_ref(),
+        )?;
         eprintln!("plot written to {}", p.display());
     }
     Ok(())
@@ -141,6 +206,7 @@ fn plot_eval(
     est: &[EstimateRow],
     cfg: &Config,
     ev: &Evaluation,
+    other: Option<&Compared>,
 ) -> anyhow::Result<()> {
     let truth = eval::truth_of(records);
     let tt: Vec<f64> = truth.iter().map(|s| s.t_s).collect();
@@ -162,6 +228,20 @@ fn plot_eval(
     let fe = err(&t, &h);
     let be = err(&bt, &bh);
     let v: Vec<f64> = est.iter().map(|r| r.velocity_mps).collect();
+    // the compared estimate, offset removed as scored
+    let (ot, oh, ov) = match other {
+        Some(o) => (
+            o.est.iter().map(|r| r.t_s).collect(),
+            o.est
+                .iter()
+                .map(|r| r.height_m - o.score.mean_offset_m)
+                .collect(),
+            o.est.iter().map(|r| r.velocity_mps).collect(),
+        ),
+        None => (Vec::new(), Vec::new(), Vec::new()),
+    };
+    let oe = err(&ot, &oh);
+    let other_label = other.map(|o| o.name.as_str()).unwrap_or("");
     let tv: Vec<f64> = (0..tt.len())
         .map(|i| {
             let (a, b) = (i.saturating_sub(1), (i + 1).min(tt.len() - 1));
@@ -172,13 +252,20 @@ fn plot_eval(
             }
         })
         .collect();
-    let title = format!(
+    let mut title = format!(
         "{}: fused RMS {:.3} m, max {:.3} m; barometer only RMS {:.3} m",
         rec_path.file_name().unwrap_or_default().to_string_lossy(),
         ev.fused.rms_m,
         ev.fused.max_m,
         ev.baro_only.rms_m
     );
+    if let Some(o) = other {
+        title += &format!(
+            "; {} RMS {:.3} m, max {:.3} m",
+            o.name, o.score.rms_m, o.score.max_m
+        );
+    }
+
     plot::plot_panels(
         path,
         &title,
@@ -204,6 +291,12 @@ fn plot_eval(
                         v: &h,
                         color: plot::FUSED,
                     },
+                    Line {
+                        label: other_label,
+                        t: &ot,
+                        v: &oh,
+                        color: plot::SMOOTHED,
+                    },
                 ],
             },
             Panel {
@@ -221,6 +314,12 @@ fn plot_eval(
                         v: &fe,
                         color: plot::FUSED,
                     },
+                    Line {
+                        label: other_label,
+                        t: &ot,
+                        v: &oe,
+                        color: plot::SMOOTHED,
+                    },
                 ],
             },
             Panel {
@@ -237,6 +336,12 @@ fn plot_eval(
                         t: &t,
                         v: &v,
                         color: plot::FUSED,
+                    },
+                    Line {
+                        label: other_label,
+                        t: &ot,
+                        v: &ov,
+                        color: plot::SMOOTHED,
                     },
                 ],
             },
