@@ -220,3 +220,53 @@ fn record_and_tap_attach_to_a_running_daemon() {
         ns.shm_files()
     );
 }
+
+#[test]
+fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
+    let ns = Namespace::new("smtap", "");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let o = ns
+        .cmd("tap")
+        .args([
+            "--what", "smoothed", "--lag", "1", "--format", "ndjson", "--count", "30",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("30 smoothed estimates (lag 1 s)"), "{err}");
+    let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 30);
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap();
+    for w in rows.windows(2) {
+        // consecutive IMU samples (200 Hz), in order
+        assert!(w[1]["seq"].as_u64() > w[0]["seq"].as_u64());
+        let dt = f(&w[1], "t") - f(&w[0], "t");
+        assert!(dt > 0.0 && dt < 0.0075, "{dt}");
+    }
+    for r in &rows {
+        assert!(
+            f(r, "height_m").is_finite() && f(r, "height_std_m") > 0.0,
+            "{r}"
+        );
+        // printed at least the lag after it was acquired
+        assert!(f(r, "latency_us") >= 1e6, "{r}");
+    }
+    let o = ns
+        .cmd("tap")
+        .args(["--what", "smoothed", "--lag", "0", "--count", "1"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--lag"));
+    assert!(d.stop(Duration::from_secs(10)));
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -23,6 +23,10 @@ pub enum What {
     Vertical,
     /// Barometric height from barocorr.
     Baro,
+    /// Fused height estimates smoothed with `--lag` s of what came after
+    /// them (a fixed-lag smoother of the daemon's filter, run by this tap
+    /// on the vertical and barometric streams): delayed by the lag.
+    Smoothed,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -42,6 +46,10 @@ pub struct Args {
     /// Stop after this many samples (default: until Ctrl-C).
     #[arg(long)]
     pub count: Option<u64>,
+    /// With `--what smoothed`: each estimate is smoothed with this much of
+    /// what came after it, and printed that much later, s.
+    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    pub lag: f64,
 }
 
 /// One printable sample.
@@ -139,7 +147,145 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Estimate => tap::<HeightEstimate>(t.subscriber(&ESTIMATE)?, &args),
         What::Vertical => tap::<VerticalAccel>(t.subscriber(&VERTICAL)?, &args),
         What::Baro => tap::<BaroHeight>(t.subscriber(&HEIGHT)?, &args),
+        What::Smoothed => {
+            if !(args.lag > 0.0 && args.lag.is_finite()) {
+                anyhow::bail!("--lag {} is not a duration: give seconds > 0", args.lag);
+            }
+            smoothed(&t, &cfg, &args)
+        }
     }
+}
+
+/// Prints one row of `T` (false: stdout is closed).
+fn print_row<T: Row>(out: &mut impl Write, s: &T, format: Format) -> bool {
+    let h = *s.header();
+    let latency_us = monotonic_ns().saturating_sub(h.acquired_ns) as f64 * 1e-3;
+    let vals = s.values();
+    let r = match format {
+        Format::Csv => write!(out, "{},{}", h.seq, h.sensor_time_s).and_then(|_| {
+            for v in &vals {
+                write!(out, ",{v}")?;
+            }
+            writeln!(out, ",{latency_us:.1}")
+        }),
+        Format::Ndjson => {
+            let mut m = serde_json::Map::new();
+            m.insert("seq".into(), h.seq.into());
+            m.insert("t".into(), h.sensor_time_s.into());
+            for (c, v) in T::COLUMNS.iter().zip(&vals) {
+                m.insert((*c).into(), (*v).into());
+            }
+            m.insert("latency_us".into(), latency_us.into());
+            writeln!(out, "{}", serde_json::Value::Object(m))
+        }
+    };
+    r.is_ok()
+}
+
+fn csv_header<T: Row>(out: &mut impl Write, format: Format) -> std::io::Result<()> {
+    if format == Format::Csv {
+        write!(out, "seq,t")?;
+        for c in T::COLUMNS {
+            write!(out, ",{c}")?;
+        }
+        writeln!(out, ",latency_us")?;
+        out.flush()?;
+    }
+    Ok(())
+}
+
+/// `--what smoothed`: the fusion run here on the daemon's vertical and
+/// barometric streams (merged in acquisition order as the fuse stage merges
+/// them, so the same filter), recording its trace; every second the
+/// estimates older than the lag are smoothed with everything since and
+/// printed. Memory: the last lag + 1 s. The reference correction is the
+/// daemon's (causal) one.
+fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyhow::Result<()> {
+    use crate::pipeline::stages::FuseMerge;
+    use altifuse_stages::merge::Merged;
+    use altifuse_stages::{Fuse, FuseInput, Stage};
+    let vin: Inlet<VerticalAccel> = t.subscriber(&VERTICAL)?;
+    let hin: Inlet<BaroHeight> = t.subscriber(&HEIGHT)?;
+    let waiter = Waiter::new(&[vin.fd(), hin.fd()])?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    csv_header::<HeightEstimate>(&mut out, args.format)?;
+    let mut fuse = Fuse::new(&cfg.filter);
+    fuse.record_trace();
+    let mut m = FuseMerge::new(2 * cfg.ipc.subscriber_buffer);
+    let mut est = HeightEstimate::default();
+    let mut held: Vec<HeightEstimate> = Vec::new();
+    let (mut gap_a, mut gap_b) = (GapCounter::default(), GapCounter::default());
+    let (mut printed, mut lost) = (0u64, 0u64);
+    'outer: while !stop_requested() {
+        waiter.wait(200);
+        vin.clear_events();
+        hin.clear_events();
+        loop {
+            let mut got = false;
+            if let Some(v) = vin.receive() {
+                got = true;
+                if !is_eos(&v.header) {
+                    lost += gap_a.observe(v.header.imu_count).0;
+                    m.push_a(v);
+                }
+            }
+            if let Some(b) = hin.receive() {
+                got = true;
+                lost += gap_b.observe(b.header.baro_count).0;
+                m.push_b(b);
+            }
+            while let Some(x) = m.pop(false) {
+                match x {
+                    Merged::A(v) => {
+                        fuse.process_vertical(&v, &mut est);
+                        held.push(est);
+                    }
+                    Merged::B(b) => {
+                        fuse.process(&FuseInput::Baro(b), &mut est);
+                    }
+                }
+            }
+            if !got {
+                break;
+            }
+        }
+        let (Some(first), Some(last)) = (held.first(), held.last()) else {
+            continue;
+        };
+        let newest = last.header.sensor_time_s;
+        if newest - first.header.sensor_time_s < args.lag + 1.0 {
+            continue;
+        }
+        let cut = held.partition_point(|e| e.header.sensor_time_s <= newest - args.lag);
+        let n = fuse
+            .smooth_prefix(cut)
+            .map(|sm| {
+                for (s, e) in sm.iter().zip(held.iter_mut()) {
+                    s.apply_to(e);
+                }
+                sm.len()
+            })
+            .unwrap_or(0);
+        for e in held.drain(..n) {
+            if !print_row(&mut out, &e, args.format) {
+                break 'outer;
+            }
+            printed += 1;
+            if args.count.is_some_and(|c| printed >= c) {
+                break 'outer;
+            }
+        }
+        if out.flush().is_err() {
+            break;
+        }
+    }
+    let _ = out.flush();
+    eprintln!(
+        "altifuse tap: {printed} smoothed estimates (lag {} s), {lost} input samples lost by this tap",
+        args.lag
+    );
+    Ok(())
 }
 
 fn tap<T: Row>(input: Inlet<T>, args: &Args) -> anyhow::Result<()> {
