@@ -226,6 +226,16 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
     let ns = Namespace::new("smtap", "");
     let mut d = ns.daemon(&[]);
     ns.wait_for_stages(Duration::from_secs(20));
+    // the daemon's own estimates meanwhile, to compare by seq
+    let live = ns
+        .cmd("tap")
+        .args([
+            "--what", "estimate", "--format", "ndjson", "--count", "1000",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
     let o = ns
         .cmd("tap")
         .args([
@@ -256,6 +266,29 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
         // printed at least the lag after it was acquired
         assert!(f(r, "latency_us") >= 1e6, "{r}");
     }
+    // it starts from the daemon's estimate, on the daemon's origin: its
+    // first row continues the daemon's height, and the rest stay near it
+    let live = live.wait_with_output().unwrap();
+    let theirs: std::collections::HashMap<u64, f64> = String::from_utf8_lossy(&live.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .map(|v| (v["seq"].as_u64().unwrap(), v["height_m"].as_f64().unwrap()))
+        .collect();
+    let common: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| {
+            theirs
+                .get(&r["seq"].as_u64().unwrap())
+                .map(|h| h - f(r, "height_m"))
+        })
+        .collect();
+    assert_eq!(
+        common.len(),
+        rows.len(),
+        "rows the daemon's tap did not see"
+    );
+    assert!(common[0].abs() < 0.02, "{common:?}");
+    assert!(common.iter().all(|d| d.abs() < 0.3), "{common:?}");
     let o = ns
         .cmd("tap")
         .args(["--what", "smoothed", "--lag", "0", "--count", "1"])

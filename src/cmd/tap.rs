@@ -199,14 +199,19 @@ fn csv_header<T: Row>(out: &mut impl Write, format: Format) -> std::io::Result<(
 /// them, so the same filter), recording its trace; every second the
 /// estimates older than the lag are smoothed with everything since and
 /// printed. Memory: the last lag + 1 s. The reference correction is the
-/// daemon's (causal) one.
+/// daemon's (causal) one. The filter starts from the daemon's estimate
+/// (height, velocity) of the first sample it sees after attaching, so its
+/// heights continue the daemon's, on the daemon's origin.
 fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyhow::Result<()> {
     use crate::pipeline::stages::FuseMerge;
     use altifuse_stages::merge::Merged;
     use altifuse_stages::{Fuse, FuseInput, Stage};
     let vin: Inlet<VerticalAccel> = t.subscriber(&VERTICAL)?;
     let hin: Inlet<BaroHeight> = t.subscriber(&HEIGHT)?;
-    let waiter = Waiter::new(&[vin.fd(), hin.fd()])?;
+    let ein: Inlet<HeightEstimate> = t.subscriber(&ESTIMATE)?;
+    let waiter = Waiter::new(&[vin.fd(), hin.fd(), ein.fd()])?;
+    // the daemon's estimate this filter starts from; inputs up to its seq are dropped
+    let mut start: Option<HeightEstimate> = None;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     csv_header::<HeightEstimate>(&mut out, args.format)?;
@@ -221,19 +226,29 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
         waiter.wait(200);
         vin.clear_events();
         hin.clear_events();
+        ein.clear_events();
+        while let Some(e) = ein.receive() {
+            if start.is_none() && !is_eos(&e.header) && fuse.start_from(e.height_m, e.velocity_mps)
+            {
+                start = Some(e);
+            }
+        }
+        let from_seq = start.map(|e| e.header.seq);
         loop {
             let mut got = false;
             if let Some(v) = vin.receive() {
                 got = true;
-                if !is_eos(&v.header) {
+                if !is_eos(&v.header) && from_seq.is_some_and(|s| v.header.seq > s) {
                     lost += gap_a.observe(v.header.imu_count).0;
                     m.push_a(v);
                 }
             }
             if let Some(b) = hin.receive() {
                 got = true;
-                lost += gap_b.observe(b.header.baro_count).0;
-                m.push_b(b);
+                if from_seq.is_some_and(|s| b.header.seq > s) {
+                    lost += gap_b.observe(b.header.baro_count).0;
+                    m.push_b(b);
+                }
             }
             while let Some(x) = m.pop(false) {
                 match x {

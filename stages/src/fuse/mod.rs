@@ -520,6 +520,22 @@ impl Fuse {
         }
     }
 
+    /// Starts from another filter's estimate (a consumer attaching to a
+    /// running daemon): height and vertical velocity. Before the first
+    /// barometer sample only — the barometer's origin is then put where this
+    /// height is, so the heights continue the other filter's, on its origin.
+    /// Returns false (and changes nothing) once a barometer sample was fused.
+    pub fn start_from(&mut self, height_m: f64, velocity_mps: f64) -> bool {
+        if self.origin_m.is_some() || !(height_m.is_finite() && velocity_mps.is_finite()) {
+            return false;
+        }
+        each_core!(&mut self.core, k => {
+            k.x[H] = height_m;
+            k.x[V] = velocity_mps;
+        });
+        true
+    }
+
     /// Starts with the noise levels another run of the same configuration
     /// ended with (offline: a first pass over the whole recording), as if
     /// they had been learned already: the smoother then weighs the first

@@ -1148,3 +1148,27 @@ fn the_innovations_show_a_barometer_noise_that_is_not_white() {
     assert!(rms > 1.5 * white_rms, "{rms} vs {white_rms}");
     assert!(nees < 0.1, "height NEES {nees}");
 }
+
+#[test]
+fn a_filter_started_from_another_continues_its_height_on_its_origin() {
+    let c = cfg(FilterMode::Default, SensorProfile::Phone);
+    let mut f = Fuse::new(&c);
+    let mut out = HeightEstimate::default();
+    // another filter says 2.5 m, rising at 0.1 m/s
+    assert!(f.start_from(2.5, 0.1));
+    f.process(&vertical(0.0, 0.0, 0.0), &mut out);
+    assert_eq!(out.height_m, 2.5);
+    // the barometer's own height here is 40 m: its origin goes where 2.5 m is
+    f.process(&baro(0.0, 40.0), &mut out);
+    for i in 1..200 {
+        let t = i as f64 * 0.005;
+        f.process(&vertical(t, 0.0, 0.0), &mut out);
+        if i % 8 == 0 {
+            f.process(&baro(t, 40.0 + 0.1 * t), &mut out);
+        }
+    }
+    assert!((out.height_m - (2.5 + 0.1)).abs() < 0.1, "{}", out.height_m);
+    // once a barometer sample is in, the origin is fixed
+    assert!(!f.start_from(0.0, 0.0));
+    assert!(!Fuse::new(&c).start_from(f64::NAN, 0.0));
+}
