@@ -241,22 +241,25 @@ fn replay_reports_what_the_filter_did() {
     assert!(line.contains("barometer innovations: mean NIS"), "{line}");
 }
 
-/// `altifuse eval REC EST --json`'s fused RMS and max, m.
-fn fused_score(rec: &Path, est: &Path) -> (f64, f64) {
-    let out = altifuse()
-        .args([
-            "eval",
-            rec.to_str().unwrap(),
-            est.to_str().unwrap(),
-            "--json",
-        ])
-        .output()
-        .unwrap();
+/// `altifuse ARGS…`, which must succeed (its stderr shown when not).
+fn run_ok(args: &[&str]) -> std::process::Output {
+    let out = altifuse().args(args).output().unwrap();
     assert!(
         out.status.success(),
-        "{}",
+        "altifuse {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    out
+}
+
+/// `altifuse eval REC EST --json`'s fused RMS and max, m.
+fn fused_score(rec: &Path, est: &Path) -> (f64, f64) {
+    let out = run_ok(&[
+        "eval",
+        rec.to_str().unwrap(),
+        est.to_str().unwrap(),
+        "--json",
+    ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     (
         v["fused"]["rms_m"].as_f64().unwrap(),
@@ -268,33 +271,32 @@ fn fused_score(rec: &Path, est: &Path) -> (f64, f64) {
 fn smoothing_offline_knows_each_height_from_both_sides() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("lift.csv");
-    assert!(altifuse()
-        .args([
-            "simulate",
-            "--scenario",
-            "lift",
-            "--sensor",
-            "phone",
-            "--seed",
-            "10"
-        ])
-        .args(["--out", rec.to_str().unwrap()])
-        .output()
-        .unwrap()
-        .status
-        .success());
     let r = rec.to_str().unwrap();
+    run_ok(&[
+        "simulate",
+        "--scenario",
+        "lift",
+        "--sensor",
+        "phone",
+        "--seed",
+        "10",
+        "--out",
+        r,
+    ]);
     let causal = dir.path().join("causal.est");
     assert!(replay(r, causal.to_str().unwrap()).status.success());
     let smoothed = dir.path().join("smoothed.est");
     let events = dir.path().join("smoothed.events");
-    let out = altifuse()
-        .args(["replay", r, "--smooth", "--out", smoothed.to_str().unwrap()])
-        .args(["--events", events.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = run_ok(&[
+        "replay",
+        r,
+        "--smooth",
+        "--out",
+        smoothed.to_str().unwrap(),
+        "--events",
+        events.to_str().unwrap(),
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
     assert!(err.contains("smoothed offline"), "{err}");
     assert_eq!(rows(&smoothed), rows(&causal));
     assert!(events.exists());
@@ -309,21 +311,16 @@ fn smoothing_offline_knows_each_height_from_both_sides() {
 
     // eval --compare scores (and plots) the smoothed file beside the first
     let png = dir.path().join("both.png");
-    let out = altifuse()
-        .args(["eval", r, causal.to_str().unwrap(), "--json"])
-        .args([
-            "--compare",
-            smoothed.to_str().unwrap(),
-            "--plot",
-            png.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(&[
+        "eval",
+        r,
+        causal.to_str().unwrap(),
+        "--json",
+        "--compare",
+        smoothed.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["fused"]["rms_m"].as_f64().unwrap(), c_rms);
     assert_eq!(v["compare"]["rms_m"].as_f64().unwrap(), s_rms);
@@ -345,23 +342,15 @@ fn smoothing_offline_knows_each_height_from_both_sides() {
     let whole = dir.path().join("whole.est");
     let lagged = dir.path().join("lagged.est");
     for (lag, p) in [("0", &whole), ("5", &lagged)] {
-        let out = altifuse()
-            .args([
-                "replay",
-                r,
-                "--smooth",
-                "--smooth-lag",
-                lag,
-                "--out",
-                p.to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        run_ok(&[
+            "replay",
+            r,
+            "--smooth",
+            "--smooth-lag",
+            lag,
+            "--out",
+            p.to_str().unwrap(),
+        ]);
     }
     let (a, b) = (heights(&whole), heights(&lagged));
     assert_eq!(a.len(), b.len());

@@ -595,6 +595,19 @@ pub fn coremotion_episode(
     })
 }
 
+/// One table row per IPIN trial: its floors, each as `cell` writes it.
+fn floor_rows(
+    out: &mut impl Write,
+    results: &[IpinResult],
+    cell: impl Fn(&FloorStats) -> String,
+) -> std::io::Result<()> {
+    for r in results {
+        let floors: Vec<String> = r.floors.iter().map(&cell).collect();
+        writeln!(out, "| {} | {} |", r.trial, floors.join("; "))?;
+    }
+    Ok(())
+}
+
 fn self_check_row(name: &str, c: &SelfCheck) -> String {
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
     let allan: Vec<String> = c
@@ -673,48 +686,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     writeln!(out, "| trial | floor: excess at the landmark times; over all {SHIFTS} shifts min … max, shifts over the target |")?;
     writeln!(out, "|---|---|")?;
-    for r in &ipin_results {
-        let floors: Vec<String> = r
-            .floors
-            .iter()
-            .map(|f| {
-                format!(
-                    "{}: {:+.2}; {:+.2} … {:+.2}, {}/{SHIFTS}",
-                    f.floor,
-                    f.spread_m - f.baro_spread_m,
-                    f.shifted_excess_min_m,
-                    f.shifted_excess_max_m,
-                    f.shifts_over_target
-                )
-            })
-            .collect();
-        writeln!(out, "| {} | {} |", r.trial, floors.join("; "))?;
-    }
+    floor_rows(&mut out, &ipin_results, |f| {
+        format!(
+            "{}: {:+.2}; {:+.2} … {:+.2}, {}/{SHIFTS}",
+            f.floor,
+            f.spread_m - f.baro_spread_m,
+            f.shifted_excess_min_m,
+            f.shifted_excess_max_m,
+            f.shifts_over_target
+        )
+    })?;
     writeln!(
         out,
         "\nThe same, smoothed offline (`altifuse replay --smooth`: each height from the barometer before and after it), beside barometer-only with a centred 1 s average (which also sees both sides):"
     )?;
     writeln!(out, "| trial | floor: spread smoothed / baro only centred (m), excess at the landmark times; over all {SHIFTS} shifts min … max, shifts over the target |")?;
     writeln!(out, "|---|---|")?;
-    for r in &ipin_results {
-        let floors: Vec<String> = r
-            .floors
-            .iter()
-            .map(|f| {
-                format!(
-                    "{}: {:.2} / {:.2}, {:+.2}; {:+.2} … {:+.2}, {}/{SHIFTS}",
-                    f.floor,
-                    f.smoothed_spread_m,
-                    f.baro_centred_spread_m,
-                    f.smoothed_spread_m - f.baro_centred_spread_m,
-                    f.smoothed_shifted_excess_min_m,
-                    f.smoothed_shifted_excess_max_m,
-                    f.smoothed_shifts_over_target
-                )
-            })
-            .collect();
-        writeln!(out, "| {} | {} |", r.trial, floors.join("; "))?;
-    }
+    floor_rows(&mut out, &ipin_results, |f| {
+        format!(
+            "{}: {:.2} / {:.2}, {:+.2}; {:+.2} … {:+.2}, {}/{SHIFTS}",
+            f.floor,
+            f.smoothed_spread_m,
+            f.baro_centred_spread_m,
+            f.smoothed_spread_m - f.baro_centred_spread_m,
+            f.smoothed_shifted_excess_min_m,
+            f.smoothed_shifted_excess_max_m,
+            f.smoothed_shifts_over_target
+        )
+    })?;
     let ph = phyphox(&args.data.join("phyphox-iphone"), &cfg, plots)?;
     writeln!(
         out,

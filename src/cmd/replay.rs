@@ -541,11 +541,7 @@ pub fn replay_records<W: Write, V: Write>(
     let start = Instant::now();
     let smooth = smooth_lag_s.is_some();
     let mut est = if smooth {
-        let mut pre = Prepass::new(cfg);
-        for r in records {
-            pre.push(r);
-        }
-        pre.finish(cfg)
+        Prepass::over(records, cfg)
     } else {
         Estimator::new(cfg)
     };

@@ -307,14 +307,7 @@ fn tap<T: Row>(input: Inlet<T>, args: &Args) -> anyhow::Result<()> {
     let waiter = Waiter::new(&[input.fd()])?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    if args.format == Format::Csv {
-        write!(out, "seq,t")?;
-        for c in T::COLUMNS {
-            write!(out, ",{c}")?;
-        }
-        writeln!(out, ",latency_us")?;
-        out.flush()?;
-    }
+    csv_header::<T>(&mut out, args.format)?;
     let mut gaps = GapCounter::default();
     let (mut received, mut lost) = (0u64, 0u64);
     'outer: while !stop_requested() {
@@ -325,30 +318,9 @@ fn tap<T: Row>(input: Inlet<T>, args: &Args) -> anyhow::Result<()> {
             if is_eos(&h) {
                 continue;
             }
-            let now = monotonic_ns();
             received += 1;
             lost += gaps.observe(s.count()).0;
-            let latency_us = now.saturating_sub(h.acquired_ns) as f64 * 1e-3;
-            let vals = s.values();
-            let r = match args.format {
-                Format::Csv => write!(out, "{},{}", h.seq, h.sensor_time_s).and_then(|_| {
-                    for v in &vals {
-                        write!(out, ",{v}")?;
-                    }
-                    writeln!(out, ",{latency_us:.1}")
-                }),
-                Format::Ndjson => {
-                    let mut m = serde_json::Map::new();
-                    m.insert("seq".into(), h.seq.into());
-                    m.insert("t".into(), h.sensor_time_s.into());
-                    for (c, v) in T::COLUMNS.iter().zip(&vals) {
-                        m.insert((*c).into(), (*v).into());
-                    }
-                    m.insert("latency_us".into(), latency_us.into());
-                    writeln!(out, "{}", serde_json::Value::Object(m))
-                }
-            };
-            if r.is_err() {
+            if !print_row(&mut out, &s, args.format) {
                 // stdout closed (e.g. `| head`): detach quietly
                 break 'outer;
             }

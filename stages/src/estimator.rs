@@ -145,6 +145,16 @@ impl Prepass {
         self.est.push(rec, &mut self.scratch);
     }
 
+    /// The whole first pass over records in memory: the estimator for the
+    /// smoothing pass ([`Prepass::finish`]).
+    pub fn over(records: &[Record], cfg: &Config) -> Estimator {
+        let mut pre = Prepass::new(cfg);
+        for r in records {
+            pre.push(r);
+        }
+        pre.finish(cfg)
+    }
+
     /// A fresh estimator for the smoothing pass: the smoothed reference,
     /// the learned noise, and its trace recording.
     pub fn finish(self, cfg: &Config) -> Estimator {
@@ -164,11 +174,7 @@ impl Prepass {
 /// pass. One estimate per IMU sample, as [`Estimator::push`] gives them
 /// (`altifuse replay --smooth` does the same streaming from a file).
 pub fn smooth_records(records: &[Record], cfg: &Config) -> Vec<HeightEstimate> {
-    let mut pre = Prepass::new(cfg);
-    for r in records {
-        pre.push(r);
-    }
-    let mut est = pre.finish(cfg);
+    let mut est = Prepass::over(records, cfg);
     let mut e = HeightEstimate::default();
     let mut out = Vec::new();
     for r in records {
