@@ -181,6 +181,8 @@ fn record_and_tap_attach_to_a_running_daemon() {
         .output()
         .unwrap();
     assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("waiting for the daemon"), "{err}");
     let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -213,6 +215,29 @@ fn record_and_tap_attach_to_a_running_daemon() {
     assert!(imu > 200, "{imu} IMU rows in 1.5 s");
     let est = altifuse_pipeline::estimate::read_estimates(&out.join("estimates.csv")).unwrap();
     assert!(est.len() > 200, "{} estimates", est.len());
+    assert!(d.stop(Duration::from_secs(10)));
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
+
+#[test]
+fn a_tap_started_before_the_daemon_says_it_waits_then_prints() {
+    let ns = Namespace::new("early", "");
+    let mut tap = ns.tap("estimate");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(tap.rows().is_empty());
+    let mut d = ns.daemon(&[]);
+    let rows = tap.wait_rows(50, Duration::from_secs(30));
+    assert!(rows.windows(2).all(|w| w[1].1 > w[0].1), "seq not rising");
+    let (ok, err) = tap.detach();
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("nothing publishes on") && err.contains("waiting for the daemon"),
+        "{err}"
+    );
     assert!(d.stop(Duration::from_secs(10)));
     assert!(
         ns.shm_files().is_empty(),

@@ -161,6 +161,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "altifuse steps: classifying {0}/estimate + {0}/vertical, publishing on {0}/events",
             cfg.ipc.prefix
         );
+        if !args.serve {
+            crate::pipeline::note_if_waiting(
+                "altifuse steps",
+                &cfg.ipc.prefix,
+                "estimate",
+                ports.estimate_publishers(),
+            );
+        }
         let opts = ClassifyOptions {
             floor_height_m: args.floor_height_m,
             exit_at_end: args.exit_at_end,

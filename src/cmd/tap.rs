@@ -144,9 +144,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = crate::pipeline::load_config(args.config.as_deref())?;
     let t = Transport::new("altifuse.tap", &cfg.ipc)?;
     match args.what {
-        What::Estimate => tap::<HeightEstimate>(t.subscriber(&ESTIMATE)?, &args),
-        What::Vertical => tap::<VerticalAccel>(t.subscriber(&VERTICAL)?, &args),
-        What::Baro => tap::<BaroHeight>(t.subscriber(&HEIGHT)?, &args),
+        What::Estimate => tap::<HeightEstimate>(
+            t.subscriber(&ESTIMATE)?,
+            &args,
+            &cfg.ipc.prefix,
+            ESTIMATE.suffix,
+        ),
+        What::Vertical => tap::<VerticalAccel>(
+            t.subscriber(&VERTICAL)?,
+            &args,
+            &cfg.ipc.prefix,
+            VERTICAL.suffix,
+        ),
+        What::Baro => tap::<BaroHeight>(
+            t.subscriber(&HEIGHT)?,
+            &args,
+            &cfg.ipc.prefix,
+            HEIGHT.suffix,
+        ),
         What::Smoothed => {
             if !(args.lag > 0.0 && args.lag.is_finite()) {
                 anyhow::bail!("--lag {} is not a duration: give seconds > 0", args.lag);
@@ -209,6 +224,12 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
     let vin: Inlet<VerticalAccel> = t.subscriber(&VERTICAL)?;
     let hin: Inlet<BaroHeight> = t.subscriber(&HEIGHT)?;
     let ein: Inlet<HeightEstimate> = t.subscriber(&ESTIMATE)?;
+    crate::pipeline::note_if_waiting(
+        "altifuse tap",
+        &cfg.ipc.prefix,
+        ESTIMATE.suffix,
+        ein.publishers(),
+    );
     let waiter = Waiter::new(&[vin.fd(), hin.fd(), ein.fd()])?;
     // the daemon's estimate this filter starts from; inputs up to its seq are dropped
     let mut start: Option<HeightEstimate> = None;
@@ -303,7 +324,8 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
     Ok(())
 }
 
-fn tap<T: Row>(input: Inlet<T>, args: &Args) -> anyhow::Result<()> {
+fn tap<T: Row>(input: Inlet<T>, args: &Args, prefix: &str, suffix: &str) -> anyhow::Result<()> {
+    crate::pipeline::note_if_waiting("altifuse tap", prefix, suffix, input.publishers());
     let waiter = Waiter::new(&[input.fd()])?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());

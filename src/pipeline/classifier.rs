@@ -126,6 +126,11 @@ impl ClassifierPorts {
             events,
         })
     }
+
+    /// Publishers on the estimate service (0: the daemon is not there yet).
+    pub fn estimate_publishers(&self) -> usize {
+        self.estimate.publishers()
+    }
 }
 
 /// Runs the classifier until a stop request (or the end of a replay with

@@ -27,6 +27,17 @@ pub fn init_tracing() {
         .try_init();
 }
 
+/// A consumer started before the daemon waits for it, silently otherwise:
+/// says so on stderr when nothing publishes on `prefix/suffix` yet.
+pub fn note_if_waiting(who: &str, prefix: &str, suffix: &str, publishers: usize) {
+    if publishers == 0 {
+        eprintln!(
+            "{who}: nothing publishes on {prefix}/{suffix} yet: waiting for the daemon \
+             (`altifuse daemon`, same ipc.prefix); Ctrl-C to stop"
+        );
+    }
+}
+
 /// Loads the config (`--config FILE` or the search order).
 pub fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
     let (cfg, _) = Config::load(path)?;

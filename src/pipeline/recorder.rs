@@ -160,6 +160,15 @@ pub fn record_ipc(
     let imu: Inlet<ImuSample> = t.subscriber(&IMU)?;
     let baro: Inlet<BaroSample> = t.subscriber(&BARO)?;
     let est: Inlet<HeightEstimate> = t.subscriber(&ESTIMATE)?;
+    if !progress {
+        // `altifuse record`, not the daemon's own recorder
+        super::note_if_waiting(
+            "altifuse record",
+            &cfg.ipc.prefix,
+            IMU.suffix,
+            imu.publishers(),
+        );
+    }
     let mut prog: Option<Outlet<Progress>> = if progress {
         Some(t.publisher(&PROGRESS)?)
     } else {
