@@ -39,6 +39,8 @@ pub enum Command {
     Record(cmd::record::Args),
     /// Attach to the running daemon and print step and transit events.
     Steps(cmd::steps::Args),
+    /// Attach to the running daemon and show it live: height, its course, transits, stages.
+    Monitor(cmd::monitor::Args),
 }
 
 /// Commands that print for a reader (`altifuse eval … | head`, `tap |
@@ -73,5 +75,6 @@ pub fn main() -> anyhow::Result<()> {
         Command::Tap(a) => cmd::tap::run(a),
         Command::Record(a) => cmd::record::run(a),
         Command::Steps(a) => cmd::steps::run(a),
+        Command::Monitor(a) => cmd::monitor::run(a),
     }
 }

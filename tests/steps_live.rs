@@ -385,3 +385,111 @@ fn a_classifier_attached_and_detached_mid_replay_leaves_it_lossless() {
         ns.shm_files()
     );
 }
+
+/// The last frame of `altifuse monitor`'s output (frames end with a blank line).
+fn last_frame(text: &str) -> &str {
+    text.trim_end().rsplit("\n\n").next().unwrap_or_default()
+}
+
+#[test]
+fn the_monitor_shows_the_height_the_stages_and_the_classifiers_events() {
+    let ns = Namespace::new("mon", "");
+    let rec = ns.path("stairs.csv");
+    let ok = std::process::Command::new(EXE)
+        .arg("simulate")
+        .args(["--scenario", "stairs", "--sensor", "phone", "--seed", "4"])
+        .arg("--out")
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "simulate failed");
+    // the classifier and the monitor first, so they see the whole replay
+    let mut a = steps(&ns, "a", &["--exit-at-end", "--floor-height-m", "3.42"]);
+    let a_err = ns.path("a.err");
+    wait_for("classifier up", Duration::from_secs(30), || {
+        read(&a_err).contains("classifying")
+    });
+    let mon_out = ns.path("monitor.out");
+    let mut m = ns
+        .cmd("monitor")
+        .args(["--floor-height-m", "3.42"])
+        .stdout(std::fs::File::create(&mon_out).unwrap())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for("monitor's first frame", Duration::from_secs(30), || {
+        read(&mon_out).contains("waiting for the daemon")
+    });
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "10",
+        "--exit-at-end",
+    ]);
+    assert!(
+        d.wait(Duration::from_secs(120)),
+        "daemon failed:\n{}",
+        d.log()
+    );
+    assert!(
+        wait_exit(&mut a, Duration::from_secs(30)),
+        "classifier: {}",
+        read(&a_err)
+    );
+    // one more frame after the classifier's last event
+    std::thread::sleep(Duration::from_millis(2500));
+    sigint(&m);
+    assert!(wait_exit(&mut m, Duration::from_secs(10)), "monitor failed");
+
+    let text = read(&mon_out);
+    let frames: Vec<&str> = text.trim_end().split("\n\n").collect();
+    assert!(frames.len() >= 5, "{} frames:\n{text}", frames.len());
+    // while the replay ran: the fuse stage's rate near 10 × 200 Hz
+    let rates: Vec<f64> = frames
+        .iter()
+        .filter_map(|f| {
+            let rest = &f[f.find(" fuse ")? + 6..];
+            rest.split(' ').next()?.parse().ok()
+        })
+        .collect();
+    assert!(
+        rates.iter().any(|r| (1500.0..2500.0).contains(r)),
+        "fuse rates {rates:?}:\n{text}"
+    );
+    // the last frame: the classifier's own events, counted and listed
+    let f = last_frame(&text);
+    eprintln!("{} frames, the last:\n{f}", frames.len());
+    let live = read_events(&ns.path("a.out")).unwrap();
+    let count = |m: EventMode| live.iter().filter(|r| r.mode == m).count();
+    let steps_line = format!(
+        "steps     up {} · down {} · level {}",
+        count(EventMode::Up),
+        count(EventMode::Down),
+        count(EventMode::Level)
+    );
+    assert!(f.contains(&steps_line), "want {steps_line:?} in:\n{f}");
+    let t = transits(&live);
+    assert_eq!(t.len(), 2, "{t:?}");
+    // newest first: down the stairs to floor 0, after up to floor 1
+    let want_last = format!("transits  stairs {:+.2} m", t[1].rise_m);
+    assert!(f.contains(&want_last), "want {want_last:?} in:\n{f}");
+    assert!(f.contains(", floor +0, "), "{f}");
+    assert!(f.contains(&format!("stairs {:+.2} m", t[0].rise_m)), "{f}");
+    assert!(f.contains(", floor +1, "), "{f}");
+    assert!(
+        f.contains("floor     +0 (from the height, 3.42 m floors)"),
+        "{f}"
+    );
+    assert!(f.contains("height    "), "{f}");
+    assert!(f.contains(" lost by this monitor"), "{f}");
+    assert_eq!(ns.dead_nodes(), 0);
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -4,6 +4,7 @@ pub mod calibrate;
 pub mod daemon;
 pub mod eval;
 pub mod import;
+pub mod monitor;
 pub mod record;
 pub mod replay;
 pub mod run;
