@@ -284,12 +284,13 @@ impl<const N: usize> Kalman<N> {
         var_a: f64,
         bias_rw_var_per_s: [f64; 4],
         u: &[f64; 4],
-    ) -> Result<(), KalmanError> {
+    ) -> Result<f64, KalmanError> {
         self.predict_bias_vector_with(t, a_m, var_a, bias_rw_var_per_s, u, (1.0, 0.0))
     }
 
-    /// [`Kalman::predict_bias_vector`] with the states after the bias (index
-    /// 6 on) decaying as `x ← φ·x` with process noise `q` added to their
+    /// [`Kalman::predict_bias_vector`] (which returns the vertical bias's
+    /// variance u'ᵀ·Pββ·u' before the prediction, which does not change it)
+    /// with the states after the bias (index 6 on) decaying as `x ← φ·x` with process noise `q` added to their
     /// variance: `extra = (φ, q)`; (1, 0) holds them.
     #[inline]
     pub fn predict_bias_vector_with(
@@ -300,7 +301,7 @@ impl<const N: usize> Kalman<N> {
         bias_rw_var_per_s: [f64; 4],
         u: &[f64; 4],
         extra: (f64, f64),
-    ) -> Result<(), KalmanError> {
+    ) -> Result<f64, KalmanError> {
         let (phi, q_extra) = extra;
         const { assert!(N >= 6, "the bias-vector model has at least 6 states") };
         let x = &self.x;
@@ -319,7 +320,7 @@ impl<const N: usize> Kalman<N> {
         let mut r0 = [0.0; N];
         let mut r1 = [0.0; N];
         let mut w = [0.0; N];
-        let (mut m0, mut m1, mut sv) = (0.0, 0.0, var_a);
+        let (mut m0, mut m1, mut sv, mut bias_var) = (0.0, 0.0, var_a, 0.0);
         for e in 0..N - 2 {
             r0[e] = p[(0, 2 + e)];
             r1[e] = p[(1, 2 + e)];
@@ -332,6 +333,7 @@ impl<const N: usize> Kalman<N> {
                 m0 += r0[e] * u[e];
                 m1 += r1[e] * u[e];
                 sv += u[e] * acc;
+                bias_var += u[e] * acc;
             }
         }
         let tm0 = m0 + t * m1;
@@ -369,7 +371,7 @@ impl<const N: usize> Kalman<N> {
         }
         self.x[0] = h;
         self.x[1] = v;
-        Ok(())
+        Ok(bias_var)
     }
 
     /// The innovation of a measurement of the sum of states `i` and `j`

@@ -243,9 +243,9 @@ impl Core {
         bias_rw: &[f64; 4],
         u: &[f64; 4],
         weather: (f64, f64),
-    ) -> Result<(), KalmanError> {
+    ) -> Result<f64, KalmanError> {
         match self {
-            Core::Paper(k) => k.predict_paper(dt, a_m, var_a),
+            Core::Paper(k) => k.predict_paper(dt, a_m, var_a).map(|_| 0.0),
             Core::Bias(k) => k.predict_bias_vector(dt, a_m, var_a, *bias_rw, u),
             Core::Weather(k) => k.predict_bias_vector_with(dt, a_m, var_a, *bias_rw, u, weather),
         }
@@ -749,30 +749,38 @@ impl Fuse {
         };
         let (mut phi, mut decay) = (1.0, 1.0);
         if dt > 0.0 {
+            // the bias and its variance before the prediction (which keeps the bias)
+            let b = self.core.bias(&self.up);
+            let weather = self.weather_step(dt);
+            phi = weather.0;
+            let bias_var = match self
+                .core
+                .predict(dt, a_m, var_a, &self.bias_rw, &self.up, weather)
+            {
+                Ok(bias_var) => bias_var,
+                Err(_) => {
+                    self.reset_covariance();
+                    self.core.bias_var(&self.up)
+                }
+            };
             if valid {
                 let gyro = if v.gyro_norm_rps.is_finite() {
                     v.gyro_norm_rps
                 } else {
                     f64::INFINITY
                 };
-                // At rest the net acceleration is 0, as far as the bias is known
-                // (but a slow sway must not pass for rest while the bias is unknown).
-                let sb = self.core.bias_var(&self.up).max(0.0).sqrt();
-                let limit = self.rest_accel_std + sb.min(self.rest_accel_std);
-                let b = self.core.bias(&self.up);
-                self.imu_still
-                    .push(dt, a, gyro, b, limit, self.rest_gyro_rps);
+                // At rest the net acceleration is 0, as far as the bias is known.
+                self.imu_still.push(
+                    dt,
+                    a,
+                    gyro,
+                    b,
+                    bias_var,
+                    self.rest_accel_std,
+                    self.rest_gyro_rps,
+                );
             } else {
                 self.imu_still.interrupt();
-            }
-            let weather = self.weather_step(dt);
-            phi = weather.0;
-            if self
-                .core
-                .predict(dt, a_m, var_a, &self.bias_rw, &self.up, weather)
-                .is_err()
-            {
-                self.reset_covariance();
             }
             if stale {
                 decay = (-dt / STALE_VELOCITY_DECAY_S).exp();

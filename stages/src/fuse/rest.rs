@@ -38,6 +38,15 @@ impl Default for ImuStillness {
     }
 }
 
+/// |net| < limit + min(√bias_var, limit), without the square root: past
+/// `limit`, the excess squared against the variance (a negative variance,
+/// rounding, or a NaN one count as 0, as `f64::max(0.0)` made them before).
+#[inline]
+fn accel_quiet(net: f64, bias_var: f64, limit: f64) -> bool {
+    let over = net.abs() - limit;
+    over < 0.0 || (over < limit && over * over < bias_var)
+}
+
 impl ImuStillness {
     pub fn new() -> Self {
         Self {
@@ -60,15 +69,20 @@ impl ImuStillness {
         self.lp
     }
 
-    /// Feeds one valid sample; `bias`: the current accelerometer bias estimate,
-    /// `accel_limit`: the largest quiet |net acceleration|, `gyro_limit`: rad/s.
+    /// Feeds one valid sample; `bias`: the current accelerometer bias
+    /// estimate and `bias_var` its variance; `gyro_limit`: rad/s. The
+    /// sample is quiet while |net acceleration| < `accel_limit` + min(σ_bias,
+    /// `accel_limit`) (a slow sway must not pass for rest while the bias is
+    /// unknown), compared without a square root.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     pub fn push(
         &mut self,
         dt: f64,
         accel: f64,
         gyro_norm: f64,
         bias: f64,
+        bias_var: f64,
         accel_limit: f64,
         gyro_limit: f64,
     ) {
@@ -86,7 +100,7 @@ impl ImuStillness {
         let d = accel - self.raw_mean;
         self.raw_mean += alpha * d;
         self.raw_var = (1.0 - alpha) * (self.raw_var + alpha * d * d);
-        let quiet = (self.lp - bias).abs() < accel_limit && self.gyro < gyro_limit;
+        let quiet = accel_quiet(self.lp - bias, bias_var, accel_limit) && self.gyro < gyro_limit;
         self.quiet_s = if quiet { self.quiet_s + dt } else { 0.0 };
     }
 
@@ -198,5 +212,43 @@ impl BaroRate {
             mps: sth / stt,
             std_mps: (noise_var / stt).sqrt(),
         })
+    }
+}
+
+#[cfg(test)]
+mod accel_quiet_tests {
+    use super::accel_quiet;
+
+    /// What the stage compared before, with the square root.
+    fn with_sqrt(net: f64, bias_var: f64, limit: f64) -> bool {
+        net.abs() < limit + bias_var.max(0.0).sqrt().min(limit)
+    }
+
+    #[test]
+    fn agrees_with_the_square_root_form() {
+        let limit = 0.05;
+        let vars = [-1e-18, 0.0, 1e-6, 4e-4, 2.5e-3, 1e-2, 1.0, f64::NAN];
+        let mut checked = 0;
+        for &v in &vars {
+            for i in -400..=400 {
+                let net = i as f64 * 3.7e-4;
+                // exactly on the boundary the two may round apart; nowhere else
+                let sb = v.max(0.0).sqrt().min(limit);
+                if (net.abs() - (limit + sb)).abs() < 1e-12 {
+                    continue;
+                }
+                assert_eq!(
+                    accel_quiet(net, v, limit),
+                    with_sqrt(net, v, limit),
+                    "net {net}, var {v}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 6000);
+        assert!(accel_quiet(0.0699, 4e-4, limit)); // under 0.05 + 0.02
+        assert!(!accel_quiet(0.071, 4e-4, limit));
+        assert!(!accel_quiet(0.051, f64::NAN, limit));
+        assert!(!accel_quiet(0.1, 1.0, limit));
     }
 }
