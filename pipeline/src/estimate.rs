@@ -131,14 +131,20 @@ pub fn read_estimates_from<R: BufRead>(
         line,
         what,
     };
-    match lines.next() {
-        Some(Ok(h)) if h.trim_end().starts_with(ESTIMATE_HEADER) => {}
-        Some(Err(source)) => {
-            return Err(EstimateReadError::Io {
+    // a line that is not UTF-8 is a bad line, named; other read errors are I/O
+    let read_err = |line: u64, source: io::Error| {
+        if source.kind() == io::ErrorKind::InvalidData {
+            bad(line, "not UTF-8 text".into())
+        } else {
+            EstimateReadError::Io {
                 path: path.to_path_buf(),
                 source,
-            })
+            }
         }
+    };
+    match lines.next() {
+        Some(Ok(h)) if h.trim_end().starts_with(ESTIMATE_HEADER) => {}
+        Some(Err(source)) => return Err(read_err(1, source)),
         _ => {
             return Err(EstimateReadError::Header {
                 path: path.to_path_buf(),
@@ -147,10 +153,7 @@ pub fn read_estimates_from<R: BufRead>(
     }
     for (i, line) in lines.enumerate() {
         let n = i as u64 + 2;
-        let line = line.map_err(|source| EstimateReadError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let line = line.map_err(|e| read_err(n, e))?;
         if line.trim().is_empty() {
             continue;
         }

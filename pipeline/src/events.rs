@@ -288,19 +288,26 @@ pub fn read_events_from<R: BufRead>(
     input: R,
     path: &Path,
 ) -> Result<Vec<EventRow>, EventReadError> {
-    let io_err = |source| EventReadError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
     let bad = |line: u64, what: String| EventReadError::Line {
         path: path.to_path_buf(),
         line,
         what,
     };
+    // a line that is not UTF-8 is a bad line, named; other read errors are I/O
+    let read_err = |line: u64, source: io::Error| {
+        if source.kind() == io::ErrorKind::InvalidData {
+            bad(line, "not UTF-8 text".into())
+        } else {
+            EventReadError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
+        }
+    };
     let mut lines = input.lines();
     match lines.next() {
         Some(Ok(h)) if h.trim_end() == EVENTS_HEADER => {}
-        Some(Err(e)) => return Err(io_err(e)),
+        Some(Err(e)) => return Err(read_err(1, e)),
         _ => {
             return Err(EventReadError::Header {
                 path: path.to_path_buf(),
@@ -310,7 +317,7 @@ pub fn read_events_from<R: BufRead>(
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let n = i as u64 + 2;
-        let line = line.map_err(io_err)?;
+        let line = line.map_err(|e| read_err(n, e))?;
         if line.trim().is_empty() {
             continue;
         }

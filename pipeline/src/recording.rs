@@ -78,6 +78,13 @@ pub enum LineProblem {
         t_s: f64,
         previous_s: f64,
     },
+    /// A time far ahead of both the line before it and the line after it
+    /// (which continues from the line before): this line's time is wrong.
+    TimeJumpsAhead {
+        t_s: f64,
+        before_s: f64,
+        after_s: f64,
+    },
     PartialQuaternion,
     Io(String),
 }
@@ -102,6 +109,14 @@ impl fmt::Display for LineProblem {
             LineProblem::TimeBackwards { t_s, previous_s } => {
                 write!(f, "time goes backwards: t = {t_s} after t = {previous_s}")
             }
+            LineProblem::TimeJumpsAhead {
+                t_s,
+                before_s,
+                after_s,
+            } => write!(
+                f,
+                "time jumps ahead: t = {t_s} between t = {before_s} and t = {after_s} (the lines before and after it)"
+            ),
             LineProblem::PartialQuaternion => {
                 write!(f, "quaternion fields must be all given or all empty")
             }
@@ -150,6 +165,15 @@ pub struct RecordingReader<R> {
     gaps: Vec<Gap>,
     gap_count: u64,
     done: bool,
+    /// A record whose time jumped ahead by more than the gap threshold, and
+    /// its line: held back until the next record shows whether time jumped
+    /// (a gap: it is returned) or this one line is wrong (it is reported and
+    /// dropped, and nothing after it is lost).
+    held: Option<(Record, u64)>,
+    /// The record read after a held one, returned next, and its line.
+    pending: Option<(Record, u64)>,
+    /// Line of the record returned last.
+    returned_line: u64,
 }
 
 impl RecordingReader<io::BufReader<std::fs::File>> {
@@ -176,6 +200,9 @@ impl<R: BufRead> RecordingReader<R> {
             gaps: Vec::new(),
             gap_count: 0,
             done: false,
+            held: None,
+            pending: None,
+            returned_line: 0,
         }
     }
 
@@ -185,7 +212,7 @@ impl<R: BufRead> RecordingReader<R> {
 
     /// Line number of the record returned last.
     pub fn line(&self) -> u64 {
-        self.line_no
+        self.returned_line
     }
 
     /// The first gaps found (at most 64) and how many there were in all.
@@ -291,24 +318,83 @@ impl<R: BufRead> RecordingReader<R> {
     /// holds is unspecified.
     #[inline]
     pub fn next_checked_into(&mut self, out: &mut Record) -> Option<Result<(), LineError>> {
-        if let Err(e) = self.read_into(out)? {
-            return Some(Err(e));
+        loop {
+            let line = if let Some((rec, line)) = self.pending.take() {
+                *out = rec;
+                line
+            } else {
+                match self.read_into(out) {
+                    Some(Ok(())) => self.line_no,
+                    Some(Err(e)) => return Some(Err(e)),
+                    None => {
+                        // the end: a record held back was the last, and right
+                        let (rec, line) = self.held.take()?;
+                        *out = rec;
+                        self.accept(out, line);
+                        return Some(Ok(()));
+                    }
+                }
+            };
+            let t = out.t_s();
+            if let Some((held, held_line)) = &self.held {
+                let (held_t, held_line) = (held.t_s(), *held_line);
+                if t >= held_t {
+                    // time did jump (a gap): the held record first, this one next
+                    let rec = std::mem::replace(out, *held);
+                    self.held = None;
+                    self.pending = Some((rec, line));
+                    self.accept(out, held_line);
+                    return Some(Ok(()));
+                }
+                if t >= self.last_t {
+                    // this one continues from before the jump: the held line is wrong
+                    self.held = None;
+                    self.pending = Some((*out, line));
+                    return Some(Err(LineError {
+                        path: self.path.clone(),
+                        line: held_line,
+                        problem: LineProblem::TimeJumpsAhead {
+                            t_s: held_t,
+                            before_s: self.last_t,
+                            after_s: t,
+                        },
+                    }));
+                }
+            }
+            if t < self.last_t {
+                return Some(Err(LineError {
+                    path: self.path.clone(),
+                    line,
+                    problem: LineProblem::TimeBackwards {
+                        t_s: t,
+                        previous_s: self.last_t,
+                    },
+                }));
+            }
+            if self.held.is_none()
+                && t - self.last_t > self.gap_threshold_s
+                && self.last_t.is_finite()
+            {
+                self.held = Some((*out, line));
+                continue;
+            }
+            self.accept(out, line);
+            return Some(Ok(()));
         }
-        let rec = &*out;
+    }
+
+    /// Takes `rec` (from line `line`) as the next record: time and gaps.
+    #[inline]
+    fn accept(&mut self, rec: &Record, line: u64) {
         let t = rec.t_s();
-        if t < self.last_t {
-            return Some(Err(self.err(LineProblem::TimeBackwards {
-                t_s: t,
-                previous_s: self.last_t,
-            })));
-        }
         self.last_t = t;
-        let (idx, stream) = match &rec {
+        self.returned_line = line;
+        let (idx, stream) = match rec {
             Record::Imu(_) => (0, "imu"),
             Record::Baro(b) if b.source == BARO_MOBILE => (1, "baro"),
             Record::Baro(_) => (2, "refbaro"),
             Record::Truth(_) => (3, "truth"),
-            Record::Landmark(_) | Record::Step(_) => return Some(Ok(())),
+            Record::Landmark(_) | Record::Step(_) => return,
         };
         let prev = self.last_stream_t[idx];
         // The reference barometer may legitimately be slow (0.1 Hz).
@@ -321,7 +407,7 @@ impl<R: BufRead> RecordingReader<R> {
             self.gap_count += 1;
             if self.gaps.len() < MAX_GAPS_KEPT {
                 self.gaps.push(Gap {
-                    line: self.line_no,
+                    line,
                     stream,
                     from_s: prev,
                     to_s: t,
@@ -329,7 +415,6 @@ impl<R: BufRead> RecordingReader<R> {
             }
         }
         self.last_stream_t[idx] = t;
-        Some(Ok(()))
     }
 }
 
@@ -783,6 +868,102 @@ mod tests {
                 rise_m: 0.17
             })
         );
+    }
+
+    /// (line, time) of each record, and (line, problem) of each error.
+    type Read = (Vec<(u64, f64)>, Vec<(u64, LineProblem)>);
+
+    fn times_and_errors(text: &str) -> Read {
+        let mut r = RecordingReader::new(text.as_bytes(), Path::new("test.csv"));
+        let (mut ok, mut bad) = (Vec::new(), Vec::new());
+        while let Some(x) = r.next_checked() {
+            match x {
+                Ok(rec) => ok.push((r.line(), rec.t_s())),
+                Err(e) => bad.push((e.line, e.problem)),
+            }
+        }
+        (ok, bad)
+    }
+
+    fn baro_rows(times: &[f64]) -> String {
+        times
+            .iter()
+            .map(|t| format!("baro,{t},101325,\n"))
+            .collect()
+    }
+
+    #[test]
+    fn one_wild_time_costs_its_own_line_not_the_rest() {
+        // 0.0 … 0.9, with line 4's time 1000 s ahead of both neighbours
+        let mut t: Vec<f64> = (0..10).map(|i| i as f64 * 0.1).collect();
+        t[3] = 1000.0;
+        let (ok, bad) = times_and_errors(&baro_rows(&t));
+        assert_eq!(
+            bad,
+            vec![(
+                4,
+                LineProblem::TimeJumpsAhead {
+                    t_s: 1000.0,
+                    before_s: 0.2,
+                    after_s: 0.4
+                }
+            )]
+        );
+        let lines: Vec<u64> = ok.iter().map(|x| x.0).collect();
+        assert_eq!(lines, vec![1, 2, 3, 5, 6, 7, 8, 9, 10]);
+        assert!(ok.iter().all(|&(l, t)| t == (l - 1) as f64 * 0.1));
+    }
+
+    #[test]
+    fn a_real_gap_is_kept_and_noted_at_its_line() {
+        // time jumps from 0.2 to 50 and goes on from there; the last one jumps too
+        let (ok, bad) = times_and_errors(&baro_rows(&[0.0, 0.1, 0.2, 50.0, 50.1, 50.2, 90.0]));
+        assert!(bad.is_empty(), "{bad:?}");
+        assert_eq!(
+            ok,
+            vec![
+                (1, 0.0),
+                (2, 0.1),
+                (3, 0.2),
+                (4, 50.0),
+                (5, 50.1),
+                (6, 50.2),
+                (7, 90.0)
+            ]
+        );
+        let text = baro_rows(&[0.0, 0.1, 0.2, 50.0, 50.1]);
+        let mut r = RecordingReader::new(text.as_bytes(), Path::new("test.csv"));
+        while r.next_checked().is_some() {}
+        let (gaps, n) = r.gaps();
+        assert_eq!(n, 1);
+        assert_eq!((gaps[0].line, gaps[0].from_s, gaps[0].to_s), (4, 0.2, 50.0));
+    }
+
+    #[test]
+    fn behind_a_wild_time_a_line_from_before_is_still_backwards() {
+        // 100 is wild; 0.05 goes back even from before it; 0.3 continues
+        let (ok, bad) = times_and_errors(&baro_rows(&[0.1, 0.2, 100.0, 0.05, 0.3]));
+        assert_eq!(
+            bad,
+            vec![
+                (
+                    4,
+                    LineProblem::TimeBackwards {
+                        t_s: 0.05,
+                        previous_s: 0.2
+                    }
+                ),
+                (
+                    3,
+                    LineProblem::TimeJumpsAhead {
+                        t_s: 100.0,
+                        before_s: 0.2,
+                        after_s: 0.3
+                    }
+                )
+            ]
+        );
+        assert_eq!(ok, vec![(1, 0.1), (2, 0.2), (5, 0.3)]);
     }
 
     #[test]

@@ -314,7 +314,7 @@ fn read_csv<const N: usize>(path: &Path, skipped: &mut Skipped) -> Result<Track<
             what: format!("header {header:?}: expected t_unix_s and {N} more column(s)"),
         });
     }
-    let mut track = Track::new();
+    let (mut rows, mut row_lines) = (Vec::new(), Vec::new());
     for (i, raw) in lines {
         let line_no = i + 1;
         let line = raw.trim_end_matches('\r').trim();
@@ -340,12 +340,16 @@ fn read_csv<const N: usize>(path: &Path, skipped: &mut Skipped) -> Result<Track<
         })();
         match parsed {
             Ok((t, v)) => {
-                if !track.push(t, v) {
-                    skipped.add(path, line_no, format!("time {t} does not advance"));
-                }
+                rows.push((t, v));
+                row_lines.push(line_no);
             }
             Err(what) => skipped.add(path, line_no, what),
         }
+    }
+    let (track, left_out) = Track::from_rows(&rows);
+    for i in left_out {
+        let t = rows[i].0;
+        skipped.add(path, row_lines[i], format!("time {t} does not advance"));
     }
     Ok(track)
 }

@@ -170,15 +170,15 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         input: &Path,
         skipped: &mut Skipped,
     ) -> Track<N> {
-        let mut t = Track::new();
-        for &(line, _, sensor, v) in &s.rows {
-            if !t.push(sensor + off, v) {
-                skipped.add(
-                    input,
-                    line,
-                    format!("{tag}: SensorTimestamp {sensor} does not advance"),
-                );
-            }
+        let rows: Vec<_> = s.rows.iter().map(|r| (r.2 + off, r.3)).collect();
+        let (t, left_out) = Track::from_rows(&rows);
+        for i in left_out {
+            let (line, _, sensor, _) = s.rows[i];
+            skipped.add(
+                input,
+                line,
+                format!("{tag}: SensorTimestamp {sensor} does not advance"),
+            );
         }
         t
     }

@@ -155,6 +155,53 @@ pub fn number(text: &str, field: &str) -> Result<f64, String> {
     }
 }
 
+/// Which of `t` (in order) form the longest strictly increasing
+/// subsequence — of several, the one that takes the earliest element at
+/// each step. Non-finite times are never in it. O(n log n).
+pub fn longest_increasing(t: &[f64]) -> Vec<bool> {
+    let n = t.len();
+    // length of the longest increasing run ending at i, and starting at i
+    let (mut end, mut start) = (vec![0usize; n], vec![0usize; n]);
+    let mut tails: Vec<f64> = Vec::new();
+    for (i, &x) in t.iter().enumerate() {
+        if !x.is_finite() {
+            continue;
+        }
+        let k = tails.partition_point(|&y| y < x);
+        if k == tails.len() {
+            tails.push(x);
+        } else {
+            tails[k] = x;
+        }
+        end[i] = k + 1;
+    }
+    let best = tails.len();
+    tails.clear();
+    for (i, &x) in t.iter().enumerate().rev() {
+        if !x.is_finite() {
+            continue;
+        }
+        // increasing forward = decreasing backward: on −t
+        let k = tails.partition_point(|&y| y < -x);
+        if k == tails.len() {
+            tails.push(-x);
+        } else {
+            tails[k] = -x;
+        }
+        start[i] = k + 1;
+    }
+    let mut keep = vec![false; n];
+    let (mut len, mut last) = (0usize, f64::NEG_INFINITY);
+    for i in 0..n {
+        if end[i] > 0 && end[i] + start[i] == best + 1 && end[i] == len + 1 && t[i] > last {
+            keep[i] = true;
+            len += 1;
+            last = t[i];
+        }
+    }
+    keep
+}
+
 /// One timed stream of N-vectors, strictly increasing in time, that can be
 /// read at any time by linear interpolation between its two neighbours.
 /// Queries must come in non-decreasing time (a cursor walks forward).
@@ -185,6 +232,27 @@ impl<const N: usize> Track<N> {
         self.t.push(t);
         self.v.push(v);
         true
+    }
+
+    /// A track of `rows` (time, values) in file order: the most rows whose
+    /// times increase are kept (the longest strictly increasing run, the
+    /// earliest of equals), so one wild timestamp costs its own line instead
+    /// of every line after it. Returns the track and the indices into `rows`
+    /// of those left out, in order.
+    pub fn from_rows(rows: &[(f64, [f64; N])]) -> (Self, Vec<usize>) {
+        let t: Vec<f64> = rows.iter().map(|r| r.0).collect();
+        let keep = longest_increasing(&t);
+        let mut track = Self::new();
+        let mut left_out = Vec::new();
+        for (i, (r, k)) in rows.iter().zip(keep).enumerate() {
+            if k {
+                track.t.push(r.0);
+                track.v.push(r.1);
+            } else {
+                left_out.push(i);
+            }
+        }
+        (track, left_out)
     }
 
     pub fn len(&self) -> usize {
@@ -314,5 +382,42 @@ pub fn rate_note(name: &str, t: &[f64]) -> String {
             (t.len() - 1) as f64 / (b - a)
         ),
         _ => format!("{name}: {} samples", t.len()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::longest_increasing;
+
+    fn kept(t: &[f64]) -> Vec<f64> {
+        t.iter()
+            .zip(longest_increasing(t))
+            .filter_map(|(&x, k)| k.then_some(x))
+            .collect()
+    }
+
+    #[test]
+    fn keeps_the_most_rows_whose_times_increase() {
+        assert_eq!(kept(&[]), Vec::<f64>::new());
+        assert_eq!(kept(&[1.0, 2.0, 3.0]), vec![1.0, 2.0, 3.0]);
+        // one wild time ahead: it goes, not everything after it
+        assert_eq!(
+            kept(&[1.0, 2.0, 50.0, 3.0, 4.0, 5.0]),
+            vec![1.0, 2.0, 3.0, 4.0, 5.0]
+        );
+        // one wild time behind
+        assert_eq!(kept(&[1.0, 2.0, -7.0, 3.0, 4.0]), vec![1.0, 2.0, 3.0, 4.0]);
+        // a repeated time: the earlier one stays (as the line-by-line check did)
+        let t = [1.0, 2.0, 2.0, 3.0];
+        assert_eq!(longest_increasing(&t), vec![true, true, false, true]);
+        // a block of wild times shorter than the good run after it
+        assert_eq!(
+            kept(&[1.0, 90.0, 91.0, 2.0, 3.0, 4.0]),
+            vec![1.0, 2.0, 3.0, 4.0]
+        );
+        // non-finite times never count
+        assert_eq!(kept(&[1.0, f64::NAN, 2.0, f64::INFINITY]), vec![1.0, 2.0]);
+        // of equal choices, the earliest elements
+        assert_eq!(kept(&[1.0, 5.0, 3.0, 6.0]), vec![1.0, 5.0, 6.0]);
     }
 }

@@ -10,7 +10,7 @@ use crate::source::{SampleSource, SourceError};
 
 enum Inner {
     /// Streamed line by line: constant memory, any length.
-    V1(RecordingReader<BufReader<std::fs::File>>),
+    V1(Box<RecordingReader<BufReader<std::fs::File>>>),
     /// An imported recording, converted up front.
     Imported(VecDeque<Record>),
 }
@@ -35,7 +35,9 @@ pub fn open_replay(file: &Path, format: &str) -> Result<ReplaySource, SourceErro
         message,
     };
     let inner = if format == "v1" {
-        Inner::V1(RecordingReader::open(file).map_err(|e| err(e.to_string()))?)
+        Inner::V1(Box::new(
+            RecordingReader::open(file).map_err(|e| err(e.to_string()))?,
+        ))
     } else {
         let f = Format::from_name(format).ok_or_else(|| {
             err(format!(
