@@ -220,3 +220,59 @@ proptest! {
         }
     }
 }
+
+/// A recording v1: 5 s of IMU rows at 100 Hz and barometer rows at 25 Hz.
+fn recording_good() -> (String, Vec<f64>) {
+    let mut s = String::from("# altifuse recording v1\n");
+    let mut times = Vec::new();
+    for i in 0..500 {
+        let t = 0.01 * i as f64;
+        s += &format!("imu,{t:.2},0.1,0.2,9.81,0.01,0.02,0.03,1,0,0,0\n");
+        times.push(t);
+        if i % 4 == 0 {
+            let tb = t + 0.005;
+            s += &format!("baro,{tb:.3},101325.5,21.5\n");
+            times.push(tb);
+        }
+    }
+    (s, times)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Damage to one line of a recording costs that line, and at most the
+    /// lines of the second after it (a time pushed less than the 1 s gap
+    /// threshold ahead passes, and the lines behind it are then reported
+    /// as going backwards); never the rest of the file.
+    #[test]
+    fn recording_damage_costs_at_most_the_next_second(
+        // any bytes, or digits (a time pushed ahead by a digit more)
+        junk in prop_oneof![
+            proptest::collection::vec(any::<u8>(), 1..30),
+            "[0-9]{1,3}".prop_map(String::into_bytes),
+        ],
+        at in 0usize..40_000,
+    ) {
+        use altifuse_pipeline::recording::RecordingReader;
+        let (good, times) = recording_good();
+        let at = at.min(good.len());
+        let bytes = damaged(&good, &junk, at);
+        let mut r = RecordingReader::new(&bytes[..], Path::new("junk.csv"));
+        let mut ok = 0usize;
+        while let Some(x) = r.next_checked() {
+            if let Ok(rec) = x {
+                prop_assert!(rec.t_s().is_finite());
+                ok += 1;
+            }
+        }
+        // the damaged line's time, and the good rows within 1 s after it
+        let line = line_of(&good, at);
+        let t_damaged = times[line.saturating_sub(2).min(times.len() - 1)];
+        let next_second = times.iter().filter(|&&t| t > t_damaged && t <= t_damaged + 1.0).count();
+        prop_assert!(
+            ok + 1 + next_second >= times.len(),
+            "{} of {} rows after damage at line {}", ok, times.len(), line
+        );
+    }
+}
