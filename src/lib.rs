@@ -6,3 +6,57 @@ pub mod cli;
 pub mod cmd;
 pub mod pipeline;
 pub mod plot;
+
+/// An error and its causes on one line, `outer: cause: …`, as `{:#}` prints
+/// it, except that a cause whose text the line already holds is not
+/// repeated (an error type that prints its source in its own message, as
+/// `cannot read X: No such file…` does, would otherwise show it twice).
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.is_empty() {
+            line = text;
+        } else if !line.contains(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_line;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read {path}: {source}")]
+    struct ReadError {
+        path: String,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let shown = io.to_string();
+        let e = anyhow::Error::new(ReadError {
+            path: "x.csv".into(),
+            source: io,
+        });
+        // `{:#}` repeats it
+        assert_eq!(
+            format!("{e:#}"),
+            format!("cannot read x.csv: {shown}: {shown}")
+        );
+        assert_eq!(error_line(&e), format!("cannot read x.csv: {shown}"));
+        // a context above it, and a cause not in the message, are kept
+        let e = e.context("importing x.csv");
+        assert_eq!(
+            error_line(&e),
+            format!("importing x.csv: cannot read x.csv: {shown}")
+        );
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(error_line(&e), "outer: inner");
+    }
+}

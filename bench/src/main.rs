@@ -40,7 +40,7 @@ fn main() -> std::process::ExitCode {
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("altifuse-bench: error: {e:#}");
+            eprintln!("altifuse-bench: error: {}", altifuse::error_line(&e));
             std::process::ExitCode::FAILURE
         }
     }
