@@ -17,13 +17,16 @@ use std::path::{Path, PathBuf};
 use altifuse_pipeline::config::{Config, SourceKind};
 use anyhow::Context;
 
-/// Logs to stderr; `RUST_LOG` overrides the default `info`.
+/// Logs to stderr (coloured on a terminal); `RUST_LOG` overrides the default `info`.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // colours only for a terminal: a log file or the journal gets plain text
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(ansi)
         .try_init();
 }
 
