@@ -12,7 +12,7 @@ use altifuse::plot::{self, Line, Panel};
 use altifuse_pipeline::events::{EventKind, EventMode};
 use altifuse_pipeline::import::{self, coremotion, Format};
 use altifuse_pipeline::recording::Record;
-use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::wire::{HeightEstimate, BARO_MOBILE};
 use altifuse_pipeline::Config;
 use altifuse_stages::estimator::smooth_records;
 use altifuse_stages::eval;
@@ -76,6 +76,39 @@ pub struct SelfCheck {
     /// over those rests, where they hold at least [`MIN_ALLAN_PAIRS`] pairs
     /// of neighbouring blocks of τ.
     pub baro_allan_at_rest: Vec<(f64, f64, f64)>,
+    /// (τ s, mean NIS) with the worn barometer's times moved τ earlier: a
+    /// barometer that reports late (a low-passed sensor, a phone's filtered
+    /// altimeter) fits best, NIS lowest, near its delay.
+    pub baro_delay_scan: Vec<(f64, f64)>,
+}
+
+/// The delays tried by [`SelfCheck::baro_delay_scan`], s.
+pub const DELAY_SCAN_S: [f64; 9] = [0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0];
+
+/// `records` with the worn barometer's samples `tau_s` earlier, in time order.
+fn baro_earlier(records: &[Record], tau_s: f64) -> Vec<Record> {
+    let mut out: Vec<Record> = records
+        .iter()
+        .map(|r| match *r {
+            Record::Baro(mut b) if b.source == BARO_MOBILE => {
+                b.header.sensor_time_s -= tau_s;
+                Record::Baro(b)
+            }
+            r => r,
+        })
+        .collect();
+    out.sort_by(|a, b| a.t_s().total_cmp(&b.t_s()));
+    out
+}
+
+/// The mean NIS of the default chain over `records`.
+fn mean_nis(records: &[Record], cfg: &Config) -> Option<f64> {
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    for r in records {
+        est.push(r, &mut e);
+    }
+    est.fuse.consistency().mean_nis()
 }
 
 /// Rest spans shorter than this are not used for the Allan deviation.
@@ -160,6 +193,10 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
                     .filter(|&(_, pairs)| pairs >= MIN_ALLAN_PAIRS)
                     .map(|(s, _)| (tau, s, white / (tau * baro_rate_hz).max(1.0).sqrt()))
             })
+            .collect(),
+        baro_delay_scan: DELAY_SCAN_S
+            .iter()
+            .filter_map(|&tau| Some((tau, mean_nis(&baro_earlier(records, tau), cfg)?)))
             .collect(),
     };
     Run {
@@ -615,8 +652,15 @@ fn self_check_row(name: &str, c: &SelfCheck) -> String {
         .iter()
         .map(|(tau, m, w)| format!("{tau} s: {m:.3} / {w:.3}"))
         .collect();
+    let delay = match (
+        c.baro_delay_scan.first(),
+        c.baro_delay_scan.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
+    ) {
+        (Some(&(_, at0)), Some(&(tau, best))) => format!("{tau} s: {best:.1} (0 s: {at0:.1})"),
+        _ => "-".to_string(),
+    };
     format!(
-        "| {name} | {} / {} | {:.3}, {:.1} | {:.0} | {} |",
+        "| {name} | {} / {} | {:.3}, {:.1} | {:.0} | {} | {delay} |",
         opt(c.nis_moving),
         opt(c.nis_at_rest),
         c.baro_white_std_m,
@@ -750,9 +794,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
         cm.push(r);
     }
-    writeln!(out, "\nThe filter's check of its noise model (barometer innovations' NIS: 1 when it fits; the barometer's Allan deviation at rest beside white noise of the std the filter estimated).")?;
-    writeln!(out, "| recording | NIS in motion / at rest | barometer white std (m), rate (Hz) | rest (s) | Allan deviation at rest, τ: measured / white (m) |")?;
-    writeln!(out, "|---|---|---|---|---|")?;
+    writeln!(out, "\nThe filter's check of its noise model (barometer innovations' NIS: 1 when it fits; the barometer's Allan deviation at rest beside white noise of the std the filter estimated; the barometer's times moved earlier by τ, the τ of {:?} s where the mean NIS is lowest).", DELAY_SCAN_S)?;
+    writeln!(out, "| recording | NIS in motion / at rest | barometer white std (m), rate (Hz) | rest (s) | Allan deviation at rest, τ: measured / white (m) | barometer earlier by τ: lowest mean NIS (at 0 s) |")?;
+    writeln!(out, "|---|---|---|---|---|---|")?;
     let rows = ipin_results
         .iter()
         .map(|r| (r.trial.trim_end_matches(".txt").to_string(), &r.self_check))

@@ -94,4 +94,23 @@ fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
     let mean = |k: &str| cm.iter().map(|e| e[k].as_f64().unwrap()).sum::<f64>() / 6.0;
     let (real_time, smoothed) = (mean("rms_vs_apple_m"), mean("smoothed_rms_vs_apple_m"));
     assert!(smoothed < 0.75 * real_time, "{real_time} vs {smoothed}");
+    // CoreMotion's barometer is late: on the lift episodes the filter fits
+    // it best ≥ 2 s late, at under 0.8 of the NIS it has taking it as
+    // current (measured: 3 s, 134 → 29, 272 → 174, 185 → 87)
+    for e in cm.iter().filter(|e| {
+        let n = e["episode"].as_str().unwrap();
+        n.contains("elevator") || n == "getting_in_and_out"
+    }) {
+        let scan = e["self_check"]["baro_delay_scan"].as_array().unwrap();
+        let at = |i: usize| scan[i][1].as_f64().unwrap();
+        let best = (0..scan.len())
+            .min_by(|&a, &b| at(a).total_cmp(&at(b)))
+            .unwrap();
+        let tau = scan[best][0].as_f64().unwrap();
+        assert!(
+            tau >= 2.0 && at(best) < 0.8 * at(0),
+            "{}: {scan:?}",
+            e["episode"]
+        );
+    }
 }
