@@ -57,6 +57,23 @@ fn steps(ns: &Namespace, name: &str, args: &[&str]) -> Child {
         .unwrap()
 }
 
+/// The stairs scenario, phone, seed 4, simulated into the namespace.
+fn simulate_stairs(ns: &Namespace) -> std::path::PathBuf {
+    let rec = ns.path("stairs.csv");
+    let ok = std::process::Command::new(EXE)
+        .arg("simulate")
+        .args(["--scenario", "stairs", "--sensor", "phone", "--seed", "4"])
+        .arg("--out")
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "simulate failed");
+    rec
+}
+
 /// (estimates, verticals, unpaired) this classifier says it lost.
 fn losses(stderr: &str) -> (u64, u64, u64) {
     let l = stderr
@@ -87,18 +104,7 @@ fn step_count(rows: &[EventRow]) -> usize {
 #[test]
 fn classifier_process_finds_the_stairs_and_leaves_the_replay_lossless() {
     let ns = Namespace::new("stl", "");
-    let rec = ns.path("stairs.csv");
-    let ok = std::process::Command::new(EXE)
-        .arg("simulate")
-        .args(["--scenario", "stairs", "--sensor", "phone", "--seed", "4"])
-        .arg("--out")
-        .arg(&rec)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap()
-        .success();
-    assert!(ok, "simulate failed");
+    let rec = simulate_stairs(&ns);
     let truth_steps = read(&rec)
         .lines()
         .filter(|l| l.starts_with("step,"))
@@ -394,18 +400,7 @@ fn last_frame(text: &str) -> &str {
 #[test]
 fn the_monitor_shows_the_height_the_stages_and_the_classifiers_events() {
     let ns = Namespace::new("mon", "");
-    let rec = ns.path("stairs.csv");
-    let ok = std::process::Command::new(EXE)
-        .arg("simulate")
-        .args(["--scenario", "stairs", "--sensor", "phone", "--seed", "4"])
-        .arg("--out")
-        .arg(&rec)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap()
-        .success();
-    assert!(ok, "simulate failed");
+    let rec = simulate_stairs(&ns);
     // the classifier and the monitor first, so they see the whole replay
     let mut a = steps(&ns, "a", &["--exit-at-end", "--floor-height-m", "3.42"]);
     let a_err = ns.path("a.err");

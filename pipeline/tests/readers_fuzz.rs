@@ -89,6 +89,15 @@ fn coremotion_good() -> [(String, String); 4] {
     ]
 }
 
+/// `FILE:LINE: …` with the file named.
+fn names_file_and_line(e: &str, file: &str) -> bool {
+    let line_named = e
+        .split(':')
+        .nth(1)
+        .is_some_and(|l| l.parse::<u64>().is_ok());
+    e.contains(file) && line_named
+}
+
 const ESTIMATES_GOOD: &str = "t,height_m,velocity_mps,height_std_m,accel_bias_mps2,stationary\n\
 0.0,0.0,0.0,0.001,0.0,0\n\
 0.005,0.01,0.1,0.05,0.001,0\n\
@@ -193,11 +202,7 @@ proptest! {
         std::fs::write(&p, damaged(ESTIMATES_GOOD, &junk, at)).unwrap();
         match read_estimates(&p) {
             Ok(rows) => prop_assert!(rows.len() <= 6),
-            Err(e) => {
-                let e = e.to_string();
-                let named = e.split(':').nth(1).is_some_and(|l| l.parse::<u64>().is_ok());
-                prop_assert!(e.contains("est.csv") && named, "{}", e);
-            }
+            Err(e) => prop_assert!(names_file_and_line(&e.to_string(), "est.csv"), "{}", e),
         }
         prop_assert_eq!(read_estimates(Path::new(&d.path().join("none.csv"))).is_err(), true);
     }
@@ -212,11 +217,7 @@ proptest! {
         std::fs::write(&p, damaged(EVENTS_GOOD, &junk, at)).unwrap();
         match read_events(&p) {
             Ok(rows) => prop_assert!(rows.len() <= 5),
-            Err(e) => {
-                let e = e.to_string();
-                let named = e.split(':').nth(1).is_some_and(|l| l.parse::<u64>().is_ok());
-                prop_assert!(e.contains("ev.csv") && named, "{}", e);
-            }
+            Err(e) => prop_assert!(names_file_and_line(&e.to_string(), "ev.csv"), "{}", e),
         }
     }
 }
