@@ -130,6 +130,76 @@ fn coremotion_real_episode_both_ways() {
     );
 }
 
+/// Times of the `baro` rows of a written recording.
+fn baro_times(out: &Path) -> Vec<f64> {
+    RecordingReader::open(out)
+        .unwrap()
+        .filter_map(|r| match r.unwrap_or_else(|e| panic!("{e}")) {
+            Record::Baro(b) => Some(b.header.sensor_time_s),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The mean NIS `altifuse replay` reports for a recording.
+fn replay_nis(rec: &Path, dir: &Path) -> f64 {
+    let o = altifuse(&["replay", s(rec), "--out", s(&dir.join("est.csv"))]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    let at = err.find("mean NIS ").unwrap_or_else(|| panic!("{err}")) + 9;
+    err[at..]
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn a_late_barometer_moved_earlier_fits_the_filter_better() {
+    let d = tempfile::tempdir().unwrap();
+    let ep = data("coremotion-iphone").join("riding_the_elevator_is_fun");
+    let (a, b) = (d.path().join("a.csv"), d.path().join("b.csv"));
+    let import = |out: &Path, delay: &str| {
+        let o = altifuse(&[
+            "import",
+            "--from",
+            "coremotion",
+            s(&ep),
+            "--out",
+            s(out),
+            "--baro-delay",
+            delay,
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    import(&a, "0");
+    import(&b, "3");
+    // every barometer row 3 s earlier, the file in time order (the reader checks)
+    let (ta, tb) = (baro_times(&a), baro_times(&b));
+    assert_eq!(ta.len(), tb.len());
+    assert!(ta.iter().zip(&tb).all(|(x, y)| (x - y - 3.0).abs() < 1e-6));
+    assert!(std::fs::read_to_string(&b)
+        .unwrap()
+        .contains("# --baro-delay 3: the 131 barometer samples"));
+    // measured: mean NIS 185 as logged, 87 moved 3 s earlier
+    let (nis_a, nis_b) = (replay_nis(&a, d.path()), replay_nis(&b, d.path()));
+    assert!(nis_b < 0.6 * nis_a, "{nis_a} → {nis_b}");
+    let o = altifuse(&[
+        "import",
+        "--from",
+        "coremotion",
+        s(&ep),
+        "--out",
+        s(&b),
+        "--baro-delay",
+        "inf",
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--baro-delay inf is not a duration"));
+}
+
 #[test]
 fn cli_errors_are_clear() {
     let d = tempfile::tempdir().unwrap();

@@ -38,6 +38,16 @@ pub struct Args {
     /// coremotion only: the episode of the folder INPUT (a row of its episodes.csv).
     #[arg(long, value_name = "NAME")]
     pub episode: Option<String>,
+    /// The worn barometer's samples are stamped this many seconds late: move
+    /// their times earlier by it (offline only; CoreMotion's altimeter is ~3 s
+    /// late by the NIS scan of `altifuse-bench real`). Default 0: as logged.
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub baro_delay: f64,
     /// Do not print the summary.
     #[arg(long)]
     pub quiet: bool,
@@ -59,8 +69,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
         (None, _) => args.input.clone(),
     };
-    let imported = import::import(args.from, &input)
+    if !args.baro_delay.is_finite() {
+        bail!(
+            "--baro-delay {} is not a duration: give seconds",
+            args.baro_delay
+        );
+    }
+    let mut imported = import::import(args.from, &input)
         .with_context(|| format!("importing {} as {}", input.display(), args.from.name()))?;
+    if args.baro_delay != 0.0 {
+        let moved = baro_earlier(&mut imported.records, args.baro_delay);
+        imported.notes.push(format!(
+            "--baro-delay {}: the {moved} barometer samples' times moved {} s earlier (stamped late); \
+             the reference barometer's and any Apple altimeter notes are as logged",
+            args.baro_delay, args.baro_delay
+        ));
+    }
 
     let file = std::fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
@@ -115,6 +139,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Moves the worn barometer's samples `delay_s` earlier and restores time
+/// order (stable: records at equal times keep their order); how many moved.
+fn baro_earlier(records: &mut [Record], delay_s: f64) -> usize {
+    let mut moved = 0;
+    for r in records.iter_mut() {
+        if let Record::Baro(b) = r {
+            if b.source != BARO_REFERENCE {
+                b.header.sensor_time_s -= delay_s;
+                moved += 1;
+            }
+        }
+    }
+    import::sort_by_time(records);
+    moved
 }
 
 /// Rows per stream with time span and rate.
