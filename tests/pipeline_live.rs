@@ -292,19 +292,29 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
         assert!(f(r, "latency_us") >= 1e6, "{r}");
     }
     // it starts from the daemon's estimate, on the daemon's origin: its
-    // first row continues the daemon's height, and the rest stay near it
+    // first row continues the daemon's height, and the rest stay near it.
+    // The two are different estimates of the same height: the daemon's
+    // jumps by a few cm at each barometer sample, the smoothed one does not,
+    // so they differ by up to about the daemon's stated std (a first row
+    // 0.029 m off failed a fixed 0.02 m bound once, on a loaded machine).
     let live = live.wait_with_output().unwrap();
-    let theirs: std::collections::HashMap<u64, f64> = String::from_utf8_lossy(&live.stdout)
+    let theirs: std::collections::HashMap<u64, (f64, f64)> = String::from_utf8_lossy(&live.stdout)
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-        .map(|v| (v["seq"].as_u64().unwrap(), v["height_m"].as_f64().unwrap()))
+        .map(|v| {
+            let g = |k: &str| v[k].as_f64().unwrap();
+            (
+                v["seq"].as_u64().unwrap(),
+                (g("height_m"), g("height_std_m")),
+            )
+        })
         .collect();
-    let common: Vec<f64> = rows
+    let common: Vec<(f64, f64)> = rows
         .iter()
         .filter_map(|r| {
             theirs
                 .get(&r["seq"].as_u64().unwrap())
-                .map(|h| h - f(r, "height_m"))
+                .map(|(h, std)| (h - f(r, "height_m"), *std))
         })
         .collect();
     assert_eq!(
@@ -312,8 +322,13 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
         rows.len(),
         "rows the daemon's tap did not see"
     );
-    assert!(common[0].abs() < 0.02, "{common:?}");
-    assert!(common.iter().all(|d| d.abs() < 0.3), "{common:?}");
+    let (d0, std0) = common[0];
+    eprintln!("first smoothed row {d0:+.4} m from the daemon's (std {std0:.4})");
+    assert!(
+        d0.abs() < 3.0 * std0,
+        "first row {d0} m off, daemon's std {std0}: {common:?}"
+    );
+    assert!(common.iter().all(|(d, _)| d.abs() < 0.3), "{common:?}");
     let o = ns
         .cmd("tap")
         .args(["--what", "smoothed", "--lag", "0", "--count", "1"])
