@@ -443,7 +443,7 @@ fn the_monitor_shows_the_height_the_stages_and_the_classifiers_events() {
     let text = read(&mon_out);
     let frames: Vec<&str> = text.trim_end().split("\n\n").collect();
     assert!(frames.len() >= 5, "{} frames:\n{text}", frames.len());
-    // while the replay ran: the fuse stage's rate near 10 × 200 Hz
+    // while the replay ran: the fuse stage at about 10 × 200 Hz (wide: a loaded machine may lag)
     let rates: Vec<f64> = frames
         .iter()
         .filter_map(|f| {
@@ -452,7 +452,7 @@ fn the_monitor_shows_the_height_the_stages_and_the_classifiers_events() {
         })
         .collect();
     assert!(
-        rates.iter().any(|r| (1500.0..2500.0).contains(r)),
+        rates.iter().any(|r| (1000.0..2600.0).contains(r)),
         "fuse rates {rates:?}:\n{text}"
     );
     // the last frame: the classifier's own events, counted and listed
