@@ -323,7 +323,12 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
         "rows the daemon's tap did not see"
     );
     let (d0, std0) = common[0];
-    eprintln!("first smoothed row {d0:+.4} m from the daemon's (std {std0:.4})");
+    // over the 30 rows (4 barometer samples) the jumps average out, and what
+    // is left is an offset between the two origins: ~0 from the daemon's
+    // estimate; without starting from it, 0.077 m (session 7)
+    let mean = common.iter().map(|c| c.0).sum::<f64>() / common.len() as f64;
+    eprintln!("first smoothed row {d0:+.4} m from the daemon's (std {std0:.4}), mean {mean:+.4} m");
+    assert!(mean.abs() < 0.04, "mean offset {mean} m: {common:?}");
     assert!(
         d0.abs() < 3.0 * std0,
         "first row {d0} m off, daemon's std {std0}: {common:?}"
