@@ -118,7 +118,11 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     let mut gyr = read_csv::<3>(&file(SUFFIXES[1]), &mut skipped)?;
     let att = read_csv::<7>(&file(SUFFIXES[2]), &mut skipped)?;
     let baro = read_csv::<2>(&file(SUFFIXES[3]), &mut skipped)?;
-    for (track_len, suf) in [(acc.len(), SUFFIXES[0]), (gyr.len(), SUFFIXES[1])] {
+    for (track_len, suf) in [
+        (acc.len(), SUFFIXES[0]),
+        (gyr.len(), SUFFIXES[1]),
+        (att.len(), SUFFIXES[2]),
+    ] {
         if track_len == 0 {
             return Err(ImportError::Bad {
                 path: file(suf),
