@@ -12,6 +12,19 @@ use altifuse_pipeline::import::{self, Format, Imported};
 use altifuse_pipeline::recording::Record;
 use proptest::prelude::*;
 
+/// `cases` cases from a fixed seed, so that CI runs the cases run here. A
+/// random seed found new failures in some runs and not in others; each is
+/// fixed (or, where noted, excluded) and kept in
+/// readers_fuzz.proptest-regressions. To look for more, change the seed or
+/// raise `cases` locally.
+fn fixed(cases: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x616c_7469_6675_7365),
+        ..ProptestConfig::default()
+    }
+}
+
 fn count_imu(i: &Imported) -> usize {
     i.records
         .iter()
@@ -110,7 +123,7 @@ const EVENTS_GOOD: &str = "t_start,t_end,kind,mode,rise_m\n\
 0.5,12.0,transit,stairs,3.4\n";
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(200))]
+    #![proptest_config(fixed(200))]
 
     /// The damaged line is lost (the importer names it); every other is kept.
     #[test]
@@ -240,7 +253,7 @@ fn recording_good() -> (String, Vec<f64>) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(300))]
+    #![proptest_config(fixed(300))]
 
     /// Damage to one line of a recording costs that line, and at most the
     /// lines of the second after it (a time pushed less than the 1 s gap
