@@ -12,7 +12,7 @@ use altifuse::plot::{self, Line, Panel};
 use altifuse_pipeline::events::{EventKind, EventMode};
 use altifuse_pipeline::import::{self, coremotion, Format};
 use altifuse_pipeline::recording::Record;
-use altifuse_pipeline::wire::{HeightEstimate, BARO_MOBILE};
+use altifuse_pipeline::wire::HeightEstimate;
 use altifuse_pipeline::Config;
 use altifuse_stages::estimator::smooth_records;
 use altifuse_stages::eval;
@@ -84,22 +84,6 @@ pub struct SelfCheck {
 
 /// The delays tried by [`SelfCheck::baro_delay_scan`], s.
 pub const DELAY_SCAN_S: [f64; 9] = [0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0];
-
-/// `records` with the worn barometer's samples `tau_s` earlier, in time order.
-fn baro_earlier(records: &[Record], tau_s: f64) -> Vec<Record> {
-    let mut out: Vec<Record> = records
-        .iter()
-        .map(|r| match *r {
-            Record::Baro(mut b) if b.source == BARO_MOBILE => {
-                b.header.sensor_time_s -= tau_s;
-                Record::Baro(b)
-            }
-            r => r,
-        })
-        .collect();
-    out.sort_by(|a, b| a.t_s().total_cmp(&b.t_s()));
-    out
-}
 
 /// The mean NIS of the default chain over `records`.
 fn mean_nis(records: &[Record], cfg: &Config) -> Option<f64> {
@@ -196,7 +180,11 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
             .collect(),
         baro_delay_scan: DELAY_SCAN_S
             .iter()
-            .filter_map(|&tau| Some((tau, mean_nis(&baro_earlier(records, tau), cfg)?)))
+            .filter_map(|&tau| {
+                let mut moved = records.to_vec();
+                import::baro_earlier(&mut moved, tau);
+                Some((tau, mean_nis(&moved, cfg)?))
+            })
             .collect(),
     };
     Run {

@@ -78,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut imported = import::import(args.from, &input)
         .with_context(|| format!("importing {} as {}", input.display(), args.from.name()))?;
     if args.baro_delay != 0.0 {
-        let moved = baro_earlier(&mut imported.records, args.baro_delay);
+        let moved = import::baro_earlier(&mut imported.records, args.baro_delay);
         imported.notes.push(format!(
             "--baro-delay {}: the {moved} barometer samples' times moved {} s earlier (stamped late); \
              the reference barometer's and any Apple altimeter notes are as logged",
@@ -139,22 +139,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// Moves the worn barometer's samples `delay_s` earlier and restores time
-/// order (stable: records at equal times keep their order); how many moved.
-fn baro_earlier(records: &mut [Record], delay_s: f64) -> usize {
-    let mut moved = 0;
-    for r in records.iter_mut() {
-        if let Record::Baro(b) = r {
-            if b.source != BARO_REFERENCE {
-                b.header.sensor_time_s -= delay_s;
-                moved += 1;
-            }
-        }
-    }
-    import::sort_by_time(records);
-    moved
 }
 
 /// Rows per stream with time span and rate.

@@ -355,6 +355,22 @@ pub fn sort_by_time(records: &mut [Record]) {
     records.sort_by(|a, b| a.t_s().total_cmp(&b.t_s()));
 }
 
+/// Moves the worn barometer's samples `delay_s` earlier (a barometer that
+/// stamps them late) and restores time order, stably; returns how many moved.
+pub fn baro_earlier(records: &mut [Record], delay_s: f64) -> usize {
+    let mut moved = 0;
+    for r in records.iter_mut() {
+        if let Record::Baro(b) = r {
+            if b.source == BARO_MOBILE {
+                b.header.sensor_time_s -= delay_s;
+                moved += 1;
+            }
+        }
+    }
+    sort_by_time(records);
+    moved
+}
+
 /// Rotates `v` by the unit quaternion `q` = (w, x, y, z): R(q)·v.
 pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
     let [w, x, y, z] = q;
