@@ -56,6 +56,8 @@ impl Estimator {
     /// smoother could not bridge (0 normally), or `None` when no trace was
     /// recorded or its length differs from `estimates`'s.
     pub fn smooth(&mut self, estimates: &mut [HeightEstimate]) -> Option<u64> {
+        // a late barometer's filter still holds the last samples back
+        self.fuse.flush();
         let mut trace = self.fuse.take_trace()?;
         if trace.len() != estimates.len() {
             return None;
@@ -157,7 +159,8 @@ impl Prepass {
 
     /// A fresh estimator for the smoothing pass: the smoothed reference,
     /// the learned noise, and its trace recording.
-    pub fn finish(self, cfg: &Config) -> Estimator {
+    pub fn finish(mut self, cfg: &Config) -> Estimator {
+        self.est.fuse.flush();
         let mut est = Estimator::new(cfg);
         est.use_reference_track(ReferenceTrack::from_samples(
             &cfg.barometer,

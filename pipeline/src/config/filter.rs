@@ -98,6 +98,12 @@ pub struct FilterConfig {
     pub rest_baro_rate_mps: f64,
     /// Window of the barometer height rate, s.
     pub rest_baro_window_s: f64,
+    /// How late the barometer's samples are, s: each measured the pressure
+    /// this long before its timestamp (Apple's altimeter output: ~3 s;
+    /// `altifuse-bench real`'s delay scan tells). The filter then runs this
+    /// far behind, where the barometer's samples belong, and each estimate
+    /// is carried forward to the newest IMU sample. 0 = on time; at most 10.
+    pub baro_delay_s: f64,
 }
 
 impl Default for FilterConfig {
@@ -126,9 +132,13 @@ impl Default for FilterConfig {
             rest_gyro_rps: 0.2,
             rest_baro_rate_mps: 0.15,
             rest_baro_window_s: 2.0,
+            baro_delay_s: 0.0,
         }
     }
 }
+
+/// The longest barometer delay the filter can run behind by, s.
+pub const MAX_BARO_DELAY_S: f64 = 10.0;
 
 impl FilterConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
@@ -158,6 +168,17 @@ impl FilterConfig {
         positive("filter.rest_accel_std_mps2", self.rest_accel_std_mps2)?;
         positive("filter.rest_gyro_rps", self.rest_gyro_rps)?;
         positive("filter.rest_baro_rate_mps", self.rest_baro_rate_mps)?;
-        positive("filter.rest_baro_window_s", self.rest_baro_window_s)
+        positive("filter.rest_baro_window_s", self.rest_baro_window_s)?;
+        non_negative("filter.baro_delay_s", self.baro_delay_s)?;
+        if self.baro_delay_s > MAX_BARO_DELAY_S {
+            return Err(Invalid::new(
+                "filter.baro_delay_s",
+                format!(
+                    "must be at most {MAX_BARO_DELAY_S} s, got {}",
+                    self.baro_delay_s
+                ),
+            ));
+        }
+        Ok(())
     }
 }

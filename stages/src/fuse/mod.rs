@@ -8,6 +8,7 @@
 //! sensors are ([`noise`]). Nothing on the per-sample path allocates, locks,
 //! logs or formats; what happened is counted in [`FuseCounters`].
 
+pub mod delay;
 pub mod gate;
 pub mod kalman;
 pub mod noise;
@@ -22,6 +23,7 @@ use altifuse_pipeline::wire::{
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::Stage;
+use delay::DelayLine;
 use gate::{GateDecision, InnovationGate};
 use kalman::{Innovation, Kalman, KalmanError};
 use noise::{AccelNoiseEstimator, BaroNoiseEstimator, NoiseLevels};
@@ -215,6 +217,24 @@ impl Core {
         each_core!(self,
             k => u[0] * k.x[2] + u[1] * k.x[3] + u[2] * k.x[4] + u[3] * k.x[5],
             paper => 0.0)
+    }
+    /// The bias states [c, b_x, b_y, b_z] (zero for the paper filter).
+    fn bias_vector(&self) -> [f64; 4] {
+        each_core!(self, k => [k.x[2], k.x[3], k.x[4], k.x[5]], paper => [0.0; 4])
+    }
+    /// Variance of r·x over the first six states [h, v, c, b_x, b_y, b_z]
+    /// (the first two for the paper filter).
+    fn var_along(&self, r: &[f64; 6]) -> f64 {
+        each_core!(self, k => {
+            let n = k.x.len().min(6);
+            let mut s = 0.0;
+            for i in 0..n {
+                for j in 0..n {
+                    s += r[i] * k.p[(i, j)] * r[j];
+                }
+            }
+            s
+        })
     }
     /// Variance of that vertical bias, (m/s²)².
     fn bias_var(&self, u: &[f64; 4]) -> f64 {
@@ -420,6 +440,9 @@ pub struct Fuse {
     trace: Option<Box<Trace>>,
     /// `filter_resets` when the last posterior was recorded.
     trace_resets: u64,
+    /// A late barometer (`baro_delay_s` > 0): the IMU samples the filter,
+    /// running that far behind, has not taken yet ([`delay`]).
+    delay: Option<Box<DelayLine>>,
 }
 
 impl Fuse {
@@ -517,6 +540,8 @@ impl Fuse {
             rest_baro_rate: cfg.rest_baro_rate_mps,
             trace: None,
             trace_resets: 0,
+            delay: (cfg.baro_delay_s > 0.0)
+                .then(|| Box::new(DelayLine::new(cfg.baro_delay_s, cfg.max_dt_s))),
         }
     }
 
@@ -706,19 +731,8 @@ impl Fuse {
         let t = v.header.sensor_time_s;
         let dt = self.time_step(t);
         let a = v.accel_up_mps2;
-        let valid = a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2;
-        let [ux, uy, uz] = v.up_in_sensor;
-        let n2 = ux * ux + uy * uy + uz * uz;
-        if self.bias_frame == BiasFrame::Vertical {
-            // one bias along whatever is vertical now
-            self.up = VERTICAL_ONLY;
-        } else if valid && n2 > 0.5 && n2 < 1.5 {
-            let n = n2.sqrt();
-            self.up = [1.0, ux / n, uy / n, uz / n];
-        } else if n2 == 0.0 {
-            // not given: the sensor's z axis
-            self.up = [1.0, 0.0, 0.0, 1.0];
-        }
+        let valid = usable_accel(a);
+        self.up = next_up(self.up, self.bias_frame, valid, v);
         let paper = self.mode == FilterMode::Paper;
         if t.is_finite() && self.first_t.is_none() {
             self.first_t = Some(t);
@@ -1008,6 +1022,31 @@ impl Fuse {
     }
 }
 
+/// [1, the world's up in the sensor frame] for the bias vector's projection
+/// after sample `v`, the last one (`prev`) kept when `v`'s is unusable.
+#[inline(always)]
+fn next_up(prev: [f64; 4], frame: BiasFrame, valid: bool, v: &VerticalAccel) -> [f64; 4] {
+    let [ux, uy, uz] = v.up_in_sensor;
+    let n2 = ux * ux + uy * uy + uz * uz;
+    if frame == BiasFrame::Vertical {
+        // one bias along whatever is vertical now
+        VERTICAL_ONLY
+    } else if valid && n2 > 0.5 && n2 < 1.5 {
+        let n = n2.sqrt();
+        [1.0, ux / n, uy / n, uz / n]
+    } else if n2 == 0.0 {
+        // not given: the sensor's z axis
+        [1.0, 0.0, 0.0, 1.0]
+    } else {
+        prev
+    }
+}
+
+#[inline(always)]
+fn usable_accel(a: f64) -> bool {
+    a.is_finite() && a.abs() < MAX_PLAUSIBLE_ACCEL_MPS2
+}
+
 /// The paper's filter states σ_baro alone; the weather state holds the
 /// reference's uncertainty itself.
 #[inline]
@@ -1026,6 +1065,16 @@ impl Fuse {
     /// so that the real-time step is the same code as without the smoother.
     #[inline]
     pub fn process_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        if self.delay.is_some() {
+            self.delayed_vertical(v, out);
+            return;
+        }
+        self.step_vertical(v, out);
+    }
+
+    /// One IMU sample through the filter, now.
+    #[inline]
+    fn step_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
         if self.trace.is_some() {
             self.on_vertical_traced(v, out);
             return;
@@ -1052,6 +1101,130 @@ impl Fuse {
     }
 }
 
+/// A late barometer ([`delay`]): the filter runs `baro_delay_s` behind.
+impl Fuse {
+    /// Holds the sample, gives the filter those now due, and carries the
+    /// filter's state forward to this sample.
+    #[inline(never)]
+    fn delayed_vertical(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        let Some(mut d) = self.delay.take() else {
+            return;
+        };
+        if d.is_full() {
+            self.take_held(&mut d);
+        }
+        let a = v.accel_up_mps2;
+        let valid = usable_accel(a);
+        let up = next_up(d.up, self.bias_frame, valid, v);
+        d.up = up;
+        if valid {
+            // the variance the filter will give it (with today's bias)
+            let rel = self.motion_rel * (a - self.core.bias(&up));
+            let var_a = if self.mode == FilterMode::Paper {
+                self.noise.accel_var
+            } else {
+                self.accel_noise_var() + rel * rel
+            };
+            d.push(v, a, up, var_a);
+        } else {
+            d.push(
+                v,
+                0.0,
+                [0.0; 4],
+                UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
+            );
+        }
+        let cut = v.header.sensor_time_s - d.delay_s;
+        while d.due(cut).is_some() {
+            self.take_held(&mut d);
+        }
+        self.carry_forward(&mut d, v, valid, out);
+        self.delay = Some(d);
+    }
+
+    /// A barometer sample, at its time less the delay: the filter first
+    /// takes the IMU samples up to then.
+    fn delayed_baro(&mut self, b: &BaroHeight) {
+        let Some(mut d) = self.delay.take() else {
+            return;
+        };
+        let mut b = *b;
+        // the same subtraction as `import --baro-delay` makes
+        b.header.sensor_time_s -= d.delay_s;
+        while d.due(b.header.sensor_time_s).is_some() {
+            self.take_held(&mut d);
+        }
+        self.on_baro(&b);
+        self.delay = Some(d);
+    }
+
+    fn take_held(&mut self, d: &mut DelayLine) {
+        if let Some(h) = d.take() {
+            let mut e = HeightEstimate::default();
+            self.step_vertical(&h.v, &mut e);
+            d.flags |= e.flags;
+            d.stationary = e.flags & EST_STATIONARY != 0;
+        }
+    }
+
+    /// The estimate at `v`: the filter's state (at the last sample it took,
+    /// and any barometer sample since) carried through the waiting samples.
+    fn carry_forward(
+        &mut self,
+        d: &mut DelayLine,
+        v: &VerticalAccel,
+        valid: bool,
+        out: &mut HeightEstimate,
+    ) {
+        let b = self.core.bias_vector();
+        let dot = |g: &[f64; 4]| g[0] * b[0] + g[1] * b[1] + g[2] * b[2] + g[3] * b[3];
+        let (h, vel) = (self.core.height(), self.core.velocity());
+        // the filter coasts while the barometer is stale; so does this
+        let stale =
+            self.mode != FilterMode::Paper && self.last_t.is_some_and(|t| self.baro_stale(t));
+        let x = d.ahead();
+        let (height, velocity, var) = if stale || x.n == 0 {
+            (h, vel, self.core.var(H))
+        } else {
+            let r = [1.0, x.t, -x.db_h[0], -x.db_h[1], -x.db_h[2], -x.db_h[3]];
+            (
+                h + vel * x.t + x.h_gain - dot(&x.db_h),
+                vel + x.v_gain - dot(&x.db_v),
+                self.core.var_along(&r) + x.noise_var,
+            )
+        };
+        let bias = dot(&d.up);
+        let mut flags = core::mem::take(&mut d.flags) & !EST_STATIONARY;
+        if d.stationary {
+            flags |= EST_STATIONARY;
+        }
+        *out = HeightEstimate {
+            header: v.header,
+            height_m: height,
+            velocity_mps: velocity,
+            height_std_m: (var.max(0.0) + self.weather_left_var).sqrt(),
+            accel_bias_mps2: bias,
+            accel_up_mps2: if valid { v.accel_up_mps2 - bias } else { 0.0 },
+            flags,
+            _reserved: 0,
+        };
+    }
+
+    /// Gives the filter every IMU sample still waiting for it (a late
+    /// barometer's delay line): at the end of a recording, before
+    /// smoothing, so that the filter has taken every sample. No-op without
+    /// a delay.
+    pub fn flush(&mut self) {
+        let Some(mut d) = self.delay.take() else {
+            return;
+        };
+        while !d.is_empty() {
+            self.take_held(&mut d);
+        }
+        self.delay = Some(d);
+    }
+}
+
 impl Stage for Fuse {
     type Input = FuseInput;
     type Output = HeightEstimate;
@@ -1059,7 +1232,11 @@ impl Stage for Fuse {
     fn process(&mut self, input: &FuseInput, out: &mut HeightEstimate) -> bool {
         match input {
             FuseInput::Baro(b) => {
-                self.on_baro(b);
+                if self.delay.is_some() {
+                    self.delayed_baro(b);
+                } else {
+                    self.on_baro(b);
+                }
                 false
             }
             FuseInput::Vertical(v) => {
