@@ -24,6 +24,7 @@ pub const FUSED: RGBColor = RGBColor(214, 39, 40);
 pub const BARO: RGBColor = RGBColor(31, 119, 180);
 pub const OTHER: RGBColor = RGBColor(44, 160, 44);
 pub const SMOOTHED: RGBColor = RGBColor(148, 103, 189);
+pub const DELAYED: RGBColor = RGBColor(255, 127, 14);
 
 fn register_fonts() {
     use std::sync::Once;

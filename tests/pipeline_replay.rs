@@ -238,3 +238,69 @@ fn a_real_ipin_recording_through_the_daemon_equals_altifuse_replay() {
         ns.shm_files()
     );
 }
+
+/// A late barometer's filter (`filter.baro_delay_s`) runs in the daemon's
+/// fuse process as it does offline: a simulated phone whose barometer is
+/// 3 s late, through the processes, equals `altifuse replay` with the same
+/// configuration, and differs from the filter that takes the samples as
+/// current.
+#[test]
+fn a_late_barometer_through_the_daemon_equals_altifuse_replay_with_its_delay() {
+    use altifuse_pipeline::recording::RecordingWriter;
+    let ns = Namespace::new("late", "[filter]\nbaro_delay_s = 3.0\n");
+    let sim = ns.path("elevator.csv");
+    let o = std::process::Command::new(EXE)
+        .args([
+            "simulate",
+            "--scenario",
+            "elevator",
+            "--sensor",
+            "phone",
+            "--out",
+        ])
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut late = records(&sim);
+    altifuse_pipeline::import::baro_earlier(&mut late, -3.0);
+    let rec = ns.path("late.csv");
+    let mut w = RecordingWriter::new(std::fs::File::create(&rec).unwrap()).unwrap();
+    for r in &late {
+        w.write(r).unwrap();
+    }
+    w.into_inner();
+    let replay = |name: &str, config: Option<&std::path::Path>| {
+        let out = ns.path(name);
+        let mut c = std::process::Command::new(EXE);
+        c.args(["replay", "-q", "--out"]).arg(&out).arg(&rec);
+        if let Some(cfg) = config {
+            c.arg("--config").arg(cfg);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(out).unwrap()
+    };
+    let offline = replay("offline.csv", Some(&ns.config));
+    let as_current = replay("as_current.csv", None);
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "1000000",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    assert!(d.wait(Duration::from_secs(120)), "{}", d.log());
+    let a = std::fs::read(out.join("estimates.csv")).unwrap();
+    assert!(a.len() > 100_000);
+    assert!(a == offline, "daemon and `altifuse replay` differ");
+    assert!(a != as_current, "the delay made no difference");
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -514,6 +514,55 @@ pub struct CoremotionResult {
     pub transits: Vec<String>,
     pub steps_up_down_level: [u32; 3],
     pub self_check: SelfCheck,
+    /// The largest change of our height between two neighbouring estimates
+    /// (0.1 s apart), m: a late barometer taken as current makes the height
+    /// jump at its samples.
+    pub largest_jump_m: f64,
+    /// The same with `filter.baro_delay_s` = [`COREMOTION_BARO_DELAY_S`]: …
+    pub delayed_largest_jump_m: f64,
+    /// … its RMS difference to Apple's relativeAltitude moved that much
+    /// earlier (Apple's is as late as the barometer it comes from), m …
+    pub delayed_rms_vs_apple_moved_m: f64,
+    /// … and the undelayed filter's against the same, m.
+    pub rms_vs_apple_moved_m: f64,
+    /// Its barometer innovations' mean NIS in motion.
+    pub delayed_nis_moving: Option<f64>,
+}
+
+/// How late CoreMotion's barometer is, s (the delay scan's lowest NIS on
+/// the lift episodes): the episodes are run with `filter.baro_delay_s` set
+/// to it too.
+pub const COREMOTION_BARO_DELAY_S: f64 = 3.0;
+
+/// The real-time estimator alone over `records`: its heights and NIS.
+struct Fused {
+    t: Vec<f64>,
+    h: Vec<f64>,
+    nis_moving: Option<f64>,
+}
+
+fn fused_only(records: &[Record], cfg: &Config) -> Fused {
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    let (mut t, mut h) = (Vec::new(), Vec::new());
+    for r in records {
+        if est.push(r, &mut e) {
+            t.push(e.header.sensor_time_s);
+            h.push(e.height_m);
+        }
+    }
+    Fused {
+        t,
+        h,
+        nis_moving: est.fuse.consistency().mean_nis_moving(),
+    }
+}
+
+/// The largest change between neighbouring values.
+fn largest_jump(h: &[f64]) -> f64 {
+    h.windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max)
 }
 
 pub fn coremotion_episode(
@@ -528,7 +577,7 @@ pub fn coremotion_episode(
     let apple = coremotion::altimeter(&prefix)?;
     let at: Vec<f64> = apple.iter().map(|a| a.0).collect();
     let ah: Vec<f64> = apple.iter().map(|a| a.1).collect();
-    let diff_rms = |t: &[f64], h: &[f64]| {
+    let diff_rms_to = |at: &[f64], t: &[f64], h: &[f64]| {
         let d: Vec<f64> = at
             .iter()
             .zip(&ah)
@@ -538,7 +587,12 @@ pub fn coremotion_episode(
         let m = mean(&d);
         (d.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / d.len().max(1) as f64).sqrt()
     };
+    let diff_rms = |t: &[f64], h: &[f64]| diff_rms_to(&at, t, h);
     let rms = diff_rms(&run.t, &run.h);
+    let mut late_cfg = cfg.clone();
+    late_cfg.filter.baro_delay_s = COREMOTION_BARO_DELAY_S;
+    let late = fused_only(&imported.records, &late_cfg);
+    let at_moved: Vec<f64> = at.iter().map(|x| x - COREMOTION_BARO_DELAY_S).collect();
     let brms = diff_rms(&run.baro.0, &run.baro.1);
     let srms = diff_rms(&run.t, &run.h_smoothed);
     let (events, _) = crate::steps::run_chain(&imported.records, &StepConfig::default())?;
@@ -570,38 +624,62 @@ pub fn coremotion_episode(
         let n = run.t.partition_point(|&x| x <= t_end);
         let (tt, bt, att) = (rel(&run.t[..n]), rel(&run.baro.0), rel(&at));
         let (h, sh) = (&h[..n], &sh[..n]);
+        let loff = eval::interp(&late.t, &late.h, at[0]).unwrap_or(0.0) - ah[0];
+        let ln = late.t.partition_point(|&x| x <= t_end);
+        let lh: Vec<f64> = late.h[..ln].iter().map(|v| v - loff).collect();
+        let (lt, lh) = (rel(&late.t[..ln]), &lh[..]);
+        let att_moved = rel(&at_moved);
         plot::plot_panels(
             &d.join(format!("real_coremotion_{name}.png")),
             &format!("CoreMotion {name} (10 Hz IMU): ours vs Apple CMAltimeter relativeAltitude"),
-            &[Panel {
-                y_label: "height (m)",
-                lines: vec![
-                    Line {
-                        label: "barometer only (1 s trailing MA)",
-                        t: &bt,
-                        v: &bh,
-                        color: plot::BARO,
-                    },
-                    Line {
-                        label: "Apple relativeAltitude",
-                        t: &att,
-                        v: &ah,
-                        color: plot::TRUTH,
-                    },
-                    Line {
-                        label: "fused (ours)",
-                        t: &tt,
-                        v: h,
-                        color: plot::FUSED,
-                    },
-                    Line {
-                        label: "smoothed offline (ours, replay --smooth)",
-                        t: &tt,
-                        v: sh,
-                        color: plot::SMOOTHED,
-                    },
-                ],
-            }],
+            &[
+                Panel {
+                    y_label: "height (m)",
+                    lines: vec![
+                        Line {
+                            label: "barometer only (1 s trailing MA)",
+                            t: &bt,
+                            v: &bh,
+                            color: plot::BARO,
+                        },
+                        Line {
+                            label: "Apple relativeAltitude",
+                            t: &att,
+                            v: &ah,
+                            color: plot::TRUTH,
+                        },
+                        Line {
+                            label: "fused (ours)",
+                            t: &tt,
+                            v: h,
+                            color: plot::FUSED,
+                        },
+                        Line {
+                            label: "smoothed offline (ours, replay --smooth)",
+                            t: &tt,
+                            v: sh,
+                            color: plot::SMOOTHED,
+                        },
+                    ],
+                },
+                Panel {
+                    y_label: "barometer delay set (m)",
+                    lines: vec![
+                        Line {
+                            label: "Apple relativeAltitude, 3 s earlier",
+                            t: &att_moved,
+                            v: &ah,
+                            color: plot::TRUTH,
+                        },
+                        Line {
+                            label: "fused, filter.baro_delay_s = 3 (ours)",
+                            t: &lt,
+                            v: lh,
+                            color: plot::DELAYED,
+                        },
+                    ],
+                },
+            ],
         )?;
     }
     Ok(CoremotionResult {
@@ -616,6 +694,11 @@ pub fn coremotion_episode(
         non_finite: run.non_finite,
         transits,
         steps_up_down_level: steps,
+        largest_jump_m: largest_jump(&run.h),
+        delayed_largest_jump_m: largest_jump(&late.h),
+        delayed_rms_vs_apple_moved_m: diff_rms_to(&at_moved, &late.t, &late.h),
+        rms_vs_apple_moved_m: diff_rms_to(&at_moved, &run.t, &run.h),
+        delayed_nis_moving: late.nis_moving,
         self_check: run.check,
     })
 }
@@ -781,6 +864,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.steps_up_down_level[2]
         )?;
         cm.push(r);
+    }
+    writeln!(out, "\nThe same episodes with the barometer's delay set (`filter.baro_delay_s = {COREMOTION_BARO_DELAY_S}`, the delay scan's best below): the filter runs that far behind and each estimate is carried forward to the newest IMU sample. Apple's altitude is as late as the barometer it comes from, so it is compared moved {COREMOTION_BARO_DELAY_S} s earlier.")?;
+    writeln!(out, "| episode | largest height change between neighbouring estimates: late samples taken as current / delay set (m) | RMS difference to Apple's altitude moved earlier: as current / delay set (m) | NIS in motion: as current / delay set |")?;
+    writeln!(out, "|---|---|---|---|")?;
+    for r in &cm {
+        let nis = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+        writeln!(
+            out,
+            "| {} | {:.2} / {:.2} | {:.2} / {:.2} | {} / {} |",
+            r.episode,
+            r.largest_jump_m,
+            r.delayed_largest_jump_m,
+            r.rms_vs_apple_moved_m,
+            r.delayed_rms_vs_apple_moved_m,
+            nis(r.self_check.nis_moving),
+            nis(r.delayed_nis_moving)
+        )?;
     }
     writeln!(out, "\nThe filter's check of its noise model (barometer innovations' NIS: 1 when it fits; the barometer's Allan deviation at rest beside white noise of the std the filter estimated; the barometer's times moved earlier by τ, the τ of {:?} s where the mean NIS is lowest).", DELAY_SCAN_S)?;
     writeln!(out, "| recording | NIS in motion / at rest | barometer white std (m), rate (Hz) | rest (s) | Allan deviation at rest, τ: measured / white (m) | barometer earlier by τ: lowest mean NIS (at 0 s) |")?;

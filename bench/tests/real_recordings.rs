@@ -112,5 +112,22 @@ fn the_real_recordings_hold_their_floors_and_report_the_self_check() {
             "{}: {scan:?}",
             e["episode"]
         );
+        // the real-time filter with `filter.baro_delay_s = 3` fits the
+        // barometer as the recording with its times moved 3 s earlier does
+        // (the filter behind the output predictor is that filter)
+        let three = scan.iter().find(|x| x[0].as_f64() == Some(3.0)).unwrap();
+        let delayed = e["delayed_nis_moving"].as_f64().unwrap();
+        let moved = three[1].as_f64().unwrap();
+        assert!(
+            (delayed - moved).abs() <= 1e-6 * moved,
+            "{}: {delayed} vs {moved}",
+            e["episode"]
+        );
+    }
+    // and its estimates are finite on every episode, carried forward or not
+    for e in cm {
+        for k in ["delayed_rms_vs_apple_moved_m", "delayed_largest_jump_m"] {
+            assert!(e[k].as_f64().is_some_and(f64::is_finite), "{k}: {e}");
+        }
     }
 }
