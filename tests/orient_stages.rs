@@ -1,5 +1,5 @@
 //! The orientation and barometer stages on simulated phone data, and their
-//! allocation-free per-sample path.
+//! allocation-free per-sample path (and the whole chain's, fusion included).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -75,6 +75,35 @@ fn project_and_barocorr_allocate_nothing_per_sample() {
     without_q.process(&nan, &mut v);
     assert_eq!(allocs() - before, 0);
     assert!(imu > 10_000 && baros > 1_000, "{imu} {baros}");
+}
+
+/// The whole chain per sample, fusion included, in each filter
+/// configuration: the paper's, the default, with the weather state, and
+/// with a late barometer's delay line (allocated once, when the filter is
+/// made).
+#[test]
+fn the_chain_allocates_nothing_per_sample_in_any_filter() {
+    use altifuse_pipeline::config::FilterMode;
+    use altifuse_pipeline::wire::HeightEstimate;
+    use altifuse_pipeline::Config;
+    use altifuse_stages::Estimator;
+    let recs = records(Scenario::Elevator, 2);
+    let mut cfgs = vec![Config::default(); 4];
+    cfgs[1].filter.mode = FilterMode::Paper;
+    cfgs[2].filter.weather_state = true;
+    cfgs[3].filter.baro_delay_s = 3.0;
+    for cfg in &cfgs {
+        let mut est = Estimator::new(cfg);
+        let mut e = HeightEstimate::default();
+        let before = allocs();
+        let mut n = 0u64;
+        for r in &recs {
+            n += est.push(r, &mut e) as u64;
+        }
+        est.fuse.flush();
+        assert_eq!(allocs() - before, 0, "{:?}", cfg.filter);
+        assert!(n > 10_000 && est.fuse.counters().baro_fused > 1_000);
+    }
 }
 
 /// A phone recording without the AHRS quaternion: the attitude filter's
