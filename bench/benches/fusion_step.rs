@@ -73,14 +73,17 @@ fn cycle() -> Vec<Step> {
 
 fn run_group<M: Measurement>(group: &mut BenchmarkGroup<'_, M>, steps: &[Step]) {
     group.throughput(Throughput::Elements(1));
-    for (name, mode, weather_state) in [
-        ("default", FilterMode::Default, false),
-        ("default+weather", FilterMode::Default, true),
-        ("paper", FilterMode::Paper, false),
+    for (name, mode, weather_state, baro_delay_s) in [
+        ("default", FilterMode::Default, false, 0.0),
+        ("default+weather", FilterMode::Default, true, 0.0),
+        ("paper", FilterMode::Paper, false, 0.0),
+        // a late barometer: the filter 3 s behind, estimates carried forward
+        ("default+delay3s", FilterMode::Default, false, 3.0),
     ] {
         let cfg = FilterConfig {
             mode,
             weather_state,
+            baro_delay_s,
             ..FilterConfig::default()
         };
         group.bench_function(format!("{name}/per_imu_sample"), |b| {
