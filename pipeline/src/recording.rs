@@ -113,9 +113,13 @@ impl fmt::Display for LineProblem {
                 t_s,
                 before_s,
                 after_s,
-            } => write!(
+            } if before_s.is_finite() => write!(
                 f,
                 "time jumps ahead: t = {t_s} between t = {before_s} and t = {after_s} (the lines before and after it)"
+            ),
+            LineProblem::TimeJumpsAhead { t_s, after_s, .. } => write!(
+                f,
+                "time jumps ahead: t = {t_s} on the first data line, then t = {after_s} on the lines after it"
             ),
             LineProblem::PartialQuaternion => {
                 write!(f, "quaternion fields must be all given or all empty")
@@ -170,8 +174,20 @@ pub struct RecordingReader<R> {
     /// (a gap: it is returned) or this one line is wrong (it is reported and
     /// dropped, and nothing after it is lost).
     held: Option<(Record, u64)>,
-    /// The record read after a held one, returned next, and its line.
+    /// The record read after a held one, returned next, and its line …
     pending: Option<(Record, u64)>,
+    /// … and the one after that (only at the start, see `starting`).
+    pending2: Option<(Record, u64)>,
+    /// No record taken yet. The first has no line before it to tell a wrong
+    /// time from a right one, so it is held until the next shows, and when
+    /// the next goes back from it, until a third says which of the two
+    /// agrees with what follows.
+    starting: bool,
+    /// At the start, a second record whose time went back from the held first.
+    second: Option<(Record, u64)>,
+    /// A bad line met while records were held: returned after them, so
+    /// that what comes out stays in line order.
+    pending_err: Option<LineError>,
     /// Line of the record returned last.
     returned_line: u64,
 }
@@ -202,6 +218,10 @@ impl<R: BufRead> RecordingReader<R> {
             done: false,
             held: None,
             pending: None,
+            pending2: None,
+            starting: true,
+            second: None,
+            pending_err: None,
             returned_line: 0,
         }
     }
@@ -321,14 +341,33 @@ impl<R: BufRead> RecordingReader<R> {
         loop {
             let line = if let Some((rec, line)) = self.pending.take() {
                 *out = rec;
+                self.pending = self.pending2.take();
                 line
+            } else if let Some(e) = self.pending_err.take() {
+                return Some(Err(e));
             } else {
                 match self.read_into(out) {
                     Some(Ok(())) => self.line_no,
-                    Some(Err(e)) => return Some(Err(e)),
+                    Some(Err(e)) => {
+                        let Some((rec, line)) = self.held.take() else {
+                            return Some(Err(e));
+                        };
+                        // a bad line while holding: what is held comes out
+                        // first, as it is (the bad line cannot judge it)
+                        self.starting = false;
+                        self.pending = self.second.take();
+                        self.pending_err = Some(e);
+                        *out = rec;
+                        self.accept(out, line);
+                        return Some(Ok(()));
+                    }
                     None => {
                         // the end: a record held back was the last, and right
+                        // (at the start, a second one that went back from it
+                        // is then taken as wrong)
                         let (rec, line) = self.held.take()?;
+                        self.starting = false;
+                        self.pending = self.second.take();
                         *out = rec;
                         self.accept(out, line);
                         return Some(Ok(()));
@@ -336,6 +375,12 @@ impl<R: BufRead> RecordingReader<R> {
                 }
             };
             let t = out.t_s();
+            if self.starting {
+                match self.start(out, line) {
+                    Some(r) => return Some(r),
+                    None => continue,
+                }
+            }
             if let Some((held, held_line)) = &self.held {
                 let (held_t, held_line) = (held.t_s(), *held_line);
                 if t >= held_t {
@@ -381,6 +426,57 @@ impl<R: BufRead> RecordingReader<R> {
             self.accept(out, line);
             return Some(Ok(()));
         }
+    }
+
+    /// The first records, `out` from line `line` the latest: `None` while
+    /// they are held, else what to return (the later ones queued).
+    #[cold]
+    fn start(&mut self, out: &mut Record, line: u64) -> Option<Result<(), LineError>> {
+        let t = out.t_s();
+        let Some((first, first_line)) = self.held else {
+            self.held = Some((*out, line));
+            return None;
+        };
+        let t0 = first.t_s();
+        let Some((second, second_line)) = self.second else {
+            if t >= t0 {
+                // in order: the first is right; this one is looked at next
+                self.starting = false;
+                self.held = None;
+                self.pending = Some((*out, line));
+                *out = first;
+                self.accept(out, first_line);
+                return Some(Ok(()));
+            }
+            self.second = Some((*out, line));
+            return None;
+        };
+        // the second went back from the first: the third tells which is wrong
+        let t1 = second.t_s();
+        self.starting = false;
+        self.held = None;
+        self.second = None;
+        if t < t0 && t >= t1 {
+            // the second and third agree: the first line's time is wrong
+            self.pending = Some((second, second_line));
+            self.pending2 = Some((*out, line));
+            return Some(Err(LineError {
+                path: self.path.clone(),
+                line: first_line,
+                problem: LineProblem::TimeJumpsAhead {
+                    t_s: t0,
+                    before_s: f64::NEG_INFINITY,
+                    after_s: t1,
+                },
+            }));
+        }
+        // the third continues from the first (the second is wrong, and is
+        // reported as going back), or no two agree: in file order
+        self.pending = Some((second, second_line));
+        self.pending2 = Some((*out, line));
+        *out = first;
+        self.accept(out, first_line);
+        Some(Ok(()))
     }
 
     /// Takes `rec` (from line `line`) as the next record: time and gaps.
@@ -912,6 +1008,71 @@ mod tests {
         let lines: Vec<u64> = ok.iter().map(|x| x.0).collect();
         assert_eq!(lines, vec![1, 2, 3, 5, 6, 7, 8, 9, 10]);
         assert!(ok.iter().all(|&(l, t)| t == (l - 1) as f64 * 0.1));
+    }
+
+    #[test]
+    fn a_wild_time_on_the_first_data_line_costs_that_line_alone() {
+        let mut t: Vec<f64> = (0..10).map(|i| i as f64 * 0.1).collect();
+        t[0] = 1e9;
+        let (ok, bad) = times_and_errors(&baro_rows(&t));
+        assert_eq!(
+            bad,
+            vec![(
+                1,
+                LineProblem::TimeJumpsAhead {
+                    t_s: 1e9,
+                    before_s: f64::NEG_INFINITY,
+                    after_s: 0.1
+                }
+            )]
+        );
+        let lines: Vec<u64> = ok.iter().map(|x| x.0).collect();
+        assert_eq!(lines, (2..=10).collect::<Vec<u64>>());
+        let r = read_all(&baro_rows(&t));
+        assert_eq!(
+            r[0].as_ref().unwrap_err().to_string(),
+            "test.csv:1: time jumps ahead: t = 1000000000 on the first data line, then t = 0.1 on the lines after it"
+        );
+    }
+
+    #[test]
+    fn a_second_line_that_goes_back_from_the_first_is_the_wrong_one_when_the_third_agrees() {
+        // line 2 is wild (0 among 100.x): the first is kept
+        let (ok, bad) = times_and_errors(&baro_rows(&[100.0, 0.0, 100.1, 100.2]));
+        assert_eq!(
+            bad,
+            vec![(
+                2,
+                LineProblem::TimeBackwards {
+                    t_s: 0.0,
+                    previous_s: 100.0
+                }
+            )]
+        );
+        assert_eq!(ok, vec![(1, 100.0), (3, 100.1), (4, 100.2)]);
+        // only two lines: nothing to tell them apart, in file order
+        let (ok, bad) = times_and_errors(&baro_rows(&[100.0, 0.0]));
+        assert_eq!(ok, vec![(1, 100.0)]);
+        assert_eq!(bad.len(), 1);
+        // no two of three agree: in file order, as before
+        let (ok, bad) = times_and_errors(&baro_rows(&[100.0, 50.0, 20.0, 100.1]));
+        assert_eq!(ok, vec![(1, 100.0), (4, 100.1)]);
+        assert_eq!(bad.iter().map(|b| b.0).collect::<Vec<_>>(), vec![2, 3]);
+        // a single line, and a first line followed by a gap, are kept
+        assert_eq!(times_and_errors(&baro_rows(&[5.0])).0, vec![(1, 5.0)]);
+        let (ok, bad) = times_and_errors(&baro_rows(&[0.0, 50.0, 50.1]));
+        assert!(bad.is_empty());
+        assert_eq!(ok, vec![(1, 0.0), (2, 50.0), (3, 50.1)]);
+    }
+
+    #[test]
+    fn a_bad_line_right_after_the_first_lets_the_first_out_in_line_order() {
+        let text = "baro,0.0,101325,\nbaro,0.1,oops,\nbaro,0.2,101325,\n";
+        let out = read_all(text);
+        assert_eq!(out.len(), 3);
+        assert!(matches!(&out[0], Ok(r) if r.t_s() == 0.0));
+        assert_eq!(out[1].as_ref().unwrap_err().line, 2);
+        assert!(matches!(&out[2], Ok(r) if r.t_s() == 0.2));
     }
 
     #[test]

@@ -252,47 +252,69 @@ fn recording_good() -> (String, Vec<f64>) {
     (s, times)
 }
 
+/// Damage for a recording: any bytes, or digits (a time pushed ahead by a
+/// digit more).
+fn junk() -> impl Strategy<Value = Vec<u8>> {
+    prop_oneof![
+        proptest::collection::vec(any::<u8>(), 1..30),
+        "[0-9]{1,3}".prop_map(String::into_bytes),
+    ]
+}
+
+/// Damage to one line of a recording costs that line, and at most the
+/// lines of the second after it (a time pushed less than the 1 s gap
+/// threshold ahead passes, and the lines behind it are then reported as
+/// going backwards); never the rest of the file.
+fn recording_damage(junk: &[u8], at: usize) -> Result<(), TestCaseError> {
+    use altifuse_pipeline::recording::RecordingReader;
+    let (good, times) = recording_good();
+    let at = at.min(good.len());
+    let bytes = damaged(&good, junk, at);
+    let mut r = RecordingReader::new(&bytes[..], Path::new("junk.csv"));
+    let mut ok = 0usize;
+    while let Some(x) = r.next_checked() {
+        if let Ok(rec) = x {
+            prop_assert!(rec.t_s().is_finite());
+            ok += 1;
+        }
+    }
+    // the damaged line's time, and the good rows within 1 s after it
+    let line = line_of(&good, at);
+    let t_damaged = times[line.saturating_sub(2).min(times.len() - 1)];
+    let next_second = times
+        .iter()
+        .filter(|&&t| t > t_damaged && t <= t_damaged + 1.0)
+        .count();
+    prop_assert!(
+        ok + 1 + next_second >= times.len(),
+        "{} of {} rows after damage at line {}",
+        ok,
+        times.len(),
+        line
+    );
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(fixed(300))]
 
-    /// Damage to one line of a recording costs that line, and at most the
-    /// lines of the second after it (a time pushed less than the 1 s gap
-    /// threshold ahead passes, and the lines behind it are then reported
-    /// as going backwards); never the rest of the file.
+    /// See [`recording_damage`].
     #[test]
     fn recording_damage_costs_at_most_the_next_second(
-        // any bytes, or digits (a time pushed ahead by a digit more)
-        junk in prop_oneof![
-            proptest::collection::vec(any::<u8>(), 1..30),
-            "[0-9]{1,3}".prop_map(String::into_bytes),
-        ],
+        junk in junk(),
         at in 0usize..40_000,
     ) {
-        use altifuse_pipeline::recording::RecordingReader;
-        let (good, times) = recording_good();
-        let at = at.min(good.len());
-        let bytes = damaged(&good, &junk, at);
-        let mut r = RecordingReader::new(&bytes[..], Path::new("junk.csv"));
-        let mut ok = 0usize;
-        while let Some(x) = r.next_checked() {
-            if let Ok(rec) = x {
-                prop_assert!(rec.t_s().is_finite());
-                ok += 1;
-            }
-        }
-        // the damaged line's time, and the good rows within 1 s after it
-        let line = line_of(&good, at);
-        if line == 2 {
-            // The first data line has no line before it to tell a wrong time
-            // from a right one: a time pushed ahead there still costs the
-            // lines up to it (known, left; see the reader's hold-back).
-            return Ok(());
-        }
-        let t_damaged = times[line.saturating_sub(2).min(times.len() - 1)];
-        let next_second = times.iter().filter(|&&t| t > t_damaged && t <= t_damaged + 1.0).count();
-        prop_assert!(
-            ok + 1 + next_second >= times.len(),
-            "{} of {} rows after damage at line {}", ok, times.len(), line
-        );
+        recording_damage(&junk, at)?;
+    }
+
+    /// The same on the first data line, which has no line before it: the
+    /// reader holds it until the lines after it show whether its time is right.
+    #[test]
+    fn first_line_damage_costs_at_most_the_next_second(
+        junk in junk(),
+        at in 0usize..60,
+    ) {
+        let header = recording_good().0.find('\n').unwrap() + 1;
+        recording_damage(&junk, header + at)?;
     }
 }
