@@ -41,6 +41,8 @@ pub enum Command {
     Steps(cmd::steps::Args),
     /// Attach to the running daemon and show it live: height, its course, transits, stages.
     Monitor(cmd::monitor::Args),
+    /// Does the filter's noise model fit a recording? (NIS, barometer noise, a late barometer; no truth needed)
+    Check(cmd::check::Args),
 }
 
 /// Commands that print for a reader (`altifuse eval … | head`, `tap |
@@ -76,5 +78,6 @@ pub fn main() -> anyhow::Result<()> {
         Command::Record(a) => cmd::record::run(a),
         Command::Steps(a) => cmd::steps::run(a),
         Command::Monitor(a) => cmd::monitor::run(a),
+        Command::Check(a) => cmd::check::run(a),
     }
 }

@@ -2,6 +2,7 @@
 //! [`cmd`] with a clap `Args` and a `run` function; `main` only parses the
 //! arguments and calls it, so tests can call the same `run`.
 
+pub mod check;
 pub mod cli;
 pub mod cmd;
 pub mod pipeline;

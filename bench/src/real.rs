@@ -59,69 +59,7 @@ pub struct Run {
     pub check: SelfCheck,
 }
 
-/// The filter's check of its own noise model on a recording, which has no
-/// truth: the barometer innovations' NIS (1 on average when the model fits)
-/// and the barometer's Allan deviation while the filter saw a rest, beside
-/// what the white noise the filter estimated would give.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct SelfCheck {
-    pub nis_moving: Option<f64>,
-    pub nis_at_rest: Option<f64>,
-    /// The barometer noise std the filter used at the end (white), m.
-    pub baro_white_std_m: f64,
-    pub baro_rate_hz: f64,
-    /// Time at rest in spans of at least [`MIN_REST_SPAN_S`], s.
-    pub rest_s: f64,
-    /// (τ s, Allan deviation m, the same for white noise of `baro_white_std_m`)
-    /// over those rests, where they hold at least [`MIN_ALLAN_PAIRS`] pairs
-    /// of neighbouring blocks of τ.
-    pub baro_allan_at_rest: Vec<(f64, f64, f64)>,
-    /// (τ s, mean NIS) with the worn barometer's times moved τ earlier: a
-    /// barometer that reports late (a low-passed sensor, a phone's filtered
-    /// altimeter) fits best, NIS lowest, near its delay.
-    pub baro_delay_scan: Vec<(f64, f64)>,
-}
-
-/// The delays tried by [`SelfCheck::baro_delay_scan`], s.
-pub const DELAY_SCAN_S: [f64; 9] = [0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0];
-
-/// The mean NIS of the default chain over `records`.
-fn mean_nis(records: &[Record], cfg: &Config) -> Option<f64> {
-    let mut est = Estimator::new(cfg);
-    let mut e = HeightEstimate::default();
-    for r in records {
-        est.push(r, &mut e);
-    }
-    est.fuse.consistency().mean_nis()
-}
-
-/// Rest spans shorter than this are not used for the Allan deviation.
-pub const MIN_REST_SPAN_S: f64 = 2.0;
-/// Fewer pairs of blocks than this give no Allan deviation (one pair is one
-/// squared difference, not a statistic).
-pub const MIN_ALLAN_PAIRS: usize = 4;
-/// The averaging times of the Allan deviation at rest.
-pub const ALLAN_TAUS_S: [f64; 3] = [0.2, 0.5, 1.0];
-
-fn rest_spans(t: &[f64], rest: &[bool]) -> Vec<(f64, f64)> {
-    let mut spans = Vec::new();
-    let mut from: Option<f64> = None;
-    for (i, (&ti, &r)) in t.iter().zip(rest).enumerate() {
-        match (r, from) {
-            (true, None) => from = Some(ti),
-            (false, Some(a)) => {
-                spans.push((a, t[i - 1]));
-                from = None;
-            }
-            _ => {}
-        }
-    }
-    if let (Some(a), Some(&b)) = (from, t.last()) {
-        spans.push((a, b));
-    }
-    spans.retain(|(a, b)| b - a >= MIN_REST_SPAN_S);
-    spans
-}
+pub use altifuse::check::{SelfCheck, DELAY_SCAN_S};
 
 pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     let mut est = Estimator::new(cfg);
@@ -152,41 +90,11 @@ pub fn run_estimator(records: &[Record], cfg: &Config) -> Run {
     let centred = eval::baro_only(records, &cfg.barometer, 1.0, eval::Window::Centred);
     let c0 = centred.1.first().copied().unwrap_or(0.0);
     let baro_centred = (centred.0, centred.1.iter().map(|v| v - c0).collect());
-    let consistency = est.fuse.consistency();
     let h_smoothed = smooth_records(records, cfg)
         .iter()
         .map(|e| e.height_m)
         .collect();
-    let raw = eval::baro_heights(records, &cfg.barometer);
-    let spans = rest_spans(&t, &rest);
-    let baro_rate_hz = match (raw.0.first(), raw.0.last()) {
-        (Some(a), Some(b)) if b > a => (raw.0.len() - 1) as f64 / (b - a),
-        _ => f64::NAN,
-    };
-    let white = est.fuse.baro_noise_var().sqrt();
-    let check = SelfCheck {
-        nis_moving: consistency.mean_nis_moving(),
-        nis_at_rest: consistency.mean_nis_at_rest(),
-        baro_white_std_m: white,
-        baro_rate_hz,
-        rest_s: spans.iter().map(|(a, b)| b - a).sum::<f64>().max(0.0),
-        baro_allan_at_rest: ALLAN_TAUS_S
-            .iter()
-            .filter_map(|&tau| {
-                eval::allan_deviation(&raw.0, &raw.1, &spans, tau)
-                    .filter(|&(_, pairs)| pairs >= MIN_ALLAN_PAIRS)
-                    .map(|(s, _)| (tau, s, white / (tau * baro_rate_hz).max(1.0).sqrt()))
-            })
-            .collect(),
-        baro_delay_scan: DELAY_SCAN_S
-            .iter()
-            .filter_map(|&tau| {
-                let mut moved = records.to_vec();
-                import::baro_earlier(&mut moved, tau);
-                Some((tau, mean_nis(&moved, cfg)?))
-            })
-            .collect(),
-    };
+    let check = SelfCheck::of_run(records, cfg, &est, &t, &rest);
     Run {
         t,
         h,

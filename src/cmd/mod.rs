@@ -1,6 +1,7 @@
 //! One module per subcommand, each with its clap `Args` and a `run`.
 
 pub mod calibrate;
+pub mod check;
 pub mod daemon;
 pub mod eval;
 pub mod import;

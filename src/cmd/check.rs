@@ -1,0 +1,294 @@
+//! `altifuse check RECORDING`: does the filter's noise model fit this
+//! recording? No truth needed: the barometer innovations (NIS), the
+//! barometer's noise at rest, and whether the barometer is late — and what
+//! to change in the configuration when something does not fit
+//! (docs/TUNING.md §1 explains each).
+
+use std::path::PathBuf;
+
+use altifuse_pipeline::import::{self, Format};
+use altifuse_pipeline::recording::Record;
+use altifuse_pipeline::wire::{HeightEstimate, BARO_MOBILE, BARO_REFERENCE};
+use altifuse_pipeline::Config;
+use altifuse_stages::fuse::FuseCounters;
+use altifuse_stages::Estimator;
+use anyhow::Context;
+use serde::Serialize;
+
+use crate::check::SelfCheck;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Recording v1 (or, with --from, another format `altifuse import` reads)
+    pub recording: PathBuf,
+    /// Configuration (default: ALTIFUSE_CONFIG, else ./config.toml, else built-in)
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Read RECORDING as this format: v1 (default), ipin, phyphox, coremotion, xbus, mtmanager
+    #[arg(long, value_name = "FORMAT")]
+    pub from: Option<String>,
+    /// Also write the figures as JSON
+    #[arg(long, value_name = "FILE.json")]
+    pub json: Option<PathBuf>,
+}
+
+/// What the check found on one recording.
+#[derive(Debug, Clone, Serialize)]
+pub struct Checked {
+    pub recording: String,
+    pub imu_samples: u64,
+    pub imu_rate_hz: f64,
+    pub baro_samples: u64,
+    pub reference_samples: u64,
+    pub duration_s: f64,
+    /// The filter's summary line (what `altifuse replay` prints).
+    pub filter: String,
+    pub self_check: SelfCheck,
+    /// The delay the barometer fits best at, s, where it fits clearly better.
+    pub baro_late_s: Option<f64>,
+    /// What to change, one finding per entry.
+    pub findings: Vec<String>,
+}
+
+/// NIS within this of 1 (×/÷) is taken as fitting.
+const NIS_FITS: f64 = 2.0;
+
+/// Runs the check on records in memory.
+pub fn check(name: &str, records: &[Record], cfg: &Config) -> Checked {
+    let mut est = Estimator::new(cfg);
+    let mut e = HeightEstimate::default();
+    let (mut t, mut rest) = (Vec::new(), Vec::new());
+    let (mut baro, mut reference) = (0u64, 0u64);
+    for r in records {
+        if let Record::Baro(b) = r {
+            match b.source {
+                BARO_MOBILE => baro += 1,
+                BARO_REFERENCE => reference += 1,
+                _ => {}
+            }
+        }
+        if est.push(r, &mut e) {
+            t.push(e.header.sensor_time_s);
+            rest.push(e.stationary());
+        }
+    }
+    est.fuse.flush();
+    let (counters, consistency) = (est.fuse.counters(), est.fuse.consistency());
+    let c = SelfCheck::of_run(records, cfg, &est, &t, &rest);
+    let duration_s = match (t.first(), t.last()) {
+        (Some(a), Some(b)) => b - a,
+        _ => 0.0,
+    };
+    let imu_rate_hz = if duration_s > 0.0 {
+        (t.len() - 1) as f64 / duration_s
+    } else {
+        f64::NAN
+    };
+    let findings = findings(&c, &counters, cfg);
+    Checked {
+        recording: name.to_string(),
+        imu_samples: t.len() as u64,
+        imu_rate_hz,
+        baro_samples: baro,
+        reference_samples: reference,
+        duration_s,
+        filter: crate::pipeline::stats::filter_line(&counters, &consistency),
+        baro_late_s: c.late_by().map(|x| x.0),
+        self_check: c,
+        findings,
+    }
+}
+
+/// What the figures say, and what to change (TUNING.md §1).
+fn findings(c: &SelfCheck, counters: &FuseCounters, cfg: &Config) -> Vec<String> {
+    let mut f = Vec::new();
+    if counters.baro_fused == 0 {
+        f.push("no barometer sample was fused: there is nothing to check".to_string());
+        return f;
+    }
+    let high = |v: Option<f64>| v.is_some_and(|v| v > NIS_FITS);
+    let low = |v: Option<f64>| v.is_some_and(|v| v < 1.0 / NIS_FITS);
+    let coloured = c
+        .baro_allan_at_rest
+        .iter()
+        .any(|&(tau, m, w)| tau >= 0.5 && m > 2.0 * w);
+    if high(c.nis_at_rest) {
+        f.push(format!(
+            "at rest the NIS is {:.1}: the barometer's error is not what the filter assumes{}. \
+             The stated height std is optimistic. A slow (coloured) error can be modelled: \
+             [filter] weather_state = true with weather_unreferenced_std_m (TUNING.md §1)",
+            c.nis_at_rest.unwrap_or(f64::NAN),
+            if coloured {
+                ": its Allan deviation at rest is over twice what white noise would give, so it is slow (coloured)"
+            } else {
+                ""
+            }
+        ));
+    }
+    // at rest the zero-velocity updates hold the accelerometer's part: an
+    // excess there is the barometer's, and explains as much in motion
+    let barometer_explains =
+        high(c.nis_at_rest) && c.nis_moving.unwrap_or(0.0) < 2.0 * c.nis_at_rest.unwrap_or(0.0);
+    if high(c.nis_moving) {
+        match c.late_by() {
+            Some((tau, best)) if cfg.filter.baro_delay_s == 0.0 => f.push(format!(
+                "the barometer fits best {tau} s late (mean NIS {:.1} → {best:.1} with its times moved {tau} s earlier). \
+                 [filter] baro_delay_s = {tau} fuses each sample where it belongs: offline, \
+                 `altifuse replay --smooth` with it is the filter on the barometer moved back; in real time \
+                 each estimate is carried forward by the accelerometer, which pays only if that can be \
+                 integrated over {tau} s (a body-worn IMU at 100 Hz or more; not a hand-held 10 Hz phone, TUNING.md §1)",
+                c.baro_delay_scan[0].1
+            )),
+            Some((tau, _)) => f.push(format!(
+                "with baro_delay_s = {} the barometer still fits best {tau} s later",
+                cfg.filter.baro_delay_s
+            )),
+            None if barometer_explains => {}
+            None => f.push(format!(
+                "in motion the NIS is {:.1}: the accelerometer is trusted too much between barometer \
+                 samples (a low IMU rate, a phone in a pocket, a poor attitude). \
+                 [filter] motion_accel_error (now {}) widens it in motion (TUNING.md §1)",
+                c.nis_moving.unwrap_or(f64::NAN),
+                cfg.filter.motion_accel_error
+            )),
+        }
+    }
+    if low(c.nis_moving) && (c.nis_at_rest.is_none() || low(c.nis_at_rest)) {
+        f.push(
+            "the NIS is under 0.5: the filter expects more noise than there is, and its stated \
+             std is pessimistic; set the sensor's noise (baro_noise_m, accel_noise_mps2) or its \
+             profile (TUNING.md)"
+                .to_string(),
+        );
+    }
+    if f.is_empty() {
+        f.push("the noise model fits: mean NIS within 0.5–2 in motion and at rest".to_string());
+    }
+    f
+}
+
+/// The report as printed.
+pub fn report(k: &Checked) -> String {
+    let c = &k.self_check;
+    let mut s = format!(
+        "{}: {} IMU samples ({:.1} Hz), {} barometer samples ({:.1} Hz), {}, {:.0} s\n{}\n",
+        k.recording,
+        k.imu_samples,
+        k.imu_rate_hz,
+        k.baro_samples,
+        c.baro_rate_hz,
+        if k.reference_samples > 0 {
+            format!("{} reference barometer samples", k.reference_samples)
+        } else {
+            "no reference barometer".to_string()
+        },
+        k.duration_s,
+        k.filter
+    );
+    s += &format!(
+        "barometer noise: white {:.3} m (from successive samples); at rest {:.0} s (spans of {} s or more)",
+        c.baro_white_std_m,
+        c.rest_s,
+        crate::check::MIN_REST_SPAN_S
+    );
+    if c.baro_allan_at_rest.is_empty() {
+        s += "\n";
+    } else {
+        let a: Vec<String> = c
+            .baro_allan_at_rest
+            .iter()
+            .map(|(tau, m, w)| format!("{tau} s {m:.3} m (white: {w:.3})"))
+            .collect();
+        s += &format!(", Allan deviation there {}\n", a.join(", "));
+    }
+    if !c.baro_delay_scan.is_empty() {
+        let d: Vec<String> = c
+            .baro_delay_scan
+            .iter()
+            .map(|(tau, n)| format!("{tau} s {n:.2}"))
+            .collect();
+        s += &format!(
+            "mean NIS with the barometer's times moved earlier by: {}\n",
+            d.join(", ")
+        );
+    }
+    for f in &k.findings {
+        s += &format!("- {f}\n");
+    }
+    s
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (cfg, _) = Config::load(args.config.as_deref())?;
+    let records = match args.from.as_deref().filter(|f| *f != "v1") {
+        None => super::eval::read_recording(&args.recording)?,
+        Some(name) => {
+            let format = Format::from_name(name).with_context(|| {
+                format!(
+                    "unknown format {name:?} for --from (expected v1, {})",
+                    Format::ALL.map(Format::name).join(", ")
+                )
+            })?;
+            import::import(format, &args.recording)?.records
+        }
+    };
+    let k = check(&args.recording.display().to_string(), &records, &cfg);
+    print!("{}", report(&k));
+    if let Some(p) = &args.json {
+        let text = serde_json::to_string_pretty(&k).context("cannot encode the check as JSON")?;
+        std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn counters() -> FuseCounters {
+        FuseCounters {
+            baro_fused: 100,
+            ..FuseCounters::default()
+        }
+    }
+
+    fn with(moving: f64, rest: Option<f64>, scan: &[(f64, f64)]) -> Vec<String> {
+        let c = SelfCheck {
+            nis_moving: Some(moving),
+            nis_at_rest: rest,
+            baro_delay_scan: scan.to_vec(),
+            ..SelfCheck::default()
+        };
+        findings(&c, &counters(), &Config::default())
+    }
+
+    #[test]
+    fn each_finding_names_its_cause() {
+        let fits = with(1.1, Some(0.9), &[(0.0, 1.0), (1.0, 1.5)]);
+        assert_eq!(fits.len(), 1);
+        assert!(fits[0].contains("fits"), "{fits:?}");
+
+        let late = with(40.0, Some(1.8), &[(0.0, 34.0), (2.0, 7.0), (3.0, 1.0)]);
+        assert_eq!(late.len(), 1);
+        assert!(late[0].contains("3 s late") && late[0].contains("baro_delay_s = 3"));
+
+        let accel = with(40.0, None, &[(0.0, 40.0), (1.0, 39.0)]);
+        assert!(accel[0].contains("motion_accel_error"), "{accel:?}");
+
+        // an excess at rest explains one of the same size in motion
+        let coloured = with(14.6, Some(9.0), &[(0.0, 14.6), (0.5, 13.4)]);
+        assert_eq!(coloured.len(), 1, "{coloured:?}");
+        assert!(coloured[0].contains("weather_state"));
+
+        let low = with(0.2, None, &[(0.0, 0.2)]);
+        assert!(low[0].contains("pessimistic"), "{low:?}");
+    }
+
+    #[test]
+    fn nothing_fused_is_said_first() {
+        let c = SelfCheck::default();
+        let f = findings(&c, &FuseCounters::default(), &Config::default());
+        assert_eq!(f.len(), 1);
+        assert!(f[0].contains("nothing to check"));
+    }
+}
