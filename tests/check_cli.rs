@@ -64,6 +64,11 @@ fn on_time_the_noise_model_fits_and_no_delay_is_named() {
     let j = dir.path().join("check.json");
     let out = ok(&altifuse(&["check", s(&rec), "--json", s(&j)]));
     assert!(out.contains("the noise model fits"), "{out}");
+    // replay's summary points to the check only when the NIS is high
+    let est = dir.path().join("est.csv");
+    let o = altifuse(&["replay", s(&rec), "--out", s(&est)]);
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("hint:"));
     let j = json(&j);
     assert!(j["baro_late_s"].is_null(), "{j}");
     let nis = j["self_check"]["nis_moving"].as_f64().unwrap();
@@ -80,6 +85,10 @@ fn a_barometer_3_s_late_is_found_and_the_key_that_fixes_it_named() {
     assert!(out.contains("fits best 3 s late"), "{out}");
     assert!(out.contains("baro_delay_s = 3"), "{out}");
     assert_eq!(json(&j)["baro_late_s"].as_f64(), Some(3.0));
+    let est = dir.path().join("est.csv");
+    let o = altifuse(&["replay", s(&rec), "--out", s(&est)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("hint: `altifuse check"), "{err}");
 
     // with the delay configured, the model fits again
     let cfg = dir.path().join("late.toml");

@@ -647,6 +647,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.display()
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
+        if s.consistency.mean_nis().is_some_and(|n| n > 2.0) {
+            eprintln!(
+                "hint: `altifuse check {}` tells what the NIS points to (a late barometer, a coloured error, the accelerometer trusted too much) and the key to change",
+                args.recording.display()
+            );
+        }
         if s.unbridged.is_some() && cfg.filter.mode == FilterMode::Paper {
             eprintln!(
                 "note: the paper filter has no accelerometer-bias state; smoothing it spreads an unmodelled bias over longer spans and can make it worse (the default filter is the one to smooth)"
