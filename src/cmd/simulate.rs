@@ -49,6 +49,12 @@ pub struct Args {
     /// Time constant of --baro-coloured-m, s.
     #[arg(long, default_value_t = 3.0)]
     pub baro_coloured_tau_s: f64,
+    /// The worn barometer's output low-passed (first-order IIR, this time
+    /// constant in s; 0 = none), as a MEMS barometer's own IIR filter does:
+    /// its samples then lag the pressure by about this much
+    /// (`filter.baro_delay_s`, `altifuse check`).
+    #[arg(long, default_value_t = 0.0)]
+    pub baro_lowpass_s: f64,
     /// A noise-free reference barometer (the weather exactly), to see what
     /// the reference's noise costs (`altifuse-bench accuracy`'s error budget).
     #[arg(long)]
@@ -104,6 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             0.0
         },
+        baro_lowpass_s: args.baro_lowpass_s,
     };
     let sim = Simulator::new(&spec)
         .and_then(|s| s.with_disturbances(disturbances))
@@ -143,6 +150,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             line += &format!(
                 ", coloured barometer error {} m (tau {} s)",
                 disturbances.baro_coloured_m, disturbances.baro_coloured_tau_s
+            );
+        }
+        if disturbances.baro_lowpass_s > 0.0 {
+            line += &format!(
+                ", barometer low-passed (first order, tau {} s)",
+                disturbances.baro_lowpass_s
             );
         }
         header.push(line);

@@ -130,6 +130,11 @@ pub struct Disturbances {
     pub baro_coloured_m: f64,
     /// Its time constant, s.
     pub baro_coloured_tau_s: f64,
+    /// The worn barometer's output low-passed by a first-order IIR filter
+    /// of this time constant, s (0 = none), as MEMS barometers' own IIR
+    /// filters do (and a phone's filtered altimeter output): its samples
+    /// then lag the pressure by about this much.
+    pub baro_lowpass_s: f64,
 }
 
 /// Error sources the simulator can leave out, one at a time, to show what
@@ -247,6 +252,8 @@ pub struct Simulator {
     coloured_proc: Option<GaussMarkov>,
     coloured_m: f64,
     rng_coloured: ChaCha8Rng,
+    /// The worn barometer's low-pass filter state (Pa), once it has a sample.
+    lowpass_pa: Option<f64>,
 }
 
 impl Simulator {
@@ -360,6 +367,7 @@ impl Simulator {
             coloured_proc: None,
             coloured_m: 0.0,
             rng_coloured: stream(spec.seed, STREAM_COLOURED),
+            lowpass_pa: None,
         })
     }
 
@@ -398,7 +406,15 @@ impl Simulator {
                 d.baro_coloured_tau_s,
             ));
         }
+        if !(d.baro_lowpass_s.is_finite() && (0.0..=10.0).contains(&d.baro_lowpass_s)) {
+            return Err(bad(
+                "baro_lowpass_s",
+                "between 0 and 10 s",
+                d.baro_lowpass_s,
+            ));
+        }
         self.disturbances = d;
+        self.lowpass_pa = None;
         self.coloured_proc = (d.baro_coloured_m > 0.0).then(|| {
             GaussMarkov::new(
                 d.baro_coloured_m,
@@ -657,9 +673,18 @@ impl Simulator {
             &mut self.rng_baro
         };
         // inverse of eq. 5 at the site, plus weather, white noise, quantisation
-        let p = pressure_at(self.params.site_altitude_m + h)
+        let mut p = pressure_at(self.params.site_altitude_m + h)
             + weather
             + noise * rng.sample::<f64, _>(StandardNormal);
+        let tau = self.disturbances.baro_lowpass_s;
+        if !reference && tau > 0.0 {
+            // first order, at the barometer's own rate (the sensor filters
+            // before it quantises its output)
+            let a = 1.0 / (1.0 + tau * self.params.baro_rate_hz);
+            let y = self.lowpass_pa.map_or(p, |y| y + a * (p - y));
+            self.lowpass_pa = Some(y);
+            p = y;
+        }
         let p = (p / quant).round() * quant;
         // worn sensors sit warm near the body; the reference stays at room temperature
         let (base, swing) = if reference { (21.0, 0.2) } else { (25.0, 0.5) };

@@ -683,6 +683,55 @@ fn a_coloured_barometer_error_has_its_std_and_time_constant() {
     assert!(e.to_string().contains("baro_coloured_tau_s"), "{e}");
 }
 
+/// The low-passed barometer: the worn barometer's pressure through a
+/// first-order filter of the time constant asked for, which on a lift's
+/// steady ride lags the plain one by that time constant; nothing else moves.
+#[test]
+fn a_low_passed_barometer_lags_by_its_time_constant() {
+    let s = spec(Scenario::Elevator, SensorKind::Phone, 2);
+    let plain = run(&s);
+    for tau in [0.5, 2.0] {
+        let d = Disturbances {
+            baro_lowpass_s: tau,
+            ..Disturbances::default()
+        };
+        let lp: Vec<Record> = Simulator::new(&s)
+            .unwrap()
+            .with_disturbances(d)
+            .unwrap()
+            .collect();
+        assert_eq!(imu(&plain), imu(&lp), "the IMU is as without it");
+        assert_eq!(baro(&plain, true), baro(&lp, true), "the reference too");
+        let (a, b) = (baro(&plain, false), baro(&lp, false));
+        let t: Vec<f64> = a.iter().map(|x| x.header.sensor_time_s).collect();
+        let pa: Vec<f64> = a.iter().map(|x| x.pressure_pa).collect();
+        let pb: Vec<f64> = b.iter().map(|x| x.pressure_pa).collect();
+        // the shift (0–4 s, 0.04 s steps) that best lays the plain series on
+        // the low-passed one
+        let rate = 1.0 / (t[1] - t[0]);
+        let sse = |k: usize| -> f64 {
+            (k..pa.len())
+                .map(|i| (pb[i] - pa[i - k]).powi(2))
+                .sum::<f64>()
+                / (pa.len() - k) as f64
+        };
+        let best = (0..=(4.0 * rate) as usize)
+            .min_by(|&x, &y| sse(x).total_cmp(&sse(y)))
+            .unwrap();
+        let lag = best as f64 / rate;
+        assert!((lag - tau).abs() <= 0.25 * tau + 0.05, "τ {tau}: lag {lag}");
+    }
+    let e = Simulator::new(&s)
+        .unwrap()
+        .with_disturbances(Disturbances {
+            baro_lowpass_s: -1.0,
+            ..Disturbances::default()
+        })
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("baro_lowpass_s"), "{e}");
+}
+
 /// The scripted invariants hold for every seed, not only the ones above.
 #[test]
 fn every_seed_gives_a_well_formed_scenario() {
