@@ -13,6 +13,8 @@ use altifuse_stages::eval::{score, std_check, truth_of, Score, StdCheck};
 use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
 use altifuse_stages::Estimator;
 
+mod steps_common;
+
 const DELAY_S: f64 = 3.0;
 
 fn simulated(scenario: Scenario, sensor: SensorKind, seed: u64) -> Vec<Record> {
@@ -182,4 +184,53 @@ fn without_a_delay_nothing_waits() {
     est.fuse.flush();
     assert_eq!(est.fuse.counters().imu_samples, n);
     assert!(n > before.imu_samples);
+}
+
+/// The step classifier on a phone's stairs whose barometer is 3 s late:
+/// taking the late samples as current it miscounts them (seeds 1–3: 15,
+/// 18, 17 of 20 up and 18, 13, 22 for 20 down, measured); with the delay
+/// set it counts 20 and 20 on each, as on time.
+#[test]
+fn the_step_classifier_counts_every_stair_again_with_the_delay_set() {
+    use altifuse_pipeline::events::EventMode;
+    use altifuse_stages::steps::StepConfig;
+    use steps_common::{count_mode, run_chain, steps_of};
+    let step_cfg = StepConfig {
+        floor_height_m: Some(3.42),
+        ..StepConfig::default()
+    };
+    let mut lost_as_current = 0;
+    for seed in 1..=3 {
+        let rec = late(
+            &simulated(Scenario::Stairs, SensorKind::Phone, seed),
+            DELAY_S,
+        );
+        let truth = |sign: f64| {
+            rec.iter()
+                .filter(|r| matches!(r, Record::Step(s) if s.rise_m * sign > 0.0))
+                .count()
+        };
+        let (up, down) = (truth(1.0), truth(-1.0));
+        assert!(up >= 20 && down >= 20, "{up} {down}");
+        let count = |cfg: &Config| {
+            let ev = steps_of(&run_chain(&rec, cfg, &step_cfg));
+            (
+                count_mode(&ev, EventMode::Up),
+                count_mode(&ev, EventMode::Down),
+            )
+        };
+        let (u, d) = count(&delayed(DELAY_S));
+        assert!(
+            u.abs_diff(up) <= 1 && d.abs_diff(down) <= 1,
+            "seed {seed}: {u} up, {d} down with the delay set; truth {up} / {down}"
+        );
+        let (u0, d0) = count(&Config::default());
+        eprintln!("seed {seed}: truth {up}/{down}, delay set {u}/{d}, as current {u0}/{d0}");
+        lost_as_current += up.abs_diff(u0) + down.abs_diff(d0);
+    }
+    // the test sees a difference: taken as current, the late barometer costs steps
+    assert!(
+        lost_as_current >= 6,
+        "{lost_as_current} steps lost as current"
+    );
 }
