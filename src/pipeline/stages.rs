@@ -348,6 +348,12 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let mut released_seq = 0u64;
     let mut acked_seq = 0u64;
     tracing::info!(pid = std::process::id(), replay, "fuse running");
+    if cfg.filter.baro_delay_s > 0.0 {
+        tracing::info!(
+            "the barometer is taken as {} s late (filter.baro_delay_s): the filter runs that far behind, each estimate carried forward by the accelerometer",
+            cfg.filter.baro_delay_s
+        );
+    }
     while !stop_requested() {
         let now = monotonic_ns();
         if rep.counters.due(now) {
