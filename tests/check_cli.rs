@@ -129,3 +129,17 @@ fn a_missing_file_is_named() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("/nonexistent/rec.csv"), "{err}");
 }
+
+#[test]
+fn without_a_barometer_there_is_nothing_to_check() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("imu.csv");
+    let rows: String = (0..400)
+        .map(|i| format!("imu,{},0,0,9.81,0,0,0,1,0,0,0\n", i as f64 * 0.005))
+        .collect();
+    std::fs::write(&rec, rows).unwrap();
+    let out = ok(&altifuse(&["check", s(&rec)]));
+    assert!(out.contains("nothing to check"), "{out}");
+    assert!(out.contains("0 barometer samples,"), "{out}");
+    assert!(!out.contains("NaN"), "{out}");
+}

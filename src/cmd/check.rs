@@ -170,13 +170,20 @@ fn findings(c: &SelfCheck, counters: &FuseCounters, cfg: &Config) -> Vec<String>
 /// The report as printed.
 pub fn report(k: &Checked) -> String {
     let c = &k.self_check;
+    let rate = |hz: f64| {
+        if hz.is_finite() {
+            format!(" ({hz:.1} Hz)")
+        } else {
+            String::new()
+        }
+    };
     let mut s = format!(
-        "{}: {} IMU samples ({:.1} Hz), {} barometer samples ({:.1} Hz), {}, {:.0} s\n{}\n",
+        "{}: {} IMU samples{}, {} barometer samples{}, {}, {:.0} s\n{}\n",
         k.recording,
         k.imu_samples,
-        k.imu_rate_hz,
+        rate(k.imu_rate_hz),
         k.baro_samples,
-        c.baro_rate_hz,
+        rate(c.baro_rate_hz),
         if k.reference_samples > 0 {
             format!("{} reference barometer samples", k.reference_samples)
         } else {
@@ -185,6 +192,12 @@ pub fn report(k: &Checked) -> String {
         k.duration_s,
         k.filter
     );
+    if k.baro_samples == 0 {
+        for f in &k.findings {
+            s += &format!("- {f}\n");
+        }
+        return s;
+    }
     s += &format!(
         "barometer noise: white {:.3} m (from successive samples); at rest {:.0} s (spans of {} s or more)",
         c.baro_white_std_m,
