@@ -18,6 +18,23 @@ fn records(path: &std::path::Path) -> Vec<Record> {
     v
 }
 
+/// `rec` through the daemon's processes as fast as they go, recorded:
+/// the recording folder.
+fn daemon_replay(ns: &Namespace, rec: &std::path::Path) -> std::path::PathBuf {
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "1000000",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    assert!(d.wait(Duration::from_secs(120)), "{}", d.log());
+    out
+}
+
 /// Imu/Baro fields compared bit for bit (the header is the daemon's own).
 fn same_raw(a: &Record, b: &Record) -> bool {
     match (a, b) {
@@ -162,17 +179,7 @@ fn simulated_stairs_through_the_daemon_equal_altifuse_replay() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let out = ns.path("out");
-    let mut d = ns.daemon(&[
-        "--replay",
-        rec.to_str().unwrap(),
-        "--speed",
-        "1000000",
-        "--exit-at-end",
-        "--record",
-        out.to_str().unwrap(),
-    ]);
-    assert!(d.wait(Duration::from_secs(120)), "{}", d.log());
+    let out = daemon_replay(&ns, &rec);
     let a = std::fs::read(out.join("estimates.csv")).unwrap();
     let b = std::fs::read(&offline).unwrap();
     assert!(a.len() > 100_000);
@@ -210,17 +217,7 @@ fn a_real_ipin_recording_through_the_daemon_equals_altifuse_replay() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let out = ns.path("out");
-    let mut d = ns.daemon(&[
-        "--replay",
-        rec.to_str().unwrap(),
-        "--speed",
-        "1000000",
-        "--exit-at-end",
-        "--record",
-        out.to_str().unwrap(),
-    ]);
-    assert!(d.wait(Duration::from_secs(120)), "{}", d.log());
+    let out = daemon_replay(&ns, &rec);
     let a = std::fs::read_to_string(out.join("estimates.csv")).unwrap();
     let b = std::fs::read_to_string(&offline).unwrap();
     assert!(a.lines().count() > 12_000, "{} rows", a.lines().count());
@@ -283,17 +280,7 @@ fn a_late_barometer_through_the_daemon_equals_altifuse_replay_with_its_delay() {
     };
     let offline = replay("offline.csv", Some(&ns.config));
     let as_current = replay("as_current.csv", None);
-    let out = ns.path("out");
-    let mut d = ns.daemon(&[
-        "--replay",
-        rec.to_str().unwrap(),
-        "--speed",
-        "1000000",
-        "--exit-at-end",
-        "--record",
-        out.to_str().unwrap(),
-    ]);
-    assert!(d.wait(Duration::from_secs(120)), "{}", d.log());
+    let out = daemon_replay(&ns, &rec);
     let a = std::fs::read(out.join("estimates.csv")).unwrap();
     assert!(a.len() > 100_000);
     assert!(a == offline, "daemon and `altifuse replay` differ");

@@ -6,7 +6,7 @@
 
 use std::path::PathBuf;
 
-use altifuse_pipeline::import::{self, Format};
+use altifuse_pipeline::import;
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::wire::{HeightEstimate, BARO_MOBILE, BARO_REFERENCE};
 use altifuse_pipeline::Config;
@@ -235,15 +235,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (cfg, _) = Config::load(args.config.as_deref())?;
     let records = match args.from.as_deref().filter(|f| *f != "v1") {
         None => super::eval::read_recording(&args.recording)?,
-        Some(name) => {
-            let format = Format::from_name(name).with_context(|| {
-                format!(
-                    "unknown format {name:?} for --from (expected v1, {})",
-                    Format::ALL.map(Format::name).join(", ")
-                )
-            })?;
-            import::import(format, &args.recording)?.records
-        }
+        Some(name) => import::import(super::replay::from_format(name)?, &args.recording)?.records,
     };
     let k = check(&args.recording.display().to_string(), &records, &cfg);
     print!("{}", report(&k));

@@ -570,6 +570,16 @@ fn count(s: &mut Summary, rec: &Record) {
     }
 }
 
+/// The format a `--from NAME` other than v1 names (`replay`, `check`).
+pub fn from_format(name: &str) -> anyhow::Result<Format> {
+    Format::from_name(name).with_context(|| {
+        format!(
+            "unknown format {name:?} for --from (expected v1, {})",
+            Format::ALL.map(Format::name).join(", ")
+        )
+    })
+}
+
 /// Loads the configuration with the command line's overrides applied.
 pub fn load_config(path: Option<&Path>, filter: Option<FilterArg>) -> anyhow::Result<Config> {
     let (mut cfg, _) = Config::load(path)?;
@@ -619,13 +629,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             events.as_mut(),
         )?,
         Some(name) => {
-            let format = Format::from_name(name).with_context(|| {
-                format!(
-                    "unknown format {name:?} for --from (expected v1, {})",
-                    Format::ALL.map(Format::name).join(", ")
-                )
-            })?;
-            let imported = import::import(format, &args.recording)?;
+            let imported = import::import(from_format(name)?, &args.recording)?;
             replay_records(
                 &imported.records,
                 &cfg,
