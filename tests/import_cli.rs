@@ -161,7 +161,7 @@ fn a_late_barometer_moved_earlier_fits_the_filter_better() {
     let ep = data("coremotion-iphone").join("riding_the_elevator_is_fun");
     let (a, b) = (d.path().join("a.csv"), d.path().join("b.csv"));
     let import = |out: &Path, delay: &str| {
-        let o = altifuse(&[
+        altifuse(&[
             "import",
             "--from",
             "coremotion",
@@ -171,11 +171,12 @@ fn a_late_barometer_moved_earlier_fits_the_filter_better() {
             "--baro-delay",
             delay,
             "--quiet",
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        ])
     };
-    import(&a, "0");
-    import(&b, "3");
+    for (out, delay) in [(&a, "0"), (&b, "3")] {
+        let o = import(out, delay);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
     // every barometer row 3 s earlier, the file in time order (the reader checks)
     let (ta, tb) = (baro_times(&a), baro_times(&b));
     assert_eq!(ta.len(), tb.len());
@@ -186,16 +187,7 @@ fn a_late_barometer_moved_earlier_fits_the_filter_better() {
     // measured: mean NIS 185 as logged, 87 moved 3 s earlier
     let (nis_a, nis_b) = (replay_nis(&a, d.path()), replay_nis(&b, d.path()));
     assert!(nis_b < 0.6 * nis_a, "{nis_a} → {nis_b}");
-    let o = altifuse(&[
-        "import",
-        "--from",
-        "coremotion",
-        s(&ep),
-        "--out",
-        s(&b),
-        "--baro-delay",
-        "inf",
-    ]);
+    let o = import(&b, "inf");
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--baro-delay inf is not a duration"));
 }

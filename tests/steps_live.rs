@@ -300,25 +300,7 @@ fn attaching_and_detaching_classifiers_does_not_disturb_a_live_daemon() {
 #[test]
 fn a_classifier_attached_and_detached_mid_replay_leaves_it_lossless() {
     let ns = Namespace::new("stm", "");
-    let rec = ns.path("stairs.csv");
-    let ok = std::process::Command::new(EXE)
-        .args([
-            "simulate",
-            "--scenario",
-            "stairs",
-            "--sensor",
-            "phone",
-            "--seed",
-            "4",
-        ])
-        .arg("--out")
-        .arg(&rec)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap()
-        .success();
-    assert!(ok, "simulate failed");
+    let rec = simulate_stairs(&ns);
     let est = ns.path("offline_est.csv");
     let ok = ns
         .cmd("replay")

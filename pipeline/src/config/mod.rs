@@ -183,6 +183,18 @@ mod tests {
     }
 
     #[test]
+    fn a_barometer_delay_out_of_range_is_named() {
+        for bad in ["-1.0", "10.5", "nan"] {
+            let e = Config::from_toml(&format!("[filter]\nbaro_delay_s = {bad}\n"), None)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("filter.baro_delay_s"), "{bad}: {e}");
+        }
+        let ok = Config::from_toml("[filter]\nbaro_delay_s = 3.0\n", None).unwrap();
+        assert_eq!(ok.filter.baro_delay_s, 3.0);
+    }
+
+    #[test]
     fn missing_file_is_named() {
         let e = Config::load(Some(Path::new("/no/such/altifuse.toml")))
             .unwrap_err()

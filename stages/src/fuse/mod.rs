@@ -745,14 +745,7 @@ impl Fuse {
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         } else if valid {
-            let net = a - self.core.bias(&self.up);
-            let rel = self.motion_rel * net;
-            let var = if paper {
-                self.noise.accel_var
-            } else {
-                self.accel_noise_var() + rel * rel
-            };
-            (a, var)
+            (a, self.accel_var(a - self.core.bias(&self.up)))
         } else {
             self.counters.accel_invalid += 1;
             // No acceleration known: assume none, with a wide uncertainty.
@@ -840,6 +833,19 @@ impl Fuse {
             flags,
             _reserved: 0,
         };
+    }
+
+    /// The variance of a usable acceleration whose net part (bias
+    /// removed) is `net`: the sensor's noise, plus in the default filter the
+    /// motion error (`motion_accel_error` × net).
+    #[inline(always)]
+    fn accel_var(&self, net: f64) -> f64 {
+        if self.mode == FilterMode::Paper {
+            self.noise.accel_var
+        } else {
+            let rel = self.motion_rel * net;
+            self.accel_noise_var() + rel * rel
+        }
     }
 
     /// The weather residual's decay and process noise over `dt` (first
@@ -1119,13 +1125,7 @@ impl Fuse {
         d.up = up;
         if valid {
             // the variance the filter will give it (with today's bias)
-            let rel = self.motion_rel * (a - self.core.bias(&up));
-            let var_a = if self.mode == FilterMode::Paper {
-                self.noise.accel_var
-            } else {
-                self.accel_noise_var() + rel * rel
-            };
-            d.push(v, a, up, var_a);
+            d.push(v, a, up, self.accel_var(a - self.core.bias(&up)));
         } else {
             d.push(
                 v,
