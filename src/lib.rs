@@ -5,6 +5,7 @@
 pub mod check;
 pub mod cli;
 pub mod cmd;
+pub mod paths;
 pub mod pipeline;
 pub mod plot;
 

@@ -232,6 +232,11 @@ pub fn report(k: &Checked) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(p) = &args.json {
+        let mut inputs = vec![("the recording", args.recording.as_path())];
+        inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
+        crate::paths::distinct(&inputs, &[("--json", p)])?;
+    }
     let (cfg, _) = Config::load(args.config.as_deref())?;
     let records = match args.from.as_deref().filter(|f| *f != "v1") {
         None => super::eval::read_recording(&args.recording)?,

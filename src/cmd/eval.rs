@@ -118,6 +118,15 @@ pub fn evaluate(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(p) = &args.plot {
+        let mut inputs = vec![
+            ("the recording", args.recording.as_path()),
+            ("the estimates", args.estimates.as_path()),
+        ];
+        inputs.extend(args.compare.as_deref().map(|c| ("--compare", c)));
+        inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
+        crate::paths::distinct(&inputs, &[("--plot", p)])?;
+    }
     let (cfg, _) = Config::load(args.config.as_deref())?;
     let records = read_recording(&args.recording)?;
     let est = read_estimates(&args.estimates)?;

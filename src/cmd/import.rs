@@ -75,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.baro_delay
         );
     }
+    crate::paths::distinct(&[("the input", &input)], &[("--out", &args.out)])?;
     let mut imported = import::import(args.from, &input)
         .with_context(|| format!("importing {} as {}", input.display(), args.from.name()))?;
     if args.baro_delay != 0.0 {

@@ -600,6 +600,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let cfg = load_config(args.config.as_deref(), args.filter)?;
+    // before any output is created: a missing recording must not cost the
+    // estimate file that was there, nor may an output be the recording
+    std::fs::metadata(&args.recording)
+        .with_context(|| format!("cannot open recording {}", args.recording.display()))?;
+    let mut inputs = vec![("the recording", args.recording.as_path())];
+    inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
+    let mut outputs = vec![("--out", args.out.as_path())];
+    outputs.extend(args.events.as_deref().map(|e| ("--events", e)));
+    crate::paths::distinct(&inputs, &outputs)?;
     let out_file = File::create(&args.out)
         .with_context(|| format!("cannot create estimate file {}", args.out.display()))?;
     let mut out = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out_file))

@@ -221,7 +221,11 @@ pub fn run_inproc(cfg: &Config, opts: &RunOptions) -> anyhow::Result<RunSummary>
         None => (None, None),
     };
     let mut sink = match &opts.record {
-        Some(d) => Some(RecordSink::create(d, "recorded by altifuse run")?),
+        Some(d) => Some(RecordSink::create(
+            d,
+            "recorded by altifuse run",
+            super::replayed(cfg),
+        )?),
         None => None,
     };
     let mut stdout_est = match &opts.record {

@@ -48,6 +48,11 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
 }
 
 /// `--replay FILE [--speed X]` over the config, validated again.
+/// The recording the configured source replays, if it replays one.
+pub fn replayed(cfg: &Config) -> Option<&Path> {
+    (cfg.source.kind == SourceKind::Replay).then(|| Path::new(cfg.source.file.as_str()))
+}
+
 pub fn with_replay(
     mut cfg: Config,
     replay: Option<&PathBuf>,

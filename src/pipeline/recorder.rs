@@ -27,7 +27,21 @@ pub struct RecordSink {
 }
 
 impl RecordSink {
-    pub fn create(dir: &Path, provenance: &str) -> anyhow::Result<Self> {
+    /// `replayed`: the recording the source replays, if it does; the record
+    /// folder's files must not be it.
+    pub fn create(dir: &Path, provenance: &str, replayed: Option<&Path>) -> anyhow::Result<Self> {
+        let (rec_p, est_p) = (dir.join("recording.csv"), dir.join("estimates.csv"));
+        let inputs: Vec<crate::paths::Named> = replayed
+            .map(|r| ("the recording replayed", r))
+            .into_iter()
+            .collect();
+        crate::paths::distinct(
+            &inputs,
+            &[
+                ("the record's recording", &rec_p),
+                ("the record's estimates", &est_p),
+            ],
+        )?;
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create record folder {}", dir.display()))?;
         let open = |name: &str| -> anyhow::Result<BufWriter<File>> {
@@ -181,6 +195,7 @@ pub fn record_ipc(
             "recorded by altifuse from the daemon at ipc.prefix = {}",
             cfg.ipc.prefix
         ),
+        super::replayed(cfg),
     )?;
     ready.store(true, Ordering::SeqCst);
     let mut merge = RawMerge::default();

@@ -1,0 +1,130 @@
+//! A command's outputs must not be its inputs: `altifuse replay rec.csv
+//! --out rec.csv` would truncate the recording before reading it, and
+//! report an empty replay as a success. Every command that writes files
+//! checks them here before it creates any.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::bail;
+
+/// One file a command reads or writes: what it is (as the user named it,
+/// `--out`, `the recording`), and its path.
+pub type Named<'a> = (&'a str, &'a Path);
+
+/// Refuses when an output is one of the inputs, or two outputs are the same
+/// file. The same file: for two existing regular files the same device and
+/// inode (so a hard link, a symlink or `./x` is caught); otherwise the same
+/// absolute path. Devices, pipes and sockets (`/dev/null`, `/dev/stdout`)
+/// may be named any number of times.
+pub fn distinct(inputs: &[Named], outputs: &[Named]) -> anyhow::Result<()> {
+    for (i, &(what, out)) in outputs.iter().enumerate() {
+        for &(in_what, input) in inputs {
+            if same_file(out, input) {
+                bail!(
+                    "{what} {} is {in_what} {}: writing it would destroy what is read; give another path",
+                    out.display(),
+                    input.display()
+                );
+            }
+        }
+        for &(other, path) in &outputs[..i] {
+            if same_file(out, path) {
+                bail!(
+                    "{other} {} and {what} {} are the same file: give each its own path",
+                    path.display(),
+                    out.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.is_file() && y.is_file() && x.dev() == y.dev() && x.ino() == y.ino(),
+        // one does not exist yet: only the same name can be the same file
+        (Err(_), _) | (_, Err(_)) => match (absolute(a), absolute(b)) {
+            (Some(x), Some(y)) => x == y,
+            _ => false,
+        },
+    }
+}
+
+/// The absolute path with `.` and `..` resolved in the name, and the folder
+/// resolved through the file system where it exists (symlinks included).
+fn absolute(p: &Path) -> Option<PathBuf> {
+    let abs = std::path::absolute(p).ok()?;
+    let mut clean = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            std::path::Component::ParentDir => {
+                clean.pop();
+            }
+            std::path::Component::CurDir => {}
+            c => clean.push(c),
+        }
+    }
+    let (Some(dir), Some(name)) = (clean.parent(), clean.file_name()) else {
+        return Some(clean);
+    };
+    Some(match std::fs::canonicalize(dir) {
+        Ok(d) => d.join(name),
+        Err(_) => clean.clone(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_output_that_is_an_input_is_refused_by_any_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let rec = dir.path().join("rec.csv");
+        std::fs::write(&rec, "x").unwrap();
+        let link = dir.path().join("link.csv");
+        std::os::unix::fs::symlink(&rec, &link).unwrap();
+        let hard = dir.path().join("hard.csv");
+        std::fs::hard_link(&rec, &hard).unwrap();
+        let dotted = dir.path().join(".").join("sub").join("..").join("rec.csv");
+        for out in [&rec, &link, &hard, &dotted] {
+            let e = distinct(&[("the recording", &rec)], &[("--out", out)]).unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                msg.contains("--out") && msg.contains("the recording") && msg.contains("rec.csv"),
+                "{msg}"
+            );
+        }
+        // and the recording is untouched
+        assert_eq!(std::fs::read_to_string(&rec).unwrap(), "x");
+        let other = dir.path().join("est.csv");
+        distinct(&[("the recording", &rec)], &[("--out", &other)]).unwrap();
+    }
+
+    #[test]
+    fn two_outputs_must_differ_even_before_they_exist() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("a.csv");
+        let a2 = dir.path().join("sub").join("..").join("a.csv");
+        let b = dir.path().join("b.csv");
+        let e = distinct(&[], &[("--out", &a), ("--events", &a2)]).unwrap_err();
+        assert!(e.to_string().contains("same file"), "{e}");
+        distinct(&[], &[("--out", &a), ("--events", &b)]).unwrap();
+        // a relative name and its absolute form
+        let cwd = std::env::current_dir().unwrap();
+        let rel = Path::new("x-not-here.csv");
+        assert!(same_file(rel, &cwd.join(rel)));
+    }
+
+    #[test]
+    fn devices_may_be_named_twice() {
+        let null = Path::new("/dev/null");
+        distinct(
+            &[("the recording", null)],
+            &[("--out", null), ("--events", null)],
+        )
+        .unwrap();
+    }
+}

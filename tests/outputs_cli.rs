@@ -1,0 +1,131 @@
+//! An output named like an input: every command that writes files refuses,
+//! before it creates any, and the file that was there is untouched
+//! (`altifuse replay rec.csv --out rec.csv` used to truncate the recording
+//! and report an empty replay as a success).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn altifuse(args: &[&Path]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn p(s: &str) -> &Path {
+    Path::new(s)
+}
+
+/// 10 s at rest: 200 Hz IMU, 10 Hz barometer, truth at 0.
+fn recording(dir: &Path) -> PathBuf {
+    let mut s = String::from("# altifuse recording v1\n");
+    for i in 0..2000 {
+        let t = i as f64 * 0.005;
+        s += &format!("imu,{t},0.01,-0.02,9.81,0.001,0.002,0.003,1,0,0,0\n");
+        if i % 20 == 0 {
+            s += &format!("baro,{t},101000.0,20.5\n");
+        }
+        s += &format!("truth,{t},0\n");
+    }
+    let rec = dir.join("rec.csv");
+    std::fs::write(&rec, s).unwrap();
+    rec
+}
+
+fn refused(o: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "accepted: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{n:?} not in {err}");
+    }
+}
+
+#[test]
+fn replay_refuses_to_write_over_its_recording_or_its_other_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let before = std::fs::read(&rec).unwrap();
+    // the same path, another spelling of it, a symlink to it
+    let dotted = dir.path().join(".").join("rec.csv");
+    let link = dir.path().join("link.csv");
+    std::os::unix::fs::symlink(&rec, &link).unwrap();
+    for out in [&rec, &dotted, &link] {
+        let o = altifuse(&[p("replay"), &rec, p("--out"), out]);
+        refused(&o, &["--out", "the recording", "rec.csv"]);
+        let o = altifuse(&[
+            p("replay"),
+            &rec,
+            p("--out"),
+            p("/dev/null"),
+            p("--events"),
+            out,
+        ]);
+        refused(&o, &["--events", "the recording"]);
+        assert_eq!(std::fs::read(&rec).unwrap(), before);
+    }
+    let est = dir.path().join("est.csv");
+    let o = altifuse(&[p("replay"), &rec, p("--out"), &est, p("--events"), &est]);
+    refused(&o, &["--out", "--events", "same file"]);
+    assert!(!est.exists(), "nothing is created when refused");
+
+    // the guard does not stand in the way of a good run, nor of /dev/null twice
+    let o = altifuse(&[p("replay"), &rec, p("--out"), &est]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let null = p("/dev/null");
+    let o = altifuse(&[p("replay"), &rec, p("--out"), null, p("--events"), null]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn a_missing_recording_costs_no_existing_estimate_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let est = dir.path().join("est.csv");
+    std::fs::write(&est, "kept\n").unwrap();
+    let o = altifuse(&[p("replay"), &dir.path().join("nope.csv"), p("--out"), &est]);
+    refused(&o, &["nope.csv"]);
+    assert_eq!(std::fs::read_to_string(&est).unwrap(), "kept\n");
+}
+
+#[test]
+fn eval_check_and_import_refuse_an_output_that_is_an_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let est = dir.path().join("est.csv");
+    assert!(altifuse(&[p("replay"), &rec, p("--out"), &est])
+        .status
+        .success());
+    let (rec_before, est_before) = (std::fs::read(&rec).unwrap(), std::fs::read(&est).unwrap());
+
+    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &est]);
+    refused(&o, &["--plot", "the estimates"]);
+    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &rec]);
+    refused(&o, &["--plot", "the recording"]);
+    let o = altifuse(&[p("check"), &rec, p("--json"), &rec]);
+    refused(&o, &["--json", "the recording"]);
+    let o = altifuse(&[p("import"), p("--from"), p("ipin"), &rec, p("--out"), &rec]);
+    refused(&o, &["--out", "the input"]);
+    assert_eq!(std::fs::read(&rec).unwrap(), rec_before);
+    assert_eq!(std::fs::read(&est).unwrap(), est_before);
+
+    // and with other outputs they run
+    let plot = dir.path().join("p.png");
+    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &plot]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json = dir.path().join("c.json");
+    let o = altifuse(&[p("check"), &rec, p("--json"), &json]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn run_refuses_to_record_over_the_recording_it_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    // the record folder is the recording's own folder, and the recording is
+    // named as the recorder names its raw file
+    let rec = dir.path().join("recording.csv");
+    std::fs::rename(recording(dir.path()), &rec).unwrap();
+    let before = std::fs::read(&rec).unwrap();
+    let o = altifuse(&[p("run"), p("--replay"), &rec, p("--record"), dir.path()]);
+    refused(&o, &["the recording replayed", "recording.csv"]);
+    assert_eq!(std::fs::read(&rec).unwrap(), before);
+}
