@@ -11,14 +11,42 @@ use anyhow::bail;
 /// `--out`, `the recording`), and its path.
 pub type Named<'a> = (&'a str, &'a Path);
 
+/// `-`: standard input as an input, standard output as an output.
+pub fn is_std(p: &Path) -> bool {
+    p.as_os_str() == "-"
+}
+
+/// An output file, or standard output for `-`, buffered (64 KiB).
+pub fn create(
+    path: &Path,
+    what: &str,
+) -> anyhow::Result<std::io::BufWriter<Box<dyn std::io::Write>>> {
+    use anyhow::Context;
+    let w: Box<dyn std::io::Write> = if is_std(path) {
+        Box::new(std::io::stdout())
+    } else {
+        Box::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("cannot create {what} {}", path.display()))?,
+        )
+    };
+    Ok(std::io::BufWriter::with_capacity(1 << 16, w))
+}
+
 /// Refuses when an output is one of the inputs, or two outputs are the same
-/// file. The same file: for two existing regular files the same device and
+/// file, or two outputs are both `-` (standard output). The same file: for two existing regular files the same device and
 /// inode (so a hard link, a symlink or `./x` is caught); otherwise the same
 /// absolute path. Devices, pipes and sockets (`/dev/null`, `/dev/stdout`)
 /// may be named any number of times.
 pub fn distinct(inputs: &[Named], outputs: &[Named]) -> anyhow::Result<()> {
     for (i, &(what, out)) in outputs.iter().enumerate() {
-        for &(in_what, input) in inputs {
+        if is_std(out) {
+            if let Some((other, _)) = outputs[..i].iter().find(|(_, p)| is_std(p)) {
+                bail!("{other} and {what} are both - (standard output): give one of them a file");
+            }
+            continue;
+        }
+        for &(in_what, input) in inputs.iter().filter(|(_, p)| !is_std(p)) {
             if same_file(out, input) {
                 bail!(
                     "{what} {} is {in_what} {}: writing it would destroy what is read; give another path",
@@ -27,7 +55,7 @@ pub fn distinct(inputs: &[Named], outputs: &[Named]) -> anyhow::Result<()> {
                 );
             }
         }
-        for &(other, path) in &outputs[..i] {
+        for &(other, path) in outputs[..i].iter().filter(|(_, p)| !is_std(p)) {
             if same_file(out, path) {
                 bail!(
                     "{other} {} and {what} {} are the same file: give each its own path",
@@ -116,6 +144,21 @@ mod tests {
         let cwd = std::env::current_dir().unwrap();
         let rel = Path::new("x-not-here.csv");
         assert!(same_file(rel, &cwd.join(rel)));
+    }
+
+    #[test]
+    fn dash_is_standard_input_or_output_not_a_file() {
+        let dash = Path::new("-");
+        let f = Path::new("x.csv");
+        // stdin in, stdout out: not the same file
+        distinct(&[("the recording", dash)], &[("--out", dash)]).unwrap();
+        distinct(
+            &[("the recording", dash)],
+            &[("--out", dash), ("--events", f)],
+        )
+        .unwrap();
+        let e = distinct(&[], &[("--out", dash), ("--events", dash)]).unwrap_err();
+        assert!(e.to_string().contains("standard output"), "{e}");
     }
 
     #[test]

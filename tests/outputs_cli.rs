@@ -129,3 +129,81 @@ fn run_refuses_to_record_over_the_recording_it_replays() {
     refused(&o, &["the recording replayed", "recording.csv"]);
     assert_eq!(std::fs::read(&rec).unwrap(), before);
 }
+
+/// `-` is standard input or output: `simulate --out - | replay - --out -`
+/// gives the estimates `replay FILE --out FILE` gives, byte for byte, with
+/// and without smoothing; the summaries stay on standard error.
+#[test]
+fn dash_pipes_a_recording_through_replay() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("lift.csv");
+    let sim = |out: &Path| {
+        altifuse(&[
+            p("simulate"),
+            p("--scenario"),
+            p("lift"),
+            p("--sensor"),
+            p("phone"),
+            p("--seed"),
+            p("2"),
+            p("--out"),
+            out,
+        ])
+    };
+    let o = sim(&rec);
+    assert!(o.status.success());
+    let piped = sim(p("-"));
+    assert!(piped.status.success());
+    assert_eq!(
+        piped.stdout,
+        std::fs::read(&rec).unwrap(),
+        "the recording on stdout"
+    );
+    assert!(String::from_utf8_lossy(&piped.stderr).contains("wrote standard output"));
+
+    for smooth in [false, true] {
+        let est = dir.path().join("est.csv");
+        let mut args = vec![p("replay"), &rec, p("--out"), &est];
+        if smooth {
+            args.push(p("--smooth"));
+        }
+        assert!(altifuse(&args).status.success());
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_altifuse"));
+        cmd.args(["replay", "-", "--out", "-"]);
+        if smooth {
+            cmd.arg("--smooth");
+        }
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut stdin = child.stdin.take().unwrap();
+        let text = piped.stdout.clone();
+        let feeder = std::thread::spawn(move || stdin.write_all(&text).unwrap());
+        let o = child.wait_with_output().unwrap();
+        feeder.join().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(o.stdout, std::fs::read(&est).unwrap(), "smooth {smooth}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("-> standard output"));
+    }
+
+    // a bad line read from standard input is named as such
+    let mut child = Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .args(["replay", "-", "--out", "/dev/null"])
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"# altifuse recording v1\nimu,0,1,2\n")
+        .unwrap();
+    let o = child.wait_with_output().unwrap();
+    refused(&o, &["<stdin>:2:", "4 fields"]);
+}

@@ -1,6 +1,6 @@
 //! `altifuse import`: another recording format → recording v1.
 
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
@@ -32,7 +32,7 @@ pub struct Args {
     /// The file, folder or episode prefix to import (see below).
     #[arg(value_name = "INPUT")]
     pub input: PathBuf,
-    /// Recording v1 to write.
+    /// Recording v1 to write; - writes standard output.
     #[arg(long, value_name = "FILE.csv")]
     pub out: PathBuf,
     /// coremotion only: the episode of the folder INPUT (a row of its episodes.csv).
@@ -87,10 +87,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ));
     }
 
-    let file = std::fs::File::create(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let file = crate::paths::create(&args.out, "recording")?;
     let werr = |e: std::io::Error| anyhow::anyhow!("writing {}: {e}", args.out.display());
-    let mut w = RecordingWriter::new(BufWriter::new(file)).map_err(werr)?;
+    let mut w = RecordingWriter::new(file).map_err(werr)?;
     w.comment(&format!(
         "imported by altifuse {} from {} ({})",
         env!("CARGO_PKG_VERSION"),

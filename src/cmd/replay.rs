@@ -4,7 +4,7 @@
 //! driven in recording order.
 
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -34,9 +34,9 @@ pub enum FilterArg {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Recording v1 (or another format, with --from).
+    /// Recording v1 (or another format, with --from); - reads standard input.
     pub recording: PathBuf,
-    /// Estimate file to write (estimate v1).
+    /// Estimate file to write (estimate v1); - writes standard output.
     #[arg(long)]
     pub out: PathBuf,
     /// Configuration file (default: $ALTIFUSE_CONFIG, ./config.toml, built-in).
@@ -456,7 +456,15 @@ fn prepass(path: &Path, cfg: &Config, skip_bad_lines: bool) -> anyhow::Result<Es
     // opened again: a clone of the replay's handle would share its offset
     let file =
         File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
-    let mut reader = RecordingReader::new(BufReader::with_capacity(1 << 16, file), path);
+    let reader = RecordingReader::new(BufReader::with_capacity(1 << 16, file), path);
+    Ok(prepass_from(reader, cfg, skip_bad_lines))
+}
+
+fn prepass_from<R: std::io::BufRead>(
+    mut reader: RecordingReader<R>,
+    cfg: &Config,
+    skip_bad_lines: bool,
+) -> Estimator {
     let mut rec = Record::Step(altifuse_pipeline::recording::TruthStep {
         t_s: 0.0,
         rise_m: 0.0,
@@ -469,7 +477,28 @@ fn prepass(path: &Path, cfg: &Config, skip_bad_lines: bool) -> anyhow::Result<Es
             Err(_) => break,
         }
     }
-    Ok(pre.finish(cfg))
+    pre.finish(cfg)
+}
+
+/// [`replay`] of a recording held in memory (standard input, read to its
+/// end); `name` is what errors call it.
+pub fn replay_bytes<W: Write, V: Write>(
+    data: &[u8],
+    name: &Path,
+    cfg: &Config,
+    opts: &Options,
+    out: &mut EstimateWriter<W>,
+    events: Option<&mut EventsOut<V>>,
+) -> anyhow::Result<Summary> {
+    let start = Instant::now();
+    let prepared = opts
+        .smooth
+        .then(|| prepass_from(RecordingReader::new(data, name), cfg, opts.skip_bad_lines));
+    let done = Arc::new(AtomicU64::new(0));
+    let progress = Progress::new(opts.progress, data.len() as u64, done.clone());
+    let input = MappedInput { data, pos: 0, done };
+    let reader = RecordingReader::new(input, name);
+    replay_from(reader, cfg, opts, prepared, out, events, progress, start)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -602,41 +631,45 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = load_config(args.config.as_deref(), args.filter)?;
     // before any output is created: a missing recording must not cost the
     // estimate file that was there, nor may an output be the recording
-    std::fs::metadata(&args.recording)
-        .with_context(|| format!("cannot open recording {}", args.recording.display()))?;
+    let stdin = crate::paths::is_std(&args.recording);
+    if stdin && args.from.as_deref().is_some_and(|f| f != "v1") {
+        bail!("--from reads a file or folder: give its path, not - (standard input reads recording v1)");
+    }
+    if !stdin {
+        std::fs::metadata(&args.recording)
+            .with_context(|| format!("cannot open recording {}", args.recording.display()))?;
+    }
     let mut inputs = vec![("the recording", args.recording.as_path())];
     inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
     let mut outputs = vec![("--out", args.out.as_path())];
     outputs.extend(args.events.as_deref().map(|e| ("--events", e)));
     crate::paths::distinct(&inputs, &outputs)?;
-    let out_file = File::create(&args.out)
-        .with_context(|| format!("cannot create estimate file {}", args.out.display()))?;
-    let mut out = EstimateWriter::new(BufWriter::with_capacity(1 << 16, out_file))
+    let mut out = EstimateWriter::new(crate::paths::create(&args.out, "estimate file")?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     let mut events = match &args.events {
         None => None,
         Some(p) => {
             let classifier = crate::pipeline::classifier::build(&cfg.steps, args.floor_height_m)?;
-            let f = File::create(p)
-                .with_context(|| format!("cannot create events file {}", p.display()))?;
-            let w = EventWriter::new(BufWriter::new(f))
+            let w = EventWriter::new(crate::paths::create(p, "events file")?)
                 .with_context(|| format!("cannot write {}", p.display()))?;
             Some(EventsOut::new(classifier, w))
         }
     };
+    let opts = Options {
+        skip_bad_lines: args.skip_bad_lines,
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+        smooth: args.smooth,
+        smooth_lag_s: args.smooth_lag,
+    };
     let s = match args.from.as_deref().filter(|f| *f != "v1") {
-        None => replay(
-            &args.recording,
-            &cfg,
-            &Options {
-                skip_bad_lines: args.skip_bad_lines,
-                progress: !args.quiet && std::io::stderr().is_terminal(),
-                smooth: args.smooth,
-                smooth_lag_s: args.smooth_lag,
-            },
-            &mut out,
-            events.as_mut(),
-        )?,
+        None if stdin => {
+            let mut data = Vec::new();
+            std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut data)
+                .context("cannot read the recording from standard input")?;
+            let name = Path::new("<stdin>");
+            replay_bytes(&data, name, &cfg, &opts, &mut out, events.as_mut())?
+        }
+        None => replay(&args.recording, &cfg, &opts, &mut out, events.as_mut())?,
         Some(name) => {
             let imported = import::import(from_format(name)?, &args.recording)?;
             replay_records(
@@ -657,7 +690,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             secs,
             s.imu as f64 / secs / 1e6,
             s.estimates,
-            args.out.display()
+            if crate::paths::is_std(&args.out) {
+                "standard output".into()
+            } else {
+                args.out.display().to_string()
+            }
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
         if s.consistency.mean_nis().is_some_and(|n| n > 2.0) {
@@ -709,6 +746,7 @@ mod tests {
     use super::*;
     use altifuse_pipeline::recording::RecordingWriter;
     use altifuse_stages::sim::{Scenario, SensorKind, SimSpec, Simulator};
+    use std::io::BufWriter;
 
     /// The mapped path (files of 1 MiB and more) reads exactly what the
     /// buffered one reads: the same estimates, byte for byte, the same bad

@@ -1,8 +1,6 @@
 //! `altifuse simulate`: a scenario through the seed's error model, written
 //! as recording v1 with ground truth (FORMAT.md).
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
@@ -22,7 +20,7 @@ pub struct Args {
     /// Random seed: the same seed gives the same recording.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Output recording (v1).
+    /// Output recording (v1); - writes standard output (the summary then goes to standard error).
     #[arg(long)]
     pub out: PathBuf,
     /// IMU sample rate, Hz.
@@ -120,9 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ahrs: args.exact_ahrs,
         });
     let duration = sim.duration_s();
-    let file =
-        File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut w = RecordingWriter::new(BufWriter::with_capacity(1 << 20, file))
+    let mut w = RecordingWriter::new(crate::paths::create(&args.out, "recording")?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     let mut header = vec![
         format!("simulated by altifuse {}", env!("CARGO_PKG_VERSION")),
@@ -186,9 +182,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     w.flush()
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    println!(
+    let line = format!(
         "wrote {}: {} / {} seed {}, {duration:.1} s: {} imu ({} Hz), {} baro, {} refbaro, {} truth, {} step rows",
-        args.out.display(),
+        if crate::paths::is_std(&args.out) {
+            "standard output".into()
+        } else {
+            args.out.display().to_string()
+        },
         scenario.name(),
         sensor.name(),
         args.seed,
@@ -199,5 +199,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         n.truth,
         n.step
     );
+    // with the recording on standard output, the summary goes beside it
+    if crate::paths::is_std(&args.out) {
+        eprintln!("{line}");
+    } else {
+        println!("{line}");
+    }
     Ok(())
 }
