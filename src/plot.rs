@@ -1,8 +1,10 @@
-//! Multi-panel time-series plots (PNG) shared by `eval` and the benchmarks.
+//! Multi-panel time-series plots (PNG, JPEG or SVG, by the file name)
+//! shared by `eval` and the benchmarks.
 
 use std::path::Path;
 
 use anyhow::{anyhow, Context};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// One series in a panel.
@@ -75,8 +77,36 @@ fn decimate(t: &[f64], v: &[f64], max: usize) -> Vec<(f64, f64)> {
     out
 }
 
-/// Writes a PNG with `panels` stacked, sharing the time axis.
+/// What a plot file is written as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageKind {
+    /// PNG or JPEG (by the extension).
+    Bitmap,
+    Svg,
+}
+
+/// The kind of image a plot path asks for, from its extension (any case):
+/// `.png`, `.jpg`/`.jpeg` or `.svg`; anything else is an error naming the
+/// path, given before any work is done.
+pub fn image_kind(path: &Path) -> anyhow::Result<ImageKind> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("png" | "jpg" | "jpeg") => Ok(ImageKind::Bitmap),
+        Some("svg") => Ok(ImageKind::Svg),
+        _ => Err(anyhow!(
+            "plot {}: name a .png, .jpg or .svg file (the name decides the format)",
+            path.display()
+        )),
+    }
+}
+
+/// Writes `panels` stacked, sharing the time axis, as the file name's
+/// format ([`image_kind`]).
 pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> anyhow::Result<()> {
+    let kind = image_kind(path)?;
     register_fonts();
     let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
     for p in panels {
@@ -90,8 +120,35 @@ pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> anyhow::Result
     if !(t0.is_finite() && t1 > t0) {
         return Err(anyhow!("nothing to plot in {}", path.display()));
     }
-    let height = 320 * panels.len() as u32 + 60;
-    let root = BitMapBackend::new(path, (1400, height)).into_drawing_area();
+    let size = (1400, 320 * panels.len() as u32 + 60);
+    match kind {
+        ImageKind::Bitmap => draw(
+            BitMapBackend::new(path, size).into_drawing_area(),
+            path,
+            title,
+            panels,
+            (t0, t1),
+        ),
+        ImageKind::Svg => draw(
+            SVGBackend::new(path, size).into_drawing_area(),
+            path,
+            title,
+            panels,
+            (t0, t1),
+        ),
+    }
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    path: &Path,
+    title: &str,
+    panels: &[Panel],
+    (t0, t1): (f64, f64),
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 26))?;
     let areas = root.split_evenly((panels.len(), 1));
@@ -151,6 +208,38 @@ pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> anyhow::Result
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_file_name_picks_the_format_and_others_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let t = [0.0, 1.0, 2.0];
+        let v = [0.0, 1.0, 0.5];
+        let panels = [Panel {
+            y_label: "height (m)",
+            lines: vec![Line {
+                label: "fused",
+                t: &t,
+                v: &v,
+                color: FUSED,
+            }],
+        }];
+        let png = dir.path().join("a.PNG");
+        plot_panels(&png, "t", &panels).unwrap();
+        assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
+        let jpg = dir.path().join("a.jpg");
+        plot_panels(&jpg, "t", &panels).unwrap();
+        assert_eq!(&std::fs::read(&jpg).unwrap()[..2], b"\xff\xd8");
+        let svg = dir.path().join("a.svg");
+        plot_panels(&svg, "t", &panels).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        assert!(text.contains("<svg") && text.contains("fused") && text.contains("polyline"));
+        for bad in ["a", "a.gif", "a.csv"] {
+            let p = dir.path().join(bad);
+            let e = plot_panels(&p, "t", &panels).unwrap_err();
+            assert!(e.to_string().contains(".png, .jpg or .svg"), "{e}");
+            assert!(!p.exists());
+        }
+    }
 
     #[test]
     fn decimation_keeps_extremes() {

@@ -16,7 +16,7 @@ pub struct Args {
     pub recording: PathBuf,
     /// The estimates (estimate v1) written by `replay` or the recorder.
     pub estimates: PathBuf,
-    /// Write a plot: height vs truth, the error, the velocity.
+    /// Write a plot: height vs truth, the error, the velocity (.png, .jpg or .svg: the name decides).
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
     /// Configuration (for the barometer-only baseline's barometer settings).
@@ -119,6 +119,7 @@ pub fn evaluate(
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(p) = &args.plot {
+        plot::image_kind(p)?;
         let mut inputs = vec![
             ("the recording", args.recording.as_path()),
             ("the estimates", args.estimates.as_path()),
