@@ -97,10 +97,17 @@ fn eval_check_and_import_refuse_an_output_that_is_an_input() {
         .success());
     let (rec_before, est_before) = (std::fs::read(&rec).unwrap(), std::fs::read(&est).unwrap());
 
-    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &est]);
+    // a plot's name must say .png/.jpg/.svg, so the input is reached
+    // through a link with such a name
+    let (est_png, rec_svg) = (dir.path().join("e.png"), dir.path().join("r.svg"));
+    std::os::unix::fs::symlink(&est, &est_png).unwrap();
+    std::os::unix::fs::symlink(&rec, &rec_svg).unwrap();
+    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &est_png]);
     refused(&o, &["--plot", "the estimates"]);
-    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &rec]);
+    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &rec_svg]);
     refused(&o, &["--plot", "the recording"]);
+    let o = altifuse(&[p("eval"), &rec, &est, p("--plot"), &est]);
+    refused(&o, &["est.csv", ".png, .jpg or .svg"]);
     let o = altifuse(&[p("check"), &rec, p("--json"), &rec]);
     refused(&o, &["--json", "the recording"]);
     let o = altifuse(&[p("import"), p("--from"), p("ipin"), &rec, p("--out"), &rec]);

@@ -411,3 +411,37 @@ fn smoothing_keeps_what_came_before_a_bad_line() {
         .unwrap();
     assert!(h.abs() < 0.5, "{h}");
 }
+
+/// A read error is not a bad line: `--skip-bad-lines` does not turn it into
+/// a successful empty replay, and the message names the file, with no hint
+/// to skip lines (a folder given as the recording fails on its first read).
+#[test]
+fn a_read_error_stops_the_replay_even_when_skipping_bad_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("rec.csv");
+    std::fs::create_dir(&folder).unwrap();
+    let est = dir.path().join("est.csv");
+    for skip in [false, true] {
+        let mut cmd = altifuse();
+        cmd.args([
+            "replay",
+            folder.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ]);
+        if skip {
+            cmd.arg("--skip-bad-lines");
+        }
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "skip {skip}: {err}");
+        assert!(err.contains("rec.csv:1: read error"), "{err}");
+        assert!(!err.contains("--skip-bad-lines"), "{err}");
+    }
+    let out = altifuse()
+        .args(["calibrate", folder.to_str().unwrap(), "--skip-bad-lines"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("read error"), "{err}");
+}

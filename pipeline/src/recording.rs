@@ -138,6 +138,14 @@ pub struct LineError {
     pub problem: LineProblem,
 }
 
+impl LineError {
+    /// The input could not be read (an I/O error, not a bad line): nothing
+    /// after it can be read either, so it is never skipped.
+    pub fn is_read_error(&self) -> bool {
+        matches!(self.problem, LineProblem::Io(_))
+    }
+}
+
 /// A gap in one stream longer than [`RecordingReader::gap_threshold_s`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gap {
@@ -269,7 +277,7 @@ impl<R: BufRead> RecordingReader<R> {
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
                 Err(e) => {
                     self.done = true;
-                    return Some(Err(self.err(LineProblem::Io(e.to_string()))));
+                    return Some(Err(self.read_err(e)));
                 }
             };
             if avail.is_empty() {
@@ -299,7 +307,7 @@ impl<R: BufRead> RecordingReader<R> {
                 Ok(_) => {}
                 Err(e) => {
                     self.done = true;
-                    return Some(Err(self.err(LineProblem::Io(e.to_string()))));
+                    return Some(Err(self.read_err(e)));
                 }
             }
             self.line_no += 1;
@@ -314,6 +322,15 @@ impl<R: BufRead> RecordingReader<R> {
             path: self.path.clone(),
             line: self.line_no,
             problem,
+        }
+    }
+
+    /// A read error, at the line that was being read.
+    #[cold]
+    fn read_err(&self, e: io::Error) -> LineError {
+        LineError {
+            line: self.line_no + 1,
+            ..self.err(LineProblem::Io(e.to_string()))
         }
     }
 }

@@ -96,6 +96,7 @@ pub fn calibrate(args: &Args) -> anyhow::Result<String> {
         match rec {
             Ok(Record::Imu(s)) => cal.push(&s),
             Ok(_) => {}
+            Err(e) if e.is_read_error() => return Err(e.into()),
             Err(e) if args.skip_bad_lines => {
                 skipped += 1;
                 first_skipped.get_or_insert(e);

@@ -529,7 +529,7 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
         }
         match item {
             Ok(()) => {}
-            Err(err) if opts.skip_bad_lines => {
+            Err(err) if opts.skip_bad_lines && !err.is_read_error() => {
                 s.skipped += 1;
                 if s.first_skipped.len() < 5 {
                     s.first_skipped.push(err.to_string());
@@ -539,6 +539,9 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
             Err(err) => {
                 progress.finish();
                 sink.finish(&mut est, &mut s)?;
+                if err.is_read_error() {
+                    bail!("{err}");
+                }
                 bail!("{err} (use --skip-bad-lines to skip bad lines)");
             }
         }

@@ -64,6 +64,13 @@ impl SampleSource for ReplaySource {
                 match r.next_checked() {
                     None => return Ok(None),
                     Some(Ok(rec)) => return Ok(Some(rec)),
+                    // the file itself failed: not a bad line to skip
+                    Some(Err(e)) if e.is_read_error() => {
+                        return Err(SourceError {
+                            source_name: self.describe(),
+                            message: e.to_string(),
+                        })
+                    }
                     Some(Err(e)) => {
                         self.skipped += 1;
                         if self.first_error.is_none() {
@@ -89,6 +96,16 @@ mod tests {
     use super::*;
     use crate::recording::RecordingWriter;
     use crate::wire::{BaroSample, ImuSample, BARO_MOBILE};
+
+    #[test]
+    fn a_read_error_is_an_error_not_a_skipped_line() {
+        // a folder opens, and its first read fails
+        let dir = tempfile::tempdir().unwrap();
+        let mut src = open_replay(dir.path(), "v1").unwrap();
+        let e = src.next_record().unwrap_err();
+        assert!(e.to_string().contains("read error"), "{e}");
+        assert_eq!(src.skipped, 0);
+    }
 
     #[test]
     fn replays_a_v1_file_skipping_bad_lines() {
