@@ -154,6 +154,24 @@ fn missing_and_empty_files() {
     let out = replay(empty.to_str().unwrap(), est.to_str().unwrap());
     assert!(out.status.success(), "an empty recording is not an error");
     assert_eq!(rows(&est), 0);
+    // but it is said
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("warning: ") && err.contains("no IMU sample"),
+        "{err}"
+    );
+    // IMU rows without a barometer: estimates, and a warning that they drift
+    let no_baro = write(
+        dir.path(),
+        "nobaro.csv",
+        &(0..400).map(|i| imu(i as f64 * 0.005)).collect::<String>(),
+    );
+    let out = replay(no_baro.to_str().unwrap(), est.to_str().unwrap());
+    assert!(out.status.success());
+    assert_eq!(rows(&est), 400);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no barometer sample"), "{err}");
+    assert!(!err.contains("no IMU sample"), "{err}");
 }
 
 #[test]

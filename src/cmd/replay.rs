@@ -727,6 +727,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 eprintln!("  {l}");
             }
         }
+        if s.imu == 0 {
+            eprintln!(
+                "warning: {} holds no IMU sample, so there is nothing to estimate (a recording v1 has imu rows; another format needs --from)",
+                args.recording.display()
+            );
+        } else if s.baro == 0 {
+            eprintln!(
+                "warning: {} holds no barometer sample: the heights are the accelerometer's alone and drift",
+                args.recording.display()
+            );
+        }
         if s.gap_count > 0 {
             eprintln!("warning: {} gaps in the input; the first:", s.gap_count);
             for g in s.gaps.iter().take(5) {
