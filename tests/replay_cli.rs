@@ -463,3 +463,55 @@ fn a_read_error_stops_the_replay_even_when_skipping_bad_lines() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("read error"), "{err}");
 }
+
+/// `replay --json F`: the summary for scripts, the same counts as the
+/// estimate file and the text summary.
+#[test]
+fn the_summary_as_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = at_rest();
+    text.push_str("imu,10.0,not-a-number,0,9.81,0,0,0,1,0,0,0\n");
+    let rec = write(dir.path(), "rest.csv", &text);
+    let (est, json) = (dir.path().join("est.csv"), dir.path().join("s.json"));
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .arg("--json")
+        .arg(&json)
+        .arg("--skip-bad-lines")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(j["imu_samples"].as_u64(), Some(2000), "{j}");
+    assert_eq!(j["estimates"].as_u64(), Some(rows(&est) as u64), "{j}");
+    assert_eq!(j["baro_samples"].as_u64(), Some(100), "{j}");
+    assert_eq!(j["skipped_lines"].as_u64(), Some(1), "{j}");
+    assert!(
+        j["first_skipped"][0]
+            .as_str()
+            .unwrap()
+            .contains("rest.csv:"),
+        "{j}"
+    );
+    let f = &j["filter"];
+    assert_eq!(f["baro_fused"].as_u64(), Some(100), "{j}");
+    assert!(f["zupts"].as_u64().unwrap() > 0, "at rest: {j}");
+    assert!(f["stationary_fraction"].as_f64().unwrap() > 0.5, "{j}");
+    assert!(j["nis"]["mean"].as_f64().unwrap().is_finite(), "{j}");
+    assert_eq!(j["smoothed"], false);
+    // the text summary says the same
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("replayed 2000 IMU and 100 barometer samples"),
+        "{err}"
+    );
+}

@@ -68,9 +68,68 @@ pub struct Args {
     /// 0 = the whole recording at once, written at the end.
     #[arg(long, value_name = "S", default_value_t = DEFAULT_SMOOTH_LAG_S)]
     pub smooth_lag: f64,
+    /// Also write the summary as JSON (counts, what the filter did, the
+    /// NIS), for scripts; - writes standard output.
+    #[arg(long, value_name = "FILE.json")]
+    pub json: Option<PathBuf>,
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// The summary as JSON (`replay --json`).
+pub fn summary_json(
+    recording: &Path,
+    s: &Summary,
+    smoothed: bool,
+    events: bool,
+) -> serde_json::Value {
+    let c = &s.filter;
+    let secs = s.elapsed.as_secs_f64();
+    let gaps: Vec<serde_json::Value> = s
+        .gaps
+        .iter()
+        .map(|g| {
+            serde_json::json!({"line": g.line, "stream": g.stream, "from_s": g.from_s, "to_s": g.to_s})
+        })
+        .collect();
+    serde_json::json!({
+        "recording": recording.display().to_string(),
+        "imu_samples": s.imu,
+        "baro_samples": s.baro,
+        "estimates": s.estimates,
+        "elapsed_s": secs,
+        "imu_samples_per_s": if secs > 0.0 { s.imu as f64 / secs } else { 0.0 },
+        "skipped_lines": s.skipped,
+        "first_skipped": s.first_skipped,
+        "gap_count": s.gap_count,
+        "gaps": gaps,
+        "events": if events { Some(s.events) } else { None },
+        "smoothed": smoothed,
+        "unbridged": s.unbridged,
+        "filter": {
+            "imu_samples": c.imu_samples,
+            "baro_fused": c.baro_fused,
+            "baro_rejected": c.baro_rejected,
+            "baro_invalid": c.baro_invalid,
+            "gate_reopens": c.gate_reopens,
+            "zupts": c.zupts,
+            "stationary_fraction": if c.imu_samples > 0 {
+                c.stationary_samples as f64 / c.imu_samples as f64
+            } else {
+                0.0
+            },
+            "accel_invalid": c.accel_invalid,
+            "time_gaps": c.time_gaps,
+            "time_backwards": c.time_backwards,
+            "filter_resets": c.filter_resets,
+        },
+        "nis": {
+            "mean": s.consistency.mean_nis(),
+            "moving": s.consistency.mean_nis_moving(),
+            "at_rest": s.consistency.mean_nis_at_rest(),
+        },
+    })
 }
 
 /// What a replay did.
@@ -646,7 +705,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
     let mut outputs = vec![("--out", args.out.as_path())];
     outputs.extend(args.events.as_deref().map(|e| ("--events", e)));
+    outputs.extend(args.json.as_deref().map(|j| ("--json", j)));
     crate::paths::distinct(&inputs, &outputs)?;
+    // created now, written at the end: a path that cannot be written fails
+    // before the replay, not after it
+    let json_out = match &args.json {
+        Some(p) => Some(crate::paths::create(p, "summary file")?),
+        None => None,
+    };
     let mut out = EstimateWriter::new(crate::paths::create(&args.out, "estimate file")?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     let mut events = match &args.events {
@@ -684,6 +750,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )?
         }
     };
+    if let (Some(p), Some(mut w)) = (&args.json, json_out) {
+        let j = summary_json(&args.recording, &s, args.smooth, args.events.is_some());
+        serde_json::to_writer_pretty(&mut w, &j)
+            .map_err(std::io::Error::from)
+            .and_then(|()| w.write_all(b"\n"))
+            .and_then(|()| w.flush())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
     if !args.quiet {
         let secs = s.elapsed.as_secs_f64().max(1e-9);
         eprintln!(
