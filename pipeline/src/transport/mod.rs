@@ -102,6 +102,25 @@ pub fn remove_namespace_if_unused(ipc: &IpcConfig) -> Result<bool, TransportErro
         .map_err(|e| TransportError::new("remove the node counter segment", e))
 }
 
+/// Why a node cannot be created, when the reason is the usual one: the
+/// iceoryx2 folder exists but belongs to another user (the daemon runs as
+/// that user; its shared memory is private to it).
+fn foreign_root(root: &str) -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(root).ok()?;
+    let c = std::ffi::CString::new(root).ok()?;
+    // SAFETY: access() only reads the NUL-terminated path it is given.
+    let usable = unsafe { libc::access(c.as_ptr(), libc::R_OK | libc::W_OK | libc::X_OK) } == 0;
+    // SAFETY: geteuid() has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    (!usable && meta.uid() != me).then(|| {
+        format!(
+            "{root} belongs to user {}, not to this one ({me}): run this as the daemon's user, whose shared memory it is, or give this run a namespace of its own with [ipc] iceoryx2_prefix and iceoryx2_root",
+            meta.uid()
+        )
+    })
+}
+
 /// One process's (or thread's) connection: an iceoryx2 node and the capacities.
 pub struct Transport {
     node: Option<Node<service::Service>>,
@@ -131,7 +150,13 @@ impl Transport {
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<service::Service>()
-            .map_err(|e| TransportError::new(format!("create node {name}"), e))?;
+            .map_err(|e| {
+                let mut what = format!("create node {name}");
+                if let Some(hint) = foreign_root(&cfg.global.root_path().to_string()) {
+                    what += &format!(" ({hint})");
+                }
+                TransportError::new(what, e)
+            })?;
         Ok(Self {
             node: Some(node),
             ipc: ipc.clone(),
@@ -376,5 +401,17 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     /// Publishers currently connected to this service.
     pub fn publishers(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::foreign_root;
+
+    #[test]
+    fn a_root_folder_of_ours_or_none_needs_no_hint() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(foreign_root(dir.path().to_str().unwrap()), None);
+        assert_eq!(foreign_root("/nonexistent/iceoryx2/"), None);
     }
 }
