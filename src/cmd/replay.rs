@@ -479,6 +479,10 @@ pub fn replay<W: Write, V: Write>(
     let start = Instant::now();
     let file =
         File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    #[cfg(unix)]
+    if let Some(map) = Mapped::new(&file) {
+        return replay_in_memory(map.bytes(), path, cfg, opts, out, events, start);
+    }
     let prepared = if opts.smooth {
         Some(prepass(path, cfg, opts.skip_bad_lines)?)
     } else {
@@ -487,16 +491,6 @@ pub fn replay<W: Write, V: Write>(
     let total = file.metadata().map(|m| m.len()).unwrap_or(0);
     let done = Arc::new(AtomicU64::new(0));
     let progress = Progress::new(opts.progress, total, done.clone());
-    #[cfg(unix)]
-    if let Some(map) = Mapped::new(&file) {
-        let input = MappedInput {
-            data: map.bytes(),
-            pos: 0,
-            done,
-        };
-        let reader = RecordingReader::new(input, path);
-        return replay_from(reader, cfg, opts, prepared, out, events, progress, start);
-    }
     let input = BufReader::with_capacity(
         1 << 16,
         Counting {
@@ -549,7 +543,20 @@ pub fn replay_bytes<W: Write, V: Write>(
     out: &mut EstimateWriter<W>,
     events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
-    let start = Instant::now();
+    replay_in_memory(data, name, cfg, opts, out, events, Instant::now())
+}
+
+/// The replay of a mapped file or of standard input read to its end: both
+/// passes of `--smooth` read the same bytes.
+fn replay_in_memory<W: Write, V: Write>(
+    data: &[u8],
+    name: &Path,
+    cfg: &Config,
+    opts: &Options,
+    out: &mut EstimateWriter<W>,
+    events: Option<&mut EventsOut<V>>,
+    start: Instant,
+) -> anyhow::Result<Summary> {
     let prepared = opts
         .smooth
         .then(|| prepass_from(RecordingReader::new(data, name), cfg, opts.skip_bad_lines));
