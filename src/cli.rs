@@ -41,6 +41,8 @@ pub enum Command {
     Steps(cmd::steps::Args),
     /// Attach to the running daemon and show it live: height, its course, transits, stages.
     Monitor(cmd::monitor::Args),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(CompletionsArgs),
     /// Does the filter's noise model fit a recording? (NIS, barometer noise, a late barometer; no truth needed)
     Check(cmd::check::Args),
 }
@@ -79,5 +81,50 @@ pub fn main() -> anyhow::Result<()> {
         Command::Steps(a) => cmd::steps::run(a),
         Command::Monitor(a) => cmd::monitor::run(a),
         Command::Check(a) => cmd::check::run(a),
+        Command::Completions(a) => {
+            completions(a.shell, &mut std::io::stdout());
+            Ok(())
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CompletionsArgs {
+    /// The shell, e.g. `altifuse completions bash > /etc/bash_completion.d/altifuse`,
+    /// or `source <(altifuse completions bash)` for this shell only.
+    pub shell: clap_complete::Shell,
+}
+
+/// The completion script of `shell` for every subcommand and flag.
+pub fn completions(shell: clap_complete::Shell, out: &mut dyn std::io::Write) {
+    use clap::CommandFactory;
+    clap_complete::generate(shell, &mut Cli::command(), "altifuse", out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn completions_know_the_subcommands_and_their_flags() {
+        for shell in [
+            clap_complete::Shell::Bash,
+            clap_complete::Shell::Zsh,
+            clap_complete::Shell::Fish,
+        ] {
+            let mut out = Vec::new();
+            completions(shell, &mut out);
+            let text = String::from_utf8(out).unwrap();
+            // fish writes a long flag as `-l name`
+            for word in [
+                "replay",
+                "daemon",
+                "smooth-lag",
+                "exit-at-end",
+                "skip-bad-lines",
+            ] {
+                assert!(text.contains(word), "{shell}: {word} missing");
+            }
+        }
     }
 }
