@@ -739,6 +739,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let s = match args.from.as_deref().filter(|f| *f != "v1") {
         None if stdin => {
+            if std::io::stdin().is_terminal() && !args.quiet {
+                eprintln!(
+                    "reading the recording from standard input (a terminal): end it with Ctrl-D"
+                );
+            }
             let mut data = Vec::new();
             std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut data)
                 .context("cannot read the recording from standard input")?;
