@@ -198,6 +198,29 @@ fn dash_pipes_a_recording_through_replay() {
         assert!(String::from_utf8_lossy(&o.stderr).contains("-> standard output"));
     }
 
+    // and into eval: `replay REC --out - | eval REC -` scores what the file does
+    let est = dir.path().join("est.csv");
+    assert!(altifuse(&[p("replay"), &rec, p("--out"), &est])
+        .status
+        .success());
+    let from_file = altifuse(&[p("eval"), &rec, &est, p("--json")]);
+    assert!(from_file.status.success());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .args(["eval", rec.to_str().unwrap(), "-", "--json"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let text = std::fs::read(&est).unwrap();
+    let feeder = std::thread::spawn(move || stdin.write_all(&text).unwrap());
+    let piped_eval = child.wait_with_output().unwrap();
+    feeder.join().unwrap();
+    assert!(piped_eval.status.success());
+    assert_eq!(piped_eval.stdout, from_file.stdout);
+    let o = altifuse(&[p("eval"), p("-"), p("-")]);
+    refused(&o, &["only one of", "standard input"]);
+
     // a bad line read from standard input is named as such
     let mut child = Command::new(env!("CARGO_BIN_EXE_altifuse"))
         .args(["replay", "-", "--out", "/dev/null"])

@@ -242,7 +242,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => super::eval::read_recording(&args.recording)?,
         Some(name) => import::import(super::replay::from_format(name)?, &args.recording)?.records,
     };
-    let k = check(&args.recording.display().to_string(), &records, &cfg);
+    let name = if crate::paths::is_std(&args.recording) {
+        "<stdin>".to_string()
+    } else {
+        args.recording.display().to_string()
+    };
+    let k = check(&name, &records, &cfg);
     print!("{}", report(&k));
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&k).context("cannot encode the check as JSON")?;

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use altifuse_pipeline::estimate::{read_estimates, EstimateRow};
+use altifuse_pipeline::estimate::{read_estimates, read_estimates_from, EstimateRow};
 use altifuse_pipeline::recording::{Record, RecordingReader};
 use altifuse_pipeline::Config;
 use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
@@ -12,9 +12,9 @@ use crate::plot::{self, Line, Panel};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The recording (v1) with truth rows.
+    /// The recording (v1) with truth rows; - reads standard input.
     pub recording: PathBuf,
-    /// The estimates (estimate v1) written by `replay` or the recorder.
+    /// The estimates (estimate v1) written by `replay` or the recorder; - reads standard input.
     pub estimates: PathBuf,
     /// Write a plot: height vs truth, the error, the velocity (.png, .jpg or .svg: the name decides).
     #[arg(long, value_name = "FILE.png")]
@@ -40,7 +40,7 @@ struct Compared {
 }
 
 fn compared(path: &Path, records: &[Record]) -> anyhow::Result<Compared> {
-    let est = read_estimates(path)?;
+    let est = estimates_of(path)?;
     let truth = eval::truth_of(records);
     let t: Vec<f64> = est.iter().map(|r| r.t_s).collect();
     let h: Vec<f64> = est.iter().map(|r| r.height_m).collect();
@@ -77,13 +77,30 @@ pub struct Evaluation {
 }
 
 /// Reads a whole recording, stopping at the first bad line with its location.
+/// A whole recording v1; `-` reads standard input.
 pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Record>> {
-    let reader = RecordingReader::open(path)?;
     let mut out = Vec::new();
-    for r in reader {
+    if crate::paths::is_std(path) {
+        let stdin = std::io::stdin().lock();
+        for r in RecordingReader::new(stdin, Path::new("<stdin>")) {
+            out.push(r?);
+        }
+        return Ok(out);
+    }
+    for r in RecordingReader::open(path)? {
         out.push(r?);
     }
     Ok(out)
+}
+
+/// A whole estimate file; `-` reads standard input
+/// (`altifuse replay REC --out - | altifuse eval REC -`).
+pub fn estimates_of(path: &Path) -> anyhow::Result<Vec<EstimateRow>> {
+    Ok(if crate::paths::is_std(path) {
+        read_estimates_from(std::io::stdin().lock(), Path::new("<stdin>"))?
+    } else {
+        read_estimates(path)?
+    })
 }
 
 /// Scores `est` and the barometer-only baseline against the truth in `records`.
@@ -128,9 +145,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
         crate::paths::distinct(&inputs, &[("--plot", p)])?;
     }
+    let dashes = [
+        Some(&args.recording),
+        Some(&args.estimates),
+        args.compare.as_ref(),
+    ]
+    .into_iter()
+    .flatten()
+    .filter(|p| crate::paths::is_std(p))
+    .count();
+    if dashes > 1 {
+        bail!("only one of the recording, the estimates and --compare can be - (standard input)");
+    }
     let (cfg, _) = Config::load(args.config.as_deref())?;
     let records = read_recording(&args.recording)?;
-    let est = read_estimates(&args.estimates)?;
+    let est = estimates_of(&args.estimates)?;
     let ev = evaluate(&records, &est, &cfg)
         .with_context(|| format!("cannot evaluate {}", args.recording.display()))?;
     let other = match &args.compare {
