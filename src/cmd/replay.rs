@@ -533,22 +533,10 @@ fn prepass_from<R: std::io::BufRead>(
     pre.finish(cfg)
 }
 
-/// [`replay`] of a recording held in memory (standard input, read to its
-/// end); `name` is what errors call it.
-pub fn replay_bytes<W: Write, V: Write>(
-    data: &[u8],
-    name: &Path,
-    cfg: &Config,
-    opts: &Options,
-    out: &mut EstimateWriter<W>,
-    events: Option<&mut EventsOut<V>>,
-) -> anyhow::Result<Summary> {
-    replay_in_memory(data, name, cfg, opts, out, events, Instant::now())
-}
-
-/// The replay of a mapped file or of standard input read to its end: both
-/// passes of `--smooth` read the same bytes.
-fn replay_in_memory<W: Write, V: Write>(
+/// [`replay`] of a recording held in memory: a mapped file, or standard
+/// input read to its end (`name` is what errors call it). Both passes of
+/// `--smooth` read the same bytes; `start` is when the replay began.
+pub fn replay_in_memory<W: Write, V: Write>(
     data: &[u8],
     name: &Path,
     cfg: &Config,
@@ -744,11 +732,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "reading the recording from standard input (a terminal): end it with Ctrl-D"
                 );
             }
+            let start = Instant::now();
             let mut data = Vec::new();
             std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut data)
                 .context("cannot read the recording from standard input")?;
             let name = Path::new("<stdin>");
-            replay_bytes(&data, name, &cfg, &opts, &mut out, events.as_mut())?
+            replay_in_memory(&data, name, &cfg, &opts, &mut out, events.as_mut(), start)?
         }
         None => replay(&args.recording, &cfg, &opts, &mut out, events.as_mut())?,
         Some(name) => {
