@@ -78,13 +78,28 @@ fn replay_refuses_to_write_over_its_recording_or_its_other_output() {
 }
 
 #[test]
-fn a_missing_recording_costs_no_existing_estimate_file() {
+fn a_missing_recording_or_a_bad_setting_costs_no_existing_estimate_file() {
     let dir = tempfile::tempdir().unwrap();
     let est = dir.path().join("est.csv");
     std::fs::write(&est, "kept\n").unwrap();
     let o = altifuse(&[p("replay"), &dir.path().join("nope.csv"), p("--out"), &est]);
     refused(&o, &["nope.csv"]);
     assert_eq!(std::fs::read_to_string(&est).unwrap(), "kept\n");
+    // nor does a setting that is refused (the step classifier's floor height)
+    let rec = recording(dir.path());
+    let ev = dir.path().join("ev.csv");
+    let o = altifuse(&[
+        p("replay"),
+        &rec,
+        p("--out"),
+        &est,
+        p("--events"),
+        &ev,
+        p("--floor-height-m=-1"),
+    ]);
+    refused(&o, &["floor_height_m"]);
+    assert_eq!(std::fs::read_to_string(&est).unwrap(), "kept\n");
+    assert!(!ev.exists());
 }
 
 #[test]

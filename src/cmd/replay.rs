@@ -702,6 +702,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     outputs.extend(args.events.as_deref().map(|e| ("--events", e)));
     outputs.extend(args.json.as_deref().map(|j| ("--json", j)));
     crate::paths::distinct(&inputs, &outputs)?;
+    // the classifier's settings are checked before any output is created
+    let classifier = match &args.events {
+        Some(_) => Some(crate::pipeline::classifier::build(
+            &cfg.steps,
+            args.floor_height_m,
+        )?),
+        None => None,
+    };
     // created now, written at the end: a path that cannot be written fails
     // before the replay, not after it
     let json_out = match &args.json {
@@ -710,14 +718,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut out = EstimateWriter::new(crate::paths::create(&args.out, "estimate file")?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    let mut events = match &args.events {
-        None => None,
-        Some(p) => {
-            let classifier = crate::pipeline::classifier::build(&cfg.steps, args.floor_height_m)?;
+    let mut events = match (&args.events, classifier) {
+        (Some(p), Some(classifier)) => {
             let w = EventWriter::new(crate::paths::create(p, "events file")?)
                 .with_context(|| format!("cannot write {}", p.display()))?;
             Some(EventsOut::new(classifier, w))
         }
+        _ => None,
     };
     let opts = Options {
         skip_bad_lines: args.skip_bad_lines,
