@@ -16,6 +16,24 @@ pub fn is_std(p: &Path) -> bool {
     p.as_os_str() == "-"
 }
 
+/// An input as messages name it: `<stdin>` for `-`.
+pub fn input_name(p: &Path) -> &Path {
+    if is_std(p) {
+        Path::new("<stdin>")
+    } else {
+        p
+    }
+}
+
+/// An output as messages name it: `standard output` for `-`.
+pub fn output_name(p: &Path) -> String {
+    if is_std(p) {
+        "standard output".into()
+    } else {
+        p.display().to_string()
+    }
+}
+
 /// An output file, or standard output for `-`, buffered (64 KiB).
 pub fn create(
     path: &Path,

@@ -242,11 +242,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => super::eval::read_recording(&args.recording)?,
         Some(name) => import::import(super::replay::from_format(name)?, &args.recording)?.records,
     };
-    let name = if crate::paths::is_std(&args.recording) {
-        "<stdin>".to_string()
-    } else {
-        args.recording.display().to_string()
-    };
+    let name = crate::paths::input_name(&args.recording)
+        .display()
+        .to_string();
     let k = check(&name, &records, &cfg);
     print!("{}", report(&k));
     if let Some(p) = &args.json {

@@ -82,7 +82,7 @@ pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Record>> {
     let mut out = Vec::new();
     if crate::paths::is_std(path) {
         let stdin = std::io::stdin().lock();
-        for r in RecordingReader::new(stdin, Path::new("<stdin>")) {
+        for r in RecordingReader::new(stdin, crate::paths::input_name(path)) {
             out.push(r?);
         }
         return Ok(out);
@@ -97,7 +97,7 @@ pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Record>> {
 /// (`altifuse replay REC --out - | altifuse eval REC -`).
 pub fn estimates_of(path: &Path) -> anyhow::Result<Vec<EstimateRow>> {
     Ok(if crate::paths::is_std(path) {
-        read_estimates_from(std::io::stdin().lock(), Path::new("<stdin>"))?
+        read_estimates_from(std::io::stdin().lock(), crate::paths::input_name(path))?
     } else {
         read_estimates(path)?
     })

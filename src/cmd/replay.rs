@@ -743,7 +743,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let mut data = Vec::new();
             std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut data)
                 .context("cannot read the recording from standard input")?;
-            let name = Path::new("<stdin>");
+            let name = crate::paths::input_name(&args.recording);
             replay_in_memory(&data, name, &cfg, &opts, &mut out, events.as_mut(), start)?
         }
         None => replay(&args.recording, &cfg, &opts, &mut out, events.as_mut())?,
@@ -775,11 +775,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             secs,
             s.imu as f64 / secs / 1e6,
             s.estimates,
-            if crate::paths::is_std(&args.out) {
-                "standard output".into()
-            } else {
-                args.out.display().to_string()
-            }
+            crate::paths::output_name(&args.out)
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
         if s.consistency.mean_nis().is_some_and(|n| n > 2.0) {

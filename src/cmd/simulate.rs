@@ -184,11 +184,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     let line = format!(
         "wrote {}: {} / {} seed {}, {duration:.1} s: {} imu ({} Hz), {} baro, {} refbaro, {} truth, {} step rows",
-        if crate::paths::is_std(&args.out) {
-            "standard output".into()
-        } else {
-            args.out.display().to_string()
-        },
+        crate::paths::output_name(&args.out),
         scenario.name(),
         sensor.name(),
         args.seed,
