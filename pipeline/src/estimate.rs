@@ -24,6 +24,27 @@ fn plain_range(v: f64) -> bool {
     v == 0.0 || (1e-4..1e15).contains(&v.abs())
 }
 
+/// `src` (at most 24 bytes) into `row[at..]` by two overlapping fixed-size
+/// moves instead of a call to `memcpy` for a few bytes (which cost a third of
+/// the row's formatting time).
+#[inline(always)]
+fn put(row: &mut [u8], at: usize, src: &[u8]) {
+    let n = src.len();
+    let dst = &mut row[at..at + n];
+    if n >= 16 {
+        dst[..16].copy_from_slice(&src[..16]);
+        dst[n - 16..].copy_from_slice(&src[n - 16..]);
+    } else if n >= 8 {
+        dst[..8].copy_from_slice(&src[..8]);
+        dst[n - 8..].copy_from_slice(&src[n - 8..]);
+    } else if n >= 4 {
+        dst[..4].copy_from_slice(&src[..4]);
+        dst[n - 4..].copy_from_slice(&src[n - 4..]);
+    } else {
+        dst.copy_from_slice(src);
+    }
+}
+
 impl<W: Write> EstimateWriter<W> {
     pub fn new(mut out: W) -> io::Result<Self> {
         out.write_all(ESTIMATE_HEADER.as_bytes())?;
@@ -63,7 +84,7 @@ impl<W: Write> EstimateWriter<W> {
             } else {
                 self.fmt.format_finite(v).as_bytes()
             };
-            row[n..n + text.len()].copy_from_slice(text);
+            put(&mut row, n, text);
             n += text.len();
         }
         row[n..n + 3].copy_from_slice(if e.stationary() { b",1\n" } else { b",0\n" });
