@@ -34,21 +34,87 @@ pub fn output_name(p: &Path) -> String {
     }
 }
 
-/// An output file, or standard output for `-`, buffered (64 KiB).
+/// An output file, or standard output for `-`, buffered (64 KiB), truncated.
 pub fn create(
     path: &Path,
     what: &str,
 ) -> anyhow::Result<std::io::BufWriter<Box<dyn std::io::Write>>> {
+    reserve_one(what, path)?.writer()
+}
+
+/// An output opened but not yet truncated: what it held is still there.
+/// [`reserve`] opens every output of a command this way, so that one that
+/// cannot be opened (no such folder, no permission) fails before any other
+/// loses its old content; [`Reserved::writer`] truncates it when the command
+/// is ready to write. A file that [`reserve`] created and no writer used is
+/// removed again when the reservation is dropped.
+pub struct Reserved {
+    path: PathBuf,
+    /// `None`: standard output.
+    file: Option<std::fs::File>,
+    created: bool,
+}
+
+impl Reserved {
+    /// The output, truncated now if it is a regular file, buffered (64 KiB).
+    pub fn writer(mut self) -> anyhow::Result<std::io::BufWriter<Box<dyn std::io::Write>>> {
+        use anyhow::Context;
+        let w: Box<dyn std::io::Write> = match self.file.take() {
+            None => Box::new(std::io::stdout()),
+            Some(f) => {
+                // devices and pipes (`/dev/null`) cannot be truncated, nor need it
+                if f.metadata().is_ok_and(|m| m.is_file()) {
+                    f.set_len(0)
+                        .with_context(|| format!("cannot truncate {}", self.path.display()))?;
+                }
+                Box::new(f)
+            }
+        };
+        self.created = false;
+        Ok(std::io::BufWriter::with_capacity(1 << 16, w))
+    }
+}
+
+impl Drop for Reserved {
+    fn drop(&mut self) {
+        if self.created && self.file.is_some() {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+/// Opens every output (`-`: standard output) without truncating any; if one
+/// cannot be opened, the error names it and the files this call created are
+/// removed, so every existing output keeps what it held.
+pub fn reserve(outputs: &[Named]) -> anyhow::Result<Vec<Reserved>> {
+    // on an error, dropping the ones already open removes those created
+    outputs
+        .iter()
+        .map(|&(what, path)| reserve_one(what, path))
+        .collect()
+}
+
+fn reserve_one(what: &str, path: &Path) -> anyhow::Result<Reserved> {
     use anyhow::Context;
-    let w: Box<dyn std::io::Write> = if is_std(path) {
-        Box::new(std::io::stdout())
-    } else {
-        Box::new(
-            std::fs::File::create(path)
-                .with_context(|| format!("cannot create {what} {}", path.display()))?,
-        )
-    };
-    Ok(std::io::BufWriter::with_capacity(1 << 16, w))
+    if is_std(path) {
+        return Ok(Reserved {
+            path: path.to_path_buf(),
+            file: None,
+            created: false,
+        });
+    }
+    let existed = std::fs::symlink_metadata(path).is_ok();
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .with_context(|| format!("cannot create {what} {}", path.display()))?;
+    Ok(Reserved {
+        path: path.to_path_buf(),
+        file: Some(file),
+        created: !existed,
+    })
 }
 
 /// Refuses when an output is one of the inputs, or two outputs are the same

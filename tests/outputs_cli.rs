@@ -252,3 +252,278 @@ fn dash_pipes_a_recording_through_replay() {
     let o = child.wait_with_output().unwrap();
     refused(&o, &["<stdin>:2:", "4 fields"]);
 }
+
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
+
+/// A copy of the real phyphox export and of a CoreMotion episode, writable.
+fn real_inputs(dir: &Path) -> (PathBuf, PathBuf) {
+    let phy = dir.join("phyphox");
+    std::fs::create_dir_all(phy.join("meta")).unwrap();
+    for f in ["Accelerometer.csv", "Gyroscope.csv", "Barometer.csv"] {
+        std::fs::copy(Path::new(DATA).join("phyphox-iphone").join(f), phy.join(f)).unwrap();
+    }
+    let cm = dir.join("cm");
+    std::fs::create_dir_all(&cm).unwrap();
+    for suf in ["accel", "gyro", "attitude", "baro"] {
+        let name = format!("stairway_workout_{suf}.csv");
+        std::fs::copy(
+            Path::new(DATA).join("coremotion-iphone").join(&name),
+            cm.join(&name),
+        )
+        .unwrap();
+    }
+    (phy, cm)
+}
+
+/// A folder or an episode is read as several files: none of them may be an
+/// output (each of these used to be overwritten, or emptied).
+#[test]
+fn no_output_may_be_a_file_an_import_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (phy, cm) = real_inputs(dir.path());
+    let baro = phy.join("Barometer.csv");
+    let acc = phy.join("Accelerometer.csv");
+    let gyr = phy.join("Gyroscope.csv");
+    let cm_baro = cm.join("stairway_workout_baro.csv");
+    let cm_gyro = cm.join("stairway_workout_gyro.csv");
+    let episode = cm.join("stairway_workout");
+    let cm_accel = cm.join("stairway_workout_accel.csv");
+    let before: Vec<Vec<u8>> = [&baro, &acc, &gyr, &cm_baro, &cm_gyro]
+        .iter()
+        .map(|f| std::fs::read(f).unwrap())
+        .collect();
+    let phyphox = p("phyphox");
+    let coremotion = p("coremotion");
+    let runs: [Vec<&Path>; 6] = [
+        vec![p("replay"), p("--from"), phyphox, &phy, p("--out"), &baro],
+        vec![
+            p("replay"),
+            p("--from"),
+            phyphox,
+            &phy,
+            p("--out"),
+            p("/dev/null"),
+            p("--json"),
+            &gyr,
+        ],
+        vec![p("import"), p("--from"), phyphox, &phy, p("--out"), &acc],
+        vec![p("check"), p("--from"), phyphox, &phy, p("--json"), &gyr],
+        vec![
+            p("import"),
+            p("--from"),
+            coremotion,
+            &episode,
+            p("--out"),
+            &cm_baro,
+        ],
+        vec![
+            p("replay"),
+            p("--from"),
+            coremotion,
+            &cm_accel,
+            p("--out"),
+            &cm_gyro,
+        ],
+    ];
+    for args in &runs {
+        let o = altifuse(args);
+        refused(&o, &["read by the import"]);
+    }
+    for (f, b) in [&baro, &acc, &gyr, &cm_baro, &cm_gyro].iter().zip(&before) {
+        assert_eq!(&std::fs::read(f).unwrap(), b, "{} changed", f.display());
+    }
+    // the episode by its prefix, and by --episode, as import takes it
+    let est = dir.path().join("est.csv");
+    let o = altifuse(&[
+        p("replay"),
+        p("--from"),
+        coremotion,
+        &episode,
+        p("--out"),
+        &est,
+        p("-q"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let by_prefix = std::fs::read(&est).unwrap();
+    let o = altifuse(&[
+        p("replay"),
+        p("--from"),
+        coremotion,
+        &cm,
+        p("--episode"),
+        p("stairway_workout"),
+        p("--out"),
+        &est,
+        p("-q"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read(&est).unwrap(), by_prefix);
+    assert!(by_prefix.len() > 1000);
+}
+
+/// What fails before the replay starts (an unknown format, a failed import,
+/// a folder given as the recording, an output that cannot be created) costs
+/// no output that was there; the summary file is written only with a
+/// summary, so a replay stopped by a bad line leaves the old one.
+#[test]
+fn nothing_is_truncated_until_every_input_and_output_is_ready() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let est = dir.path().join("est.csv");
+    let json = dir.path().join("s.json");
+    let nodir = dir.path().join("no").join("such.csv");
+    let folder = dir.path().join("folder");
+    std::fs::create_dir(&folder).unwrap();
+    let reset = || {
+        std::fs::write(&est, "kept\n").unwrap();
+        std::fs::write(&json, "kept\n").unwrap();
+    };
+    let kept = |case: &str| {
+        assert_eq!(
+            std::fs::read_to_string(&est).unwrap(),
+            "kept\n",
+            "{case}: --out"
+        );
+        assert_eq!(
+            std::fs::read_to_string(&json).unwrap(),
+            "kept\n",
+            "{case}: --json"
+        );
+    };
+    let cases: [(&str, Vec<&Path>, &[&str]); 5] = [
+        (
+            "unknown format",
+            vec![
+                &rec,
+                p("--from"),
+                p("foo"),
+                p("--out"),
+                &est,
+                p("--json"),
+                &json,
+            ],
+            &["unknown format"],
+        ),
+        (
+            "failed import",
+            vec![
+                &rec,
+                p("--from"),
+                p("ipin"),
+                p("--out"),
+                &est,
+                p("--json"),
+                &json,
+            ],
+            &["ACCE"],
+        ),
+        (
+            "a folder",
+            vec![&folder, p("--out"), &est, p("--json"), &json],
+            &["is a folder"],
+        ),
+        (
+            "--events cannot be created",
+            vec![
+                &rec,
+                p("--out"),
+                &est,
+                p("--json"),
+                &json,
+                p("--events"),
+                &nodir,
+            ],
+            &["--events", "such.csv"],
+        ),
+        (
+            "--out cannot be created",
+            vec![&rec, p("--out"), &nodir, p("--json"), &json],
+            &["--out", "such.csv"],
+        ),
+    ];
+    for (case, args, needles) in cases {
+        if case == "--out cannot be created" {
+            std::fs::write(&est, "kept\n").unwrap();
+        }
+        reset();
+        let mut a = vec![p("replay")];
+        a.extend(args);
+        refused(&altifuse(&a), needles);
+        kept(case);
+    }
+    // a bad line stops the replay: the estimates up to it are written (as
+    // before), the old summary stays; a new summary file is not left empty
+    reset();
+    let mut text = std::fs::read_to_string(&rec).unwrap();
+    text.truncate(text.len() / 2);
+    text.push_str("imu,5\n");
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, text).unwrap();
+    let o = altifuse(&[p("replay"), &bad, p("--out"), &est, p("--json"), &json]);
+    refused(&o, &["bad.csv:"]);
+    assert!(std::fs::read_to_string(&est).unwrap().lines().count() > 100);
+    assert_eq!(std::fs::read_to_string(&json).unwrap(), "kept\n");
+    let new_json = dir.path().join("new.json");
+    let o = altifuse(&[p("replay"), &bad, p("--out"), &est, p("--json"), &new_json]);
+    refused(&o, &["bad.csv:"]);
+    assert!(!new_json.exists());
+}
+
+/// A pipe can be read once: `--smooth` (two passes) used to find it empty on
+/// the second and write no estimate, exit 0.
+#[test]
+fn smoothing_a_named_pipe_replays_all_of_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let fifo = dir.path().join("rec.fifo");
+    let ok = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(ok.success());
+    let (est_file, est_fifo) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+    let o = altifuse(&[
+        p("replay"),
+        &rec,
+        p("--out"),
+        &est_file,
+        p("--smooth"),
+        p("-q"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let writer = {
+        let (rec, fifo) = (rec.clone(), fifo.clone());
+        std::thread::spawn(move || std::fs::write(fifo, std::fs::read(rec).unwrap()).unwrap())
+    };
+    let o = altifuse(&[
+        p("replay"),
+        &fifo,
+        p("--out"),
+        &est_fifo,
+        p("--smooth"),
+        p("-q"),
+    ]);
+    writer.join().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (
+        std::fs::read(&est_file).unwrap(),
+        std::fs::read(&est_fifo).unwrap(),
+    );
+    assert_eq!(String::from_utf8_lossy(&a).lines().count(), 2001);
+    assert!(a == b, "the pipe's estimates differ from the file's");
+}
+
+/// `check --json -` writes the JSON to standard output (it used to create a
+/// file named `-`), and its report then goes to standard error.
+#[test]
+fn check_json_to_standard_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let o = Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .current_dir(dir.path())
+        .args([p("check"), &rec, p("--json"), p("-")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is the JSON");
+    assert_eq!(j["imu_samples"], 2000);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("2000 IMU samples"));
+    assert!(!dir.path().join("-").exists());
+}

@@ -436,32 +436,45 @@ fn smoothing_keeps_what_came_before_a_bad_line() {
 #[test]
 fn a_read_error_stops_the_replay_even_when_skipping_bad_lines() {
     let dir = tempfile::tempdir().unwrap();
-    let folder = dir.path().join("rec.csv");
-    std::fs::create_dir(&folder).unwrap();
     let est = dir.path().join("est.csv");
+    // a file whose every read fails (EIO): reading a process's memory at
+    // offset 0, which is never mapped
+    let eio = "/proc/self/mem";
     for skip in [false, true] {
         let mut cmd = altifuse();
-        cmd.args([
-            "replay",
-            folder.to_str().unwrap(),
-            "--out",
-            est.to_str().unwrap(),
-        ]);
+        cmd.args(["replay", eio, "--out", est.to_str().unwrap()]);
         if skip {
             cmd.arg("--skip-bad-lines");
         }
         let out = cmd.output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "skip {skip}: {err}");
-        assert!(err.contains("rec.csv:1: read error"), "{err}");
+        assert!(err.contains("/proc/self/mem:1: read error"), "{err}");
         assert!(!err.contains("--skip-bad-lines"), "{err}");
     }
     let out = altifuse()
-        .args(["calibrate", folder.to_str().unwrap(), "--skip-bad-lines"])
+        .args(["calibrate", eio, "--skip-bad-lines"])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("read error"), "{err}");
+    // a folder is refused before it is read, and before any output is made
+    let folder = dir.path().join("rec.csv");
+    std::fs::create_dir(&folder).unwrap();
+    let out = altifuse()
+        .args([
+            "replay",
+            folder.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("rec.csv is a folder"),
+        "{err}"
+    );
 }
 
 /// `replay --json F`: the summary for scripts, the same counts as the

@@ -6,7 +6,6 @@
 
 use std::path::PathBuf;
 
-use altifuse_pipeline::import;
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::wire::{HeightEstimate, BARO_MOBILE, BARO_REFERENCE};
 use altifuse_pipeline::Config;
@@ -14,6 +13,7 @@ use altifuse_stages::fuse::FuseCounters;
 use altifuse_stages::Estimator;
 use anyhow::Context;
 use serde::Serialize;
+use std::io::Write;
 
 use crate::check::SelfCheck;
 
@@ -27,7 +27,10 @@ pub struct Args {
     /// Read RECORDING as this format: v1 (default), ipin, phyphox, coremotion, xbus, mtmanager
     #[arg(long, value_name = "FORMAT")]
     pub from: Option<String>,
-    /// Also write the figures as JSON
+    /// With --from coremotion: the episode of the folder RECORDING (a row of its episodes.csv).
+    #[arg(long, value_name = "EPISODE")]
+    pub episode: Option<String>,
+    /// Also write the figures as JSON; - writes standard output (the report then goes to stderr)
     #[arg(long, value_name = "FILE.json")]
     pub json: Option<PathBuf>,
 }
@@ -232,24 +235,38 @@ pub fn report(k: &Checked) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if let Some(p) = &args.json {
-        let mut inputs = vec![("the recording", args.recording.as_path())];
-        inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
-        crate::paths::distinct(&inputs, &[("--json", p)])?;
-    }
     let (cfg, _) = Config::load(args.config.as_deref())?;
-    let records = match args.from.as_deref().filter(|f| *f != "v1") {
-        None => super::eval::read_recording(&args.recording)?,
-        Some(name) => import::import(super::replay::from_format(name)?, &args.recording)?.records,
+    let format = match args.from.as_deref().filter(|f| *f != "v1") {
+        Some(name) => Some(super::replay::from_format(name)?),
+        None => None,
     };
-    let name = crate::paths::input_name(&args.recording)
-        .display()
-        .to_string();
+    let recording = super::import::episode_input(&args.recording, args.episode.as_deref(), format)?;
+    let mut inputs = vec![("the recording", recording.as_path())];
+    inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
+    let outputs: Vec<crate::paths::Named> =
+        args.json.iter().map(|p| ("--json", p.as_path())).collect();
+    let records = match format {
+        None => {
+            crate::paths::distinct(&inputs, &outputs)?;
+            super::eval::read_recording(&recording)?
+        }
+        Some(f) => super::import::import_checked(f, &recording, &inputs, &outputs)?.records,
+    };
+    let name = crate::paths::input_name(&recording).display().to_string();
     let k = check(&name, &records, &cfg);
-    print!("{}", report(&k));
+    let json_to_stdout = args.json.as_deref().is_some_and(crate::paths::is_std);
+    if json_to_stdout {
+        eprint!("{}", report(&k));
+    } else {
+        print!("{}", report(&k));
+    }
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&k).context("cannot encode the check as JSON")?;
-        std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+        let mut w = crate::paths::create(p, "--json")?;
+        w.write_all(text.as_bytes())
+            .and_then(|()| w.write_all(b"\n"))
+            .and_then(|()| w.flush())
+            .with_context(|| format!("cannot write {}", crate::paths::output_name(p)))?;
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `altifuse import`: another recording format → recording v1.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
@@ -60,24 +60,59 @@ fn parse_format(s: &str) -> Result<Format, String> {
     })
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let input = match (&args.episode, args.from) {
-        (Some(ep), Format::Coremotion) => args.input.join(ep),
+/// The path an importer reads: INPUT, or with `--episode` (CoreMotion only)
+/// that episode of the folder INPUT (`import`, `replay`, `check`).
+pub fn episode_input(
+    input: &Path,
+    episode: Option<&str>,
+    format: Option<Format>,
+) -> anyhow::Result<PathBuf> {
+    match (episode, format) {
+        (Some(ep), Some(Format::Coremotion)) => Ok(input.join(ep)),
         (Some(_), f) => bail!(
             "--episode applies to --from coremotion only, not {}",
-            f.name()
+            f.map_or("v1", Format::name)
         ),
-        (None, _) => args.input.clone(),
-    };
+        (None, _) => Ok(input.to_path_buf()),
+    }
+}
+
+/// Imports `input` as `format`, then refuses when an output is any file the
+/// importer read (a folder's or an episode's files, not only INPUT).
+pub fn import_checked(
+    format: Format,
+    input: &Path,
+    inputs: &[crate::paths::Named],
+    outputs: &[crate::paths::Named],
+) -> anyhow::Result<import::Imported> {
+    crate::paths::distinct(inputs, outputs)?;
+    let imported = import::import(format, input)
+        .with_context(|| format!("importing {} as {}", input.display(), format.name()))?;
+    let mut all = inputs.to_vec();
+    all.extend(
+        imported
+            .files
+            .iter()
+            .map(|f| ("read by the import as", f.as_path())),
+    );
+    crate::paths::distinct(&all, outputs)?;
+    Ok(imported)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let input = episode_input(&args.input, args.episode.as_deref(), Some(args.from))?;
     if !args.baro_delay.is_finite() {
         bail!(
             "--baro-delay {} is not a duration: give seconds",
             args.baro_delay
         );
     }
-    crate::paths::distinct(&[("the input", &input)], &[("--out", &args.out)])?;
-    let mut imported = import::import(args.from, &input)
-        .with_context(|| format!("importing {} as {}", input.display(), args.from.name()))?;
+    let mut imported = import_checked(
+        args.from,
+        &input,
+        &[("the input", &input)],
+        &[("--out", &args.out)],
+    )?;
     if args.baro_delay != 0.0 {
         let moved = import::baro_earlier(&mut imported.records, args.baro_delay);
         imported.notes.push(format!(

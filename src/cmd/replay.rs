@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use altifuse_pipeline::config::FilterMode;
 use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::events::EventWriter;
-use altifuse_pipeline::import::{self, Format};
+use altifuse_pipeline::import::Format;
 use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
 use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel};
 use altifuse_pipeline::Config;
@@ -51,6 +51,9 @@ pub struct Args {
     /// Read another format through its importer (ipin, phyphox, coremotion, xbus, mtmanager).
     #[arg(long, value_name = "FORMAT")]
     pub from: Option<String>,
+    /// With --from coremotion: the episode of the folder RECORDING (a row of its episodes.csv).
+    #[arg(long, value_name = "EPISODE")]
+    pub episode: Option<String>,
     /// Also run the step classifier and write its events (steps, stairs,
     /// elevator rides) as CSV: t_start,t_end,kind,mode,rise_m.
     #[arg(long, value_name = "EVENTS.csv")]
@@ -477,11 +480,18 @@ pub fn replay<W: Write, V: Write>(
     events: Option<&mut EventsOut<V>>,
 ) -> anyhow::Result<Summary> {
     let start = Instant::now();
-    let file =
-        File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    let mut file = open_recording(path)?;
     #[cfg(unix)]
     if let Some(map) = Mapped::new(&file) {
         return replay_in_memory(map.bytes(), path, cfg, opts, out, events, start);
+    }
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        // a pipe or a device: it can be read once only, and `--smooth`
+        // reads twice, so it is read to its end first (as standard input is)
+        let mut data = Vec::new();
+        std::io::Read::read_to_end(&mut file, &mut data)
+            .with_context(|| format!("cannot read recording {}", path.display()))?;
+        return replay_in_memory(&data, path, cfg, opts, out, events, start);
     }
     let prepared = if opts.smooth {
         Some(prepass(path, cfg, opts.skip_bad_lines)?)
@@ -500,6 +510,25 @@ pub fn replay<W: Write, V: Write>(
     );
     let reader = RecordingReader::new(input, path);
     replay_from(reader, cfg, opts, prepared, out, events, progress, start)
+}
+
+/// What a recording's path must be before anything is written: there, and
+/// not a folder (which opens, then fails at its first read).
+pub fn check_recording(path: &Path) -> anyhow::Result<()> {
+    let m = std::fs::metadata(path)
+        .with_context(|| format!("cannot open recording {}", path.display()))?;
+    if m.is_dir() {
+        bail!(
+            "{} is a folder, not a recording v1 (a phyphox export or a CoreMotion episode is read with --from)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn open_recording(path: &Path) -> anyhow::Result<File> {
+    check_recording(path)?;
+    File::open(path).with_context(|| format!("cannot open recording {}", path.display()))
 }
 
 /// The first pass of `--smooth` ([`Prepass`]) over the recording, as far as
@@ -686,23 +715,36 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let cfg = load_config(args.config.as_deref(), args.filter)?;
-    // before any output is created: a missing recording must not cost the
-    // estimate file that was there, nor may an output be the recording
+    // Everything is read or checked before any output is opened: a missing
+    // recording, a failed import or a refused setting must not cost the
+    // files that were there, nor may an output be one of the inputs.
     let stdin = crate::paths::is_std(&args.recording);
-    if stdin && args.from.as_deref().is_some_and(|f| f != "v1") {
-        bail!("--from reads a file or folder: give its path, not - (standard input reads recording v1)");
-    }
-    if !stdin {
-        std::fs::metadata(&args.recording)
-            .with_context(|| format!("cannot open recording {}", args.recording.display()))?;
-    }
-    let mut inputs = vec![("the recording", args.recording.as_path())];
+    let format = match args.from.as_deref().filter(|f| *f != "v1") {
+        Some(_) if stdin => bail!(
+            "--from reads a file or folder: give its path, not - (standard input reads recording v1)"
+        ),
+        Some(name) => Some(from_format(name)?),
+        None => None,
+    };
+    let recording = super::import::episode_input(&args.recording, args.episode.as_deref(), format)?;
+    let mut inputs = vec![("the recording", recording.as_path())];
     inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
     let mut outputs = vec![("--out", args.out.as_path())];
     outputs.extend(args.events.as_deref().map(|e| ("--events", e)));
     outputs.extend(args.json.as_deref().map(|j| ("--json", j)));
-    crate::paths::distinct(&inputs, &outputs)?;
-    // the classifier's settings are checked before any output is created
+    let start = Instant::now();
+    let imported = match format {
+        Some(f) => Some(super::import::import_checked(
+            f, &recording, &inputs, &outputs,
+        )?),
+        None => {
+            if !stdin {
+                check_recording(&recording)?;
+            }
+            crate::paths::distinct(&inputs, &outputs)?;
+            None
+        }
+    };
     let classifier = match &args.events {
         Some(_) => Some(crate::pipeline::classifier::build(
             &cfg.steps,
@@ -710,17 +752,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    // created now, written at the end: a path that cannot be written fails
-    // before the replay, not after it
-    let json_out = match &args.json {
-        Some(p) => Some(crate::paths::create(p, "summary file")?),
-        None => None,
+    let data = if stdin {
+        if std::io::stdin().is_terminal() && !args.quiet {
+            eprintln!("reading the recording from standard input (a terminal): end it with Ctrl-D");
+        }
+        let mut data = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut data)
+            .context("cannot read the recording from standard input")?;
+        Some(data)
+    } else {
+        None
     };
-    let mut out = EstimateWriter::new(crate::paths::create(&args.out, "estimate file")?)
+    // opened together, none truncated until all are open; the summary file
+    // is truncated only when the summary is written, at the end
+    let mut reserved = crate::paths::reserve(&outputs)?.into_iter();
+    let (Some(out_file), events_file, json_out) = (
+        reserved.next(),
+        args.events.as_ref().and_then(|_| reserved.next()),
+        args.json.as_ref().and_then(|_| reserved.next()),
+    ) else {
+        bail!("internal error: no estimate output was opened");
+    };
+    let mut out = EstimateWriter::new(out_file.writer()?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    let mut events = match (&args.events, classifier) {
-        (Some(p), Some(classifier)) => {
-            let w = EventWriter::new(crate::paths::create(p, "events file")?)
+    let mut events = match (&args.events, classifier, events_file) {
+        (Some(p), Some(classifier), Some(f)) => {
+            let w = EventWriter::new(f.writer()?)
                 .with_context(|| format!("cannot write {}", p.display()))?;
             Some(EventsOut::new(classifier, w))
         }
@@ -732,34 +789,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         smooth: args.smooth,
         smooth_lag_s: args.smooth_lag,
     };
-    let s = match args.from.as_deref().filter(|f| *f != "v1") {
-        None if stdin => {
-            if std::io::stdin().is_terminal() && !args.quiet {
-                eprintln!(
-                    "reading the recording from standard input (a terminal): end it with Ctrl-D"
-                );
-            }
-            let start = Instant::now();
-            let mut data = Vec::new();
-            std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut data)
-                .context("cannot read the recording from standard input")?;
-            let name = crate::paths::input_name(&args.recording);
-            replay_in_memory(&data, name, &cfg, &opts, &mut out, events.as_mut(), start)?
+    let s = match (&imported, &data) {
+        (Some(imported), _) => replay_records(
+            &imported.records,
+            &cfg,
+            args.smooth.then_some(args.smooth_lag),
+            &mut out,
+            events.as_mut(),
+        )?,
+        (None, Some(data)) => {
+            let name = crate::paths::input_name(&recording);
+            replay_in_memory(data, name, &cfg, &opts, &mut out, events.as_mut(), start)?
         }
-        None => replay(&args.recording, &cfg, &opts, &mut out, events.as_mut())?,
-        Some(name) => {
-            let imported = import::import(from_format(name)?, &args.recording)?;
-            replay_records(
-                &imported.records,
-                &cfg,
-                args.smooth.then_some(args.smooth_lag),
-                &mut out,
-                events.as_mut(),
-            )?
-        }
+        (None, None) => replay(&recording, &cfg, &opts, &mut out, events.as_mut())?,
     };
-    if let (Some(p), Some(mut w)) = (&args.json, json_out) {
-        let j = summary_json(&args.recording, &s, args.smooth, args.events.is_some());
+    if let (Some(p), Some(json_out)) = (&args.json, json_out) {
+        let j = summary_json(&recording, &s, args.smooth, args.events.is_some());
+        let mut w = json_out.writer()?;
         serde_json::to_writer_pretty(&mut w, &j)
             .map_err(std::io::Error::from)
             .and_then(|()| w.write_all(b"\n"))
@@ -781,7 +827,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if s.consistency.mean_nis().is_some_and(|n| n > 2.0) {
             eprintln!(
                 "hint: `altifuse check {}` tells what the NIS points to (a late barometer, a coloured error, the accelerometer trusted too much) and the key to change",
-                args.recording.display()
+                recording.display()
             );
         }
         if s.unbridged.is_some() && cfg.filter.mode == FilterMode::Paper {
@@ -808,12 +854,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if s.imu == 0 {
             eprintln!(
                 "warning: {} holds no IMU sample, so there is nothing to estimate (a recording v1 has imu rows; another format needs --from)",
-                args.recording.display()
+                recording.display()
             );
         } else if s.baro == 0 {
             eprintln!(
                 "warning: {} holds no barometer sample: the heights are the accelerometer's alone and drift",
-                args.recording.display()
+                recording.display()
             );
         }
         if s.gap_count > 0 {
@@ -821,7 +867,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             for g in s.gaps.iter().take(5) {
                 eprintln!(
                     "  {}:{}: {} stream silent from t = {} to t = {}",
-                    args.recording.display(),
+                    recording.display(),
                     g.line,
                     g.stream,
                     g.from_s,

@@ -208,7 +208,13 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     for (k, &t) in baro.t.iter().enumerate() {
         notes.push(format!("{ALTIMETER_NOTE}{t},{}", baro.v[k][1]));
     }
-    Ok(Imported { records, notes })
+    let mut files: Vec<PathBuf> = SUFFIXES.iter().map(|s| file(s)).collect();
+    files.push(ep_file);
+    Ok(Imported {
+        records,
+        notes,
+        files,
+    })
 }
 
 /// Apple's `relativeAltitude_m` of an episode: (t_unix_s, metres).

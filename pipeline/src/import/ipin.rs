@@ -254,7 +254,11 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         ));
     }
     skipped.report(&mut notes);
-    Ok(Imported { records, notes })
+    Ok(Imported {
+        records,
+        notes,
+        files: vec![input.to_path_buf()],
+    })
 }
 
 fn first_problem(s: &Skipped) -> String {

@@ -53,6 +53,9 @@ pub struct Imported {
     pub records: Vec<Record>,
     /// Provenance and anything worth telling the user (written as comments).
     pub notes: Vec<String>,
+    /// Every file the importer read (a folder's or an episode's files, not
+    /// only the path it was given): a command's outputs must not be one of them.
+    pub files: Vec<PathBuf>,
 }
 
 /// An input that could not be imported: names the file and where in it.

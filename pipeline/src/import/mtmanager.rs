@@ -432,5 +432,9 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     if bad_rows > MAX_LINE_NOTES {
         notes.push(format!("… and {} more bad rows", bad_rows - MAX_LINE_NOTES));
     }
-    Ok(Imported { records, notes })
+    Ok(Imported {
+        records,
+        notes,
+        files: vec![input.to_path_buf()],
+    })
 }

@@ -108,7 +108,13 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         ));
     }
     skipped.report(&mut notes);
-    Ok(Imported { records, notes })
+    let mut files = vec![acc_path, gyr_path, input.join("meta").join("device.csv")];
+    files.extend(baro_path);
+    Ok(Imported {
+        records,
+        notes,
+        files,
+    })
 }
 
 /// Column separator and whether numbers use a decimal comma.

@@ -176,5 +176,9 @@ pub fn import_bytes(bytes: &[u8], path: &Path) -> Result<Imported, ImportError> 
             damage_count - MAX_DAMAGE_NOTES
         ));
     }
-    Ok(Imported { records, notes })
+    Ok(Imported {
+        records,
+        notes,
+        files: vec![path.to_path_buf()],
+    })
 }
