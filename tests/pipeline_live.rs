@@ -348,3 +348,94 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
         ns.shm_files()
     );
 }
+
+/// The output of a child that must end by itself within `limit` (killed if not).
+fn output_within(mut cmd: std::process::Command, limit: Duration) -> std::process::Output {
+    let mut c = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while c.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = c.kill();
+            let o = c.wait_with_output().unwrap();
+            panic!(
+                "still running after {limit:?}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    c.wait_with_output().unwrap()
+}
+
+/// Two daemons of one namespace used to run side by side, both publishing
+/// into the same services (timestamps back and forth, drops by the
+/// hundred thousand). The second is refused and names the first; and
+/// `altifuse record` will not write over the recording the daemon replays.
+#[test]
+fn a_second_daemon_is_refused_and_record_spares_the_replayed_recording() {
+    let ns = Namespace::new("lock", "");
+    // named as the recorder names its raw file, in the folder given to it
+    let rec = ns.path("recording.csv");
+    write_recording(&rec, 60.0);
+    let before = std::fs::read(&rec).unwrap();
+    let mut d = ns.daemon(&["--replay", rec.to_str().unwrap(), "--speed", "1"]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let o = output_within(ns.cmd("daemon"), Duration::from_secs(10));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "second daemon ran: {err}");
+    assert!(
+        err.contains("already running") && err.contains(&format!("pid {}", d.pid())),
+        "{err}"
+    );
+    let mut record = ns.cmd("record");
+    record.arg("--out").arg(ns.dir.path());
+    let o = output_within(record, Duration::from_secs(10));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "record ran: {err}");
+    assert!(err.contains("the recording replayed"), "{err}");
+    assert_eq!(
+        std::fs::read(&rec).unwrap(),
+        before,
+        "the recording changed"
+    );
+    // the first daemon ran on undisturbed, and stops in order
+    let st = ns.status();
+    assert!(st.iter().any(|s| s.0 == "fuse" && s.2 > 100.0), "{st:?}");
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+}
+
+/// A closed terminal (SIGHUP) stops the daemon as SIGINT and SIGTERM do:
+/// it used to die at once (exit 129), its `--record` files cut mid-line.
+#[test]
+fn sighup_stops_the_daemon_in_order_and_its_record_replays() {
+    let ns = Namespace::new("hup", "");
+    let out = ns.path("session");
+    let mut d = ns.daemon(&["--record", out.to_str().unwrap()]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        d.stop_with(libc::SIGHUP, Duration::from_secs(10)),
+        "{}",
+        d.log()
+    );
+    assert!(d.log().contains("daemon stopped"), "{}", d.log());
+    let mut r =
+        altifuse_pipeline::recording::RecordingReader::open(&out.join("recording.csv")).unwrap();
+    let (mut rows, mut bad) = (0, 0);
+    while let Some(x) = r.next_checked() {
+        match x {
+            Ok(_) => rows += 1,
+            Err(e) => {
+                bad += 1;
+                eprintln!("{e}");
+            }
+        }
+    }
+    assert_eq!(bad, 0);
+    assert!(rows > 200, "{rows} rows");
+    assert!(ns.shm_files().is_empty(), "left: {:?}", ns.shm_files());
+}

@@ -112,6 +112,32 @@ fn write_effective_config(cfg: &Config) -> anyhow::Result<PathBuf> {
     Ok(p)
 }
 
+/// The stages' configuration files of daemons that were killed (SIGKILL
+/// leaves no chance to remove them): `altifuse-daemon-PID.toml` whose PID
+/// is no longer a process.
+fn remove_stale_config_files() {
+    let Ok(dir) = std::fs::read_dir(std::env::temp_dir()) else {
+        return;
+    };
+    for e in dir.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix("altifuse-daemon-"))
+            .and_then(|n| n.strip_suffix(".toml"))
+            .and_then(|p| p.parse::<i32>().ok())
+        else {
+            continue;
+        };
+        // SAFETY: signal 0 only asks whether the process exists.
+        let gone = unsafe { libc::kill(pid, 0) } != 0
+            && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH);
+        if gone && std::fs::remove_file(e.path()).is_ok() {
+            tracing::info!(file = %e.path().display(), "removed a killed daemon's stage configuration");
+        }
+    }
+}
+
 /// Runs the daemon until a signal (or the end of the replay with `exit_at_end`).
 pub fn run_daemon(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<DaemonSummary> {
     let replay = super::source::is_replay(&cfg.source);
@@ -120,6 +146,10 @@ pub fn run_daemon(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<DaemonSu
             "--exit-at-end needs a finite source (--replay FILE or source.kind = \"replay\")"
         );
     }
+    // before anything is touched: another daemon of this namespace would
+    // have its nodes taken for dead ones, and its services shared
+    let _lock = super::lock::lock(&cfg.ipc, super::replayed(cfg))?;
+    remove_stale_config_files();
     // a previous daemon killed hard leaves its nodes behind
     let stale = remove_dead_nodes(&cfg.ipc)?;
     if stale > 0 {

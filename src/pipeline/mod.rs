@@ -5,6 +5,7 @@
 pub mod classifier;
 pub mod daemon;
 pub mod inproc;
+pub mod lock;
 pub mod realtime;
 pub mod recorder;
 pub mod sim;

@@ -189,13 +189,20 @@ pub fn record_ipc(
         None
     };
     let waiter = Waiter::new(&[imu.fd(), baro.fd(), est.fd()])?;
+    // `altifuse record` is not told what the daemon replays: the daemon's
+    // lock file says it
+    let daemon_replays = if progress {
+        None
+    } else {
+        super::lock::running(&cfg.ipc).and_then(|r| r.replay)
+    };
     let mut sink = RecordSink::create(
         dir,
         &format!(
             "recorded by altifuse from the daemon at ipc.prefix = {}",
             cfg.ipc.prefix
         ),
-        super::replayed(cfg),
+        daemon_replays.as_deref().or(super::replayed(cfg)),
     )?;
     ready.store(true, Ordering::SeqCst);
     let mut merge = RawMerge::default();

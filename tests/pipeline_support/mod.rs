@@ -235,8 +235,13 @@ impl Daemon {
 
     /// SIGTERM, then waits (bounded); returns the exit status success.
     pub fn stop(&mut self, timeout: Duration) -> bool {
+        self.stop_with(libc::SIGTERM, timeout)
+    }
+
+    /// Sends `signal`, then waits (bounded); returns the exit status success.
+    pub fn stop_with(&mut self, signal: i32, timeout: Duration) -> bool {
         let mut c = self.child.take().unwrap();
-        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        unsafe { libc::kill(c.id() as i32, signal) };
         wait_bounded(&mut c, timeout)
     }
 

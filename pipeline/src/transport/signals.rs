@@ -1,4 +1,6 @@
-//! SIGINT / SIGTERM → a flag every loop checks (async-signal-safe).
+//! SIGINT / SIGTERM / SIGHUP → a flag every loop checks (async-signal-safe).
+//! SIGHUP (the terminal closed) stops in the same order: its default would
+//! kill the process mid-write, cutting a recorder's files mid-line.
 //!
 //! The handler is installed without SA_RESTART, so a blocking wait
 //! (epoll, clock_nanosleep, waitpid) returns EINTR and the loop sees the flag.
@@ -11,9 +13,9 @@ extern "C" fn on_signal(_sig: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
-/// Installs the handler for SIGINT and SIGTERM (idempotent).
+/// Installs the handler for SIGINT, SIGTERM and SIGHUP (idempotent).
 pub fn install_stop_handlers() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // SAFETY: a zeroed sigaction with a plain handler is valid; the
         // handler only stores to an atomic.
         unsafe {
