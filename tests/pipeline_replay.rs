@@ -291,3 +291,63 @@ fn a_late_barometer_through_the_daemon_equals_altifuse_replay_with_its_delay() {
         ns.shm_files()
     );
 }
+
+/// `kill -9` of acquire in the middle of a replay: the new acquire replays
+/// from the start again. Every stage used to keep its state, so fuse
+/// rejected each sample as going back in time, the recorder's flow control
+/// stalled (65 samples per 2 s) and the estimates froze. Now each stage
+/// starts afresh on the new run, the replay goes on at its pace to the end,
+/// and the recorder puts the new run in `DIR/run2/`: both runs' files
+/// replay offline to the estimates recorded beside them.
+#[test]
+fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
+    let ns = Namespace::new("rerun", "");
+    let rec = ns.path("input.csv");
+    write_recording(&rec, 30.0);
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "10",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    // some of the first run through (of 6000 samples, at 2000 a second)
+    let tap = ns.tap("estimate");
+    tap.wait_rows(200, Duration::from_secs(20));
+    let acquire = ns
+        .status()
+        .into_iter()
+        .find(|s| s.0 == "acquire")
+        .expect("acquire in status")
+        .1;
+    unsafe { libc::kill(acquire as i32, libc::SIGKILL) };
+    // 30 s at 10× is 3 s; allow for the restart and a slow machine
+    assert!(
+        d.wait(Duration::from_secs(60)),
+        "daemon failed:\n{}",
+        d.log()
+    );
+    let log = d.log();
+    assert!(log.contains("a new run, the stage starts afresh"), "{log}");
+    assert!(!log.contains("no progress from the chain"), "{log}");
+    let cfg = altifuse_pipeline::Config::default();
+    for dir in [out.clone(), out.join("run2")] {
+        let recorded = std::fs::read(dir.join("estimates.csv")).unwrap();
+        let rows = recorded.iter().filter(|&&c| c == b'\n').count() - 1;
+        assert!(rows > 0, "{}: no estimates", dir.display());
+        let offline = offline_estimates(&dir.join("recording.csv"), &cfg);
+        assert!(
+            recorded == offline,
+            "{}: recorded estimates differ from its recording's replay",
+            dir.display()
+        );
+    }
+    // the second run is the whole recording again
+    let run2 = records(&out.join("run2").join("recording.csv"));
+    assert_eq!(run2.len(), records(&rec).len());
+    assert!(!out.join("run3").exists());
+}

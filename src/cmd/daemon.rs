@@ -38,6 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(r) = s.recorded {
         tracing::info!(
             raw_rows = r.raw_rows,
+            runs = r.runs,
             estimates = r.estimates,
             raw_lost = r.raw_lost,
             estimates_lost = r.estimates_lost,

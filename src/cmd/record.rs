@@ -32,5 +32,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         s.estimates_lost,
         if s.end_of_stream { "; end of stream" } else { "" }
     );
+    if s.runs > 1 {
+        eprintln!(
+            "acquire restarted with its source's clock {} times: runs 2 to {} are in {}/run2 … run{}, each replayable on its own",
+            s.runs - 1,
+            s.runs,
+            args.out.display(),
+            s.runs
+        );
+    }
     Ok(())
 }

@@ -18,64 +18,160 @@ use altifuse_pipeline::transport::{
 use altifuse_pipeline::wire::{monotonic_ns, BaroSample, HeightEstimate, ImuSample};
 use anyhow::Context;
 
-/// The two files of a recording session.
+use super::stats::NewRun;
+
+/// The two files of a recording session. When acquire restarts with its
+/// source's clock (a new run: see [`NewRun`]), each stream goes on in a new
+/// folder, `DIR/run2/`, `DIR/run3/`, …, with the same two file names, so
+/// that every file the recorder writes replays on its own (one file with
+/// its time starting again would not).
 pub struct RecordSink {
     dir: PathBuf,
+    provenance: String,
+    replayed: Option<PathBuf>,
     rec: RecordingWriter<BufWriter<File>>,
     est: EstimateWriter<BufWriter<File>>,
+    /// The run each file belongs to (1: `DIR` itself).
+    rec_run: u32,
+    est_run: u32,
+    est_rows: u64,
     pub raw_rows: u64,
+}
+
+/// The folder of run `run` of a recording in `dir`.
+pub fn run_dir(dir: &Path, run: u32) -> PathBuf {
+    if run <= 1 {
+        dir.to_path_buf()
+    } else {
+        dir.join(format!("run{run}"))
+    }
 }
 
 impl RecordSink {
     /// `replayed`: the recording the source replays, if it does; the record
     /// folder's files must not be it.
     pub fn create(dir: &Path, provenance: &str, replayed: Option<&Path>) -> anyhow::Result<Self> {
-        let (rec_p, est_p) = (dir.join("recording.csv"), dir.join("estimates.csv"));
-        let inputs: Vec<crate::paths::Named> = replayed
-            .map(|r| ("the recording replayed", r))
-            .into_iter()
-            .collect();
-        crate::paths::distinct(
-            &inputs,
-            &[
-                ("the record's recording", &rec_p),
-                ("the record's estimates", &est_p),
-            ],
-        )?;
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create record folder {}", dir.display()))?;
-        let open = |name: &str| -> anyhow::Result<BufWriter<File>> {
-            let p = dir.join(name);
-            Ok(BufWriter::new(File::create(&p).with_context(|| {
-                format!("cannot create {}", p.display())
-            })?))
-        };
-        let mut rec = RecordingWriter::new(open("recording.csv")?)?;
-        rec.comment(provenance)?;
-        let est = EstimateWriter::new(open("estimates.csv")?)?;
+        let rec = Self::open_recording(dir, 1, provenance, replayed)?;
+        let est = Self::open_estimates(dir, 1, replayed)?;
         Ok(Self {
             dir: dir.to_path_buf(),
+            provenance: provenance.to_string(),
+            replayed: replayed.map(Path::to_path_buf),
             rec,
             est,
+            rec_run: 1,
+            est_run: 1,
+            est_rows: 0,
             raw_rows: 0,
         })
     }
 
+    fn open(
+        dir: &Path,
+        run: u32,
+        name: &str,
+        what: &str,
+        replayed: Option<&Path>,
+    ) -> anyhow::Result<BufWriter<File>> {
+        let dir = run_dir(dir, run);
+        let p = dir.join(name);
+        let inputs: Vec<crate::paths::Named> = replayed
+            .map(|r| ("the recording replayed", r))
+            .into_iter()
+            .collect();
+        crate::paths::distinct(&inputs, &[(what, &p)])?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create record folder {}", dir.display()))?;
+        Ok(BufWriter::new(File::create(&p).with_context(|| {
+            format!("cannot create {}", p.display())
+        })?))
+    }
+
+    fn open_recording(
+        dir: &Path,
+        run: u32,
+        provenance: &str,
+        replayed: Option<&Path>,
+    ) -> anyhow::Result<RecordingWriter<BufWriter<File>>> {
+        let f = Self::open(
+            dir,
+            run,
+            "recording.csv",
+            "the record's recording",
+            replayed,
+        )?;
+        let mut rec = RecordingWriter::new(f)?;
+        rec.comment(provenance)?;
+        if run > 1 {
+            rec.comment(&format!(
+                "run {run}: acquire restarted and its source's clock with it; run {} is in {}",
+                run - 1,
+                run_dir(dir, run - 1).display()
+            ))?;
+        }
+        Ok(rec)
+    }
+
+    fn open_estimates(
+        dir: &Path,
+        run: u32,
+        replayed: Option<&Path>,
+    ) -> anyhow::Result<EstimateWriter<BufWriter<File>>> {
+        let f = Self::open(
+            dir,
+            run,
+            "estimates.csv",
+            "the record's estimates",
+            replayed,
+        )?;
+        Ok(EstimateWriter::new(f)?)
+    }
+
+    /// The raw stream begins a new run: its file is finished, the next opened.
+    pub fn new_raw_run(&mut self) -> anyhow::Result<()> {
+        self.rec.flush()?;
+        self.rec_run += 1;
+        self.rec = Self::open_recording(
+            &self.dir,
+            self.rec_run,
+            &self.provenance,
+            self.replayed.as_deref(),
+        )?;
+        Ok(())
+    }
+
+    /// The estimate stream begins a new run.
+    pub fn new_estimate_run(&mut self) -> anyhow::Result<()> {
+        self.est.flush()?;
+        self.est_rows += self.est.rows();
+        self.est_run += 1;
+        self.est = Self::open_estimates(&self.dir, self.est_run, self.replayed.as_deref())?;
+        Ok(())
+    }
+
+    /// Runs recorded (1 unless acquire restarted with a new clock).
+    pub fn runs(&self) -> u32 {
+        self.rec_run.max(self.est_run)
+    }
+
     pub fn raw(&mut self, r: &Record) -> anyhow::Result<()> {
         self.raw_rows += 1;
+        let (dir, run) = (&self.dir, self.rec_run);
         self.rec
             .write(r)
-            .with_context(|| format!("writing {}/recording.csv", self.dir.display()))
+            .with_context(|| format!("writing {}/recording.csv", run_dir(dir, run).display()))
     }
 
     pub fn estimate(&mut self, e: &HeightEstimate) -> anyhow::Result<()> {
+        let dir = &self.dir;
+        let run = self.est_run;
         self.est
             .write(e)
-            .with_context(|| format!("writing {}/estimates.csv", self.dir.display()))
+            .with_context(|| format!("writing {}/estimates.csv", run_dir(dir, run).display()))
     }
 
     pub fn estimates(&self) -> u64 {
-        self.est.rows()
+        self.est_rows + self.est.rows()
     }
 
     pub fn flush(&mut self) -> anyhow::Result<()> {
@@ -145,9 +241,24 @@ impl RawMerge {
         if self.last_seq != 0 && seq > self.last_seq + 1 {
             self.lost += seq - self.last_seq - 1;
         }
-        self.last_seq = self.last_seq.max(seq);
+        // a restarted acquire numbers from 1 again: what is released (and
+        // acknowledged to its flow control) is counted in its numbers
+        self.last_seq = seq;
         Some(rec)
     }
+}
+
+/// A raw record into `sink`, in a new run's files if it begins one.
+fn raw(sink: &mut RecordSink, run: &mut NewRun, r: &Record) -> anyhow::Result<()> {
+    let h = match r {
+        Record::Imu(s) => &s.header,
+        Record::Baro(s) => &s.header,
+        _ => return sink.raw(r),
+    };
+    if run.observe(h.seq, h.sensor_time_s) {
+        sink.new_raw_run()?;
+    }
+    sink.raw(r)
 }
 
 /// What a recording session wrote.
@@ -158,6 +269,9 @@ pub struct RecordSummary {
     pub raw_lost: u64,
     pub estimates_lost: u64,
     pub end_of_stream: bool,
+    /// Runs of the source recorded (more than 1: acquire restarted with its
+    /// clock; each further run is in `DIR/runN/`).
+    pub runs: u32,
 }
 
 /// Records from the running daemon until the end-of-stream estimate, a
@@ -208,6 +322,7 @@ pub fn record_ipc(
     let mut merge = RawMerge::default();
     let mut sum = RecordSummary::default();
     let mut last_imu_count = 0u64;
+    let (mut raw_run, mut est_run) = (NewRun::default(), NewRun::default());
     let mut acked = 0u64;
     let mut last_flush = monotonic_ns();
     while !stop.load(Ordering::Relaxed) && !stop_requested() {
@@ -234,6 +349,9 @@ pub fn record_ipc(
                     eos = true;
                     continue;
                 }
+                if est_run.observe(e.header.seq, e.header.sensor_time_s) {
+                    sink.new_estimate_run()?;
+                }
                 let c = e.header.imu_count;
                 if last_imu_count != 0 && c > last_imu_count + 1 {
                     sum.estimates_lost += c - last_imu_count - 1;
@@ -242,7 +360,7 @@ pub fn record_ipc(
                 sink.estimate(&e)?;
             }
             while let Some(r) = merge.pop(eos) {
-                sink.raw(&r)?;
+                raw(&mut sink, &mut raw_run, &r)?;
             }
             if !got {
                 break;
@@ -269,9 +387,10 @@ pub fn record_ipc(
         }
     }
     while let Some(r) = merge.pop(true) {
-        sink.raw(&r)?;
+        raw(&mut sink, &mut raw_run, &r)?;
     }
     sink.flush()?;
+    sum.runs = sink.runs();
     sum.raw_rows = sink.raw_rows;
     sum.estimates = sink.estimates();
     sum.raw_lost = merge.lost;

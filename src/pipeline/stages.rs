@@ -31,7 +31,7 @@ use altifuse_stages::merge::Merged;
 use altifuse_stages::{BaroCorrect, Fuse, FuseInput, InOrder, Project, Sequencer, Stage};
 use anyhow::Context;
 
-use super::stats::{log_report, Counters, GapCounter};
+use super::stats::{log_new_run, log_report, Counters, GapCounter, NewRun};
 
 /// Which stage a process runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -151,6 +151,7 @@ fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let mut w = stage_wait(cfg);
     let mut stage = Project::new(&cfg.calibration, &cfg.orientation);
     let mut gaps = GapCounter::default();
+    let mut run = NewRun::default();
     let mut v = VerticalAccel::default();
     tracing::info!(pid = std::process::id(), "project running");
     while !stop_requested() {
@@ -176,6 +177,10 @@ fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     continue;
                 }
                 rep.counters.dropped += gaps.observe(s.header.imu_count).0;
+                if run.observe(s.header.seq, s.header.sensor_time_s) {
+                    stage = Project::new(&cfg.calibration, &cfg.orientation);
+                    log_new_run("project", s.header.sensor_time_s);
+                }
                 if stage.process(&s, &mut v) {
                     let now = monotonic_ns();
                     v.header.hop_ns[HOP_PROJECT] = now;
@@ -200,6 +205,7 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let mut w = stage_wait(cfg);
     let mut stage = BaroCorrect::new(&cfg.barometer);
     let mut gaps = GapCounter::default();
+    let mut run = NewRun::default();
     let mut h = BaroHeight::default();
     tracing::info!(pid = std::process::id(), "barocorr running");
     while !stop_requested() {
@@ -217,6 +223,10 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                 rep.counters.samples_in += 1;
                 if s.source == BARO_MOBILE {
                     rep.counters.dropped += gaps.observe(s.header.baro_count).0;
+                }
+                if run.observe(s.header.seq, s.header.sensor_time_s) {
+                    stage = BaroCorrect::new(&cfg.barometer);
+                    log_new_run("barocorr", s.header.sensor_time_s);
                 }
                 if stage.process(&s, &mut h) {
                     let now = monotonic_ns();
@@ -339,6 +349,8 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let waiter = Waiter::new(&fds)?;
     let mut w = stage_wait(cfg);
     let mut stage = Fuse::new(&cfg.filter);
+    // over the merged order, in which seq and time both advance
+    let mut run = NewRun::default();
     let capacity = 2 * cfg.ipc.subscriber_buffer;
     let mut m = FuseMerge::new(capacity);
     let (mut gap_a, mut gap_b) = (GapCounter::default(), GapCounter::default());
@@ -414,6 +426,10 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                             continue;
                         }
                         released_seq = v.header.seq;
+                        if run.observe(v.header.seq, v.header.sensor_time_s) {
+                            stage = Fuse::new(&cfg.filter);
+                            log_new_run("fuse", v.header.sensor_time_s);
+                        }
                         if stage.process(&FuseInput::Vertical(v), &mut est) {
                             let now = monotonic_ns();
                             est.header.hop_ns[HOP_FUSE] = now;
@@ -424,6 +440,10 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     }
                     Merged::B(b) => {
                         released_seq = b.header.seq;
+                        if run.observe(b.header.seq, b.header.sensor_time_s) {
+                            stage = Fuse::new(&cfg.filter);
+                            log_new_run("fuse", b.header.sensor_time_s);
+                        }
                         // the Estimator gives fuse the same output buffer; a
                         // barometer input never yields an estimate of its own
                         stage.process(&FuseInput::Baro(b), &mut est);

@@ -120,6 +120,43 @@ impl GapCounter {
     }
 }
 
+/// How far the clock must go back for a new run, s.
+pub const NEW_RUN_BACK_S: f64 = 1.0;
+
+/// A new run of the source: acquire restarted (its `seq` starts again) and
+/// the source's clock with it (a simulator or a replay starts again at its
+/// beginning). A stage's state belongs to the old run then: a filter would
+/// reject every sample as going back in time until the new run's clock
+/// passed the old one's. A device whose clock goes on (an Xsens' sample
+/// time) is not a new run, and the filter carries on across the restart.
+/// The clock must go back by more than [`NEW_RUN_BACK_S`], so that samples
+/// a lossy merge releases slightly out of order are never taken for one.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NewRun {
+    last_seq: u64,
+    last_t: f64,
+}
+
+impl NewRun {
+    /// Does the sample (`seq`, sensor time `t_s`) begin a new run?
+    #[inline]
+    pub fn observe(&mut self, seq: u64, t_s: f64) -> bool {
+        let new = self.last_seq != 0 && seq <= self.last_seq && t_s < self.last_t - NEW_RUN_BACK_S;
+        self.last_seq = seq;
+        self.last_t = t_s;
+        new
+    }
+}
+
+/// Logs that `stage` starts afresh on a new run of the source.
+pub fn log_new_run(stage: &str, t_s: f64) {
+    tracing::info!(
+        stage,
+        t_s,
+        "acquire restarted and its source's clock with it: a new run, the stage starts afresh"
+    );
+}
+
 /// Logs a report (the once-a-second side of the stage loop).
 pub fn log_report(name: &str, s: &StageStats) {
     tracing::debug!(
