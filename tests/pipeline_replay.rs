@@ -351,3 +351,49 @@ fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
     assert_eq!(run2.len(), records(&rec).len());
     assert!(!out.join("run3").exists());
 }
+
+/// The daemon's replay skips a bad line as `altifuse replay --skip-bad-lines`
+/// does (the same estimates), but no longer silently: its log names the
+/// line when it is met and counts them at the end; a file with no sample
+/// at all (a config file given by mistake) is said to have given nothing.
+#[test]
+fn the_daemon_says_which_lines_of_its_replay_it_skipped() {
+    let ns = Namespace::new("badline", "");
+    let good = ns.path("good.csv");
+    write_recording(&good, 10.0);
+    let text = std::fs::read_to_string(&good).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[500] = "imu,NOTANUMBER";
+    let rec = ns.path("bad.csv");
+    std::fs::write(&rec, lines.join("\n") + "\n").unwrap();
+    let out = ns.path("out");
+    let mut d = ns.daemon(&[
+        "--replay",
+        rec.to_str().unwrap(),
+        "--speed",
+        "1000000",
+        "--exit-at-end",
+        "--record",
+        out.to_str().unwrap(),
+    ]);
+    assert!(d.wait(Duration::from_secs(60)), "{}", d.log());
+    let log = d.log();
+    assert!(
+        log.contains("skipping a bad line") && log.contains("bad.csv:501:"),
+        "{log}"
+    );
+    assert!(log.contains("1 bad lines were skipped"), "{log}");
+    let offline = offline_estimates(&rec, &altifuse_pipeline::Config::default());
+    assert!(std::fs::read(out.join("estimates.csv")).unwrap() == offline);
+
+    let toml = ns.path("not-a-recording.toml");
+    std::fs::write(&toml, "[source]\nkind = \"sim\"\n").unwrap();
+    let mut d = ns.daemon(&["--replay", toml.to_str().unwrap(), "--exit-at-end"]);
+    assert!(d.wait(Duration::from_secs(60)), "{}", d.log());
+    let log = d.log();
+    assert!(log.contains("the source gave no IMU sample"), "{log}");
+    assert!(
+        log.contains("not-a-recording.toml:1: unknown row type"),
+        "{log}"
+    );
+}

@@ -23,4 +23,10 @@ pub trait SampleSource: Send {
 
     /// Human-readable description for logs and `status`.
     fn describe(&self) -> String;
+
+    /// Lines skipped as bad so far, and the first one's error (a file's
+    /// replay skips them, as `altifuse replay --skip-bad-lines` does).
+    fn skipped(&self) -> Option<(u64, &str)> {
+        None
+    }
 }

@@ -50,10 +50,13 @@ fn acquire(
     let mut pacer = Pacer::new(super::source::speed(&cfg.source));
     let mut seq = Sequencer::new();
     let (mut n_imu, mut n_baro, mut last_t) = (0u64, 0u64, 0.0);
+    let mut skip_warned = false;
     while !stop_requested() {
+        super::source::warn_first_skip(source.as_ref(), &mut skip_warned);
         let rec = match source.next_record().context("acquire: source failed")? {
             Some(r) => r,
             None => {
+                super::source::report_end(source.as_ref(), n_imu, n_baro, &mut skip_warned);
                 let mut s = ImuSample {
                     header: eos_header(n_imu, n_baro, last_t),
                     ..ImuSample::default()

@@ -30,3 +30,41 @@ pub fn speed(cfg: &SourceConfig) -> f64 {
 pub fn is_replay(cfg: &SourceConfig) -> bool {
     cfg.kind == SourceKind::Replay
 }
+
+/// Says once, when it happens, that the source skipped a bad line (a
+/// replayed file's; `warned` remembers that it was said). Cheap enough for
+/// every sample: a check of a field until the first bad line.
+#[inline]
+pub fn warn_first_skip(source: &dyn SampleSource, warned: &mut bool) {
+    if *warned {
+        return;
+    }
+    if let Some((_, first)) = source.skipped() {
+        *warned = true;
+        tracing::warn!(
+            source = %source.describe(),
+            "skipping a bad line, as `altifuse replay --skip-bad-lines` does (the count comes at the end): {first}"
+        );
+    }
+}
+
+/// At the end of the source: what was skipped, and a warning when there was
+/// nothing to estimate (a file of another format read as recording v1
+/// gives only bad lines).
+pub fn report_end(source: &dyn SampleSource, imu: u64, baro: u64, warned: &mut bool) {
+    *warned = true;
+    if let Some((n, first)) = source.skipped() {
+        tracing::warn!(
+            source = %source.describe(),
+            skipped = n,
+            "{n} bad lines were skipped; the first: {first}"
+        );
+    }
+    if imu == 0 {
+        tracing::warn!(
+            source = %source.describe(),
+            baro,
+            "the source gave no IMU sample: nothing was estimated (a file of another format is replayed with source.format, e.g. \"ipin\"; or import it first with `altifuse import`)"
+        );
+    }
+}

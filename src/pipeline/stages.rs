@@ -613,10 +613,12 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
     let mut next_seq = 1u64;
     let (mut n_imu, mut n_baro, mut last_t) = (0u64, 0u64, 0.0f64);
     let mut ended = false;
+    let mut skip_warned = false;
     while !stop_requested() {
         let now = monotonic_ns();
         rep.counters.jitter_max_ns = rep.counters.jitter_max_ns.max(pacer.take_jitter_ns());
         rep.tick(now);
+        super::source::warn_first_skip(source.as_ref(), &mut skip_warned);
         if ended {
             // the source is exhausted: stay up (a supervisor would restart
             // us otherwise) until told to stop
@@ -647,6 +649,7 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
                     baro = n_baro,
                     "source exhausted; end of stream sent"
                 );
+                super::source::report_end(source.as_ref(), n_imu, n_baro, &mut skip_warned);
                 continue;
             }
             Err(e) => return Err(e).context("acquire: source failed"),

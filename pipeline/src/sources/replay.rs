@@ -89,6 +89,10 @@ impl SampleSource for ReplaySource {
     fn describe(&self) -> String {
         format!("replay {} ({})", self.path.display(), self.format)
     }
+
+    fn skipped(&self) -> Option<(u64, &str)> {
+        self.first_error.as_deref().map(|e| (self.skipped, e))
+    }
 }
 
 #[cfg(test)]
