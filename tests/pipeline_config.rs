@@ -79,3 +79,20 @@ fn zero_speed_is_named() {
         "source.speed",
     );
 }
+
+/// A buffer of 10^8 samples used to pass: its stages never came up, and
+/// ignored SIGTERM while they tried.
+#[test]
+fn an_enormous_buffer_or_subscriber_count_is_named() {
+    fails_naming(
+        &[],
+        Some("[ipc]\nsubscriber_buffer = 100000000\nreplay_window = 64\n"),
+        "ipc.subscriber_buffer",
+    );
+    fails_naming(
+        &[],
+        Some("[ipc]\nmax_subscribers = 100000\n"),
+        "ipc.max_subscribers",
+    );
+    fails_naming(&[], Some("[ipc]\nhistory = 1000000\n"), "ipc.history");
+}

@@ -32,7 +32,7 @@ pub struct Args {
     #[arg(long, value_name = "M")]
     pub floor_height_m: Option<f64>,
     /// Stop after this many frames (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
 }
 

@@ -56,7 +56,7 @@ pub struct Args {
     #[arg(long, value_name = "M")]
     pub floor_height_m: Option<f64>,
     /// Stop after this many events (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
     /// Exit when a replay ends (its end-of-stream marker), after its last event.
     #[arg(long)]

@@ -44,7 +44,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "csv")]
     pub format: Format,
     /// Stop after this many samples (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
     /// With `--what smoothed`: each estimate is smoothed with this much of
     /// what came after it, and printed that much later, s.

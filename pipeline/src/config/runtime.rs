@@ -39,16 +39,39 @@ impl Default for IpcConfig {
     }
 }
 
+/// The most consumers a service may have (`ipc.max_subscribers`).
+pub const MAX_SUBSCRIBERS: usize = 256;
+/// The longest subscriber buffer or history, samples.
+pub const MAX_BUFFER: usize = 65_536;
+
 impl IpcConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
         if self.prefix.is_empty() {
             return Err(Invalid::new("ipc.prefix", "must not be empty"));
         }
-        if self.max_subscribers == 0 {
-            return Err(Invalid::new("ipc.max_subscribers", "must be at least 1"));
+        // the upper bounds keep the shared memory of a service within reason:
+        // each subscriber's buffer is set aside for every publisher of it
+        if !(1..=MAX_SUBSCRIBERS).contains(&self.max_subscribers) {
+            return Err(Invalid::new(
+                "ipc.max_subscribers",
+                format!("must be 1 to {MAX_SUBSCRIBERS}, got {}", self.max_subscribers),
+            ));
         }
-        if self.subscriber_buffer == 0 {
-            return Err(Invalid::new("ipc.subscriber_buffer", "must be at least 1"));
+        if !(1..=MAX_BUFFER).contains(&self.subscriber_buffer) {
+            return Err(Invalid::new(
+                "ipc.subscriber_buffer",
+                format!(
+                    "must be 1 to {MAX_BUFFER} samples (at 200 Hz, {} s), got {}",
+                    MAX_BUFFER / 200,
+                    self.subscriber_buffer
+                ),
+            ));
+        }
+        if self.history > MAX_BUFFER {
+            return Err(Invalid::new(
+                "ipc.history",
+                format!("must be at most {MAX_BUFFER} samples, got {}", self.history),
+            ));
         }
         if self.replay_window == 0 || self.replay_window >= self.subscriber_buffer {
             return Err(Invalid::new(

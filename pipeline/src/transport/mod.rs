@@ -276,14 +276,26 @@ impl Transport {
         let events = self.open_event(topic)?;
         // the listener first: a sample sent after the subscriber exists
         // then always has a pending notification
+        // a service full of consumers: say which setting sets the limit
+        let full = |what: &str, e: &dyn Debug| {
+            let mut err = TransportError::new(format!("{what} on {}", topic.suffix), e);
+            if err.detail.contains("ExceedsMax") {
+                err.detail += &format!(
+                    " (every consumer slot of {} is taken: the daemon's ipc.max_subscribers, {} in this configuration, sets how many; stop a consumer, or raise it in the daemon's configuration and restart the daemon)",
+                    service_name(&self.ipc.prefix, topic.suffix),
+                    self.ipc.max_subscribers
+                );
+            }
+            err
+        };
         let listener = events
             .listener_builder()
             .create()
-            .map_err(|e| TransportError::new(format!("listener on {}", topic.suffix), e))?;
+            .map_err(|e| full("listener", &e))?;
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| TransportError::new(format!("subscriber on {}", topic.suffix), e))?;
+            .map_err(|e| full("subscriber", &e))?;
         Ok(Inlet {
             subscriber,
             listener,
