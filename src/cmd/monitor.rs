@@ -65,7 +65,15 @@ pub struct Screen {
     transits: VecDeque<StepEvent>,
     /// Step events since the monitor attached: up, down, level.
     steps: [u64; 3],
+    /// Seconds since the last estimate and the last stage report arrived
+    /// (set by the caller before each frame).
+    silent_s: (f64, f64),
+    /// The end-of-stream marker came (a replay ended).
+    ended: bool,
 }
+
+/// Silence longer than this is shown: the values are no longer live.
+const STALE_S: f64 = 2.0;
 
 impl Screen {
     pub fn new(prefix: &str, window_s: f64, floor_height_m: Option<f64>) -> Self {
@@ -80,6 +88,8 @@ impl Screen {
             lost: 0,
             gaps: GapCounter::default(),
             stages: [None; STAGE_NAMES.len()],
+            silent_s: (0.0, 0.0),
+            ended: false,
             health: None,
             classifier_seen: false,
             transits: VecDeque::with_capacity(TRANSITS_SHOWN + 1),
@@ -153,6 +163,16 @@ impl Screen {
     }
 
     /// The frame, lines ending in '\n'.
+    /// How long nothing came: since the last estimate, the last stage report.
+    pub fn silence(&mut self, estimates_s: f64, reports_s: f64) {
+        self.silent_s = (estimates_s, reports_s);
+    }
+
+    /// The end-of-stream marker arrived.
+    pub fn end_of_stream(&mut self) {
+        self.ended = true;
+    }
+
     pub fn render(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(
@@ -160,6 +180,17 @@ impl Screen {
             "altifuse monitor · ipc.prefix {} · Ctrl-C to stop",
             self.prefix
         );
+        let (quiet, unreported) = self.silent_s;
+        if self.latest.is_some() && (self.ended || quiet > STALE_S) {
+            let why = if self.ended {
+                "the replay ended".to_string()
+            } else if unreported > STALE_S {
+                format!("no estimate and no stage report for {quiet:.0} s: the daemon stopped? (`altifuse status`)")
+            } else {
+                format!("no estimate for {quiet:.0} s, though the stages report")
+            };
+            let _ = writeln!(s, "NOT LIVE  {why}; below are the last values received");
+        }
         let Some(e) = self.latest else {
             let _ = writeln!(
                 s,
@@ -247,6 +278,13 @@ impl Screen {
             .collect();
         if parts.is_empty() {
             let _ = writeln!(s, "stages    no report yet");
+        } else if self.silent_s.1 > STALE_S {
+            let _ = writeln!(
+                s,
+                "stages    no report for {:.0} s (the last: {})",
+                self.silent_s.1,
+                parts.join(" · ")
+            );
         } else {
             let dropped: u64 = self.stages.iter().flatten().map(|st| st.dropped).sum();
             let _ = writeln!(s, "stages    {} · dropped {dropped}", parts.join(" · "));
@@ -328,6 +366,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = stdout.lock();
     let mut frames = 0u64;
     let mut next_ns = monotonic_ns() + 1_000_000_000;
+    let (mut last_est_ns, mut last_report_ns) = (monotonic_ns(), monotonic_ns());
     while !stop_requested() {
         waiter.wait(100);
         est.clear_events();
@@ -335,11 +374,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         filter.clear_events();
         events.clear_events();
         while let Some(e) = est.receive() {
-            if !is_eos(&e.header) {
+            last_est_ns = monotonic_ns();
+            if is_eos(&e.header) {
+                screen.end_of_stream();
+            } else {
                 screen.estimate(&e);
             }
         }
         while let Some(s) = status.receive() {
+            last_report_ns = monotonic_ns();
             screen.stage(&s);
         }
         while let Some(h) = filter.receive() {
@@ -355,6 +398,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             continue;
         }
         next_ns = now + 1_000_000_000;
+        screen.silence(
+            now.saturating_sub(last_est_ns) as f64 * 1e-9,
+            now.saturating_sub(last_report_ns) as f64 * 1e-9,
+        );
         screen.classifier_present(events.publishers() > 0);
         let frame = screen.render();
         let r = if tty {
@@ -459,6 +506,28 @@ mod tests {
             f.contains("transits  stairs +3.41 m, 20 steps, floor +1, ended 10 s ago"),
             "{f}"
         );
+    }
+
+    /// It used to show the last values as if live, for as long as it ran
+    /// after the daemon had gone.
+    #[test]
+    fn a_silent_daemon_or_an_ended_replay_is_shown_as_not_live() {
+        let mut s = Screen::new("p", 60.0, None);
+        s.estimate(&est(1.0, 0.5, 1));
+        s.silence(0.3, 0.3);
+        assert!(!s.render().contains("NOT LIVE"));
+        s.silence(5.2, 0.4);
+        let f = s.render();
+        assert!(
+            f.contains("NOT LIVE  no estimate for 5 s, though the stages report"),
+            "{f}"
+        );
+        s.silence(7.0, 7.0);
+        let f = s.render();
+        assert!(f.contains("the daemon stopped?"), "{f}");
+        s.silence(0.1, 0.1);
+        s.end_of_stream();
+        assert!(s.render().contains("NOT LIVE  the replay ended"));
     }
 
     #[test]

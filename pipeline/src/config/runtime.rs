@@ -54,7 +54,10 @@ impl IpcConfig {
         if !(1..=MAX_SUBSCRIBERS).contains(&self.max_subscribers) {
             return Err(Invalid::new(
                 "ipc.max_subscribers",
-                format!("must be 1 to {MAX_SUBSCRIBERS}, got {}", self.max_subscribers),
+                format!(
+                    "must be 1 to {MAX_SUBSCRIBERS}, got {}",
+                    self.max_subscribers
+                ),
             ));
         }
         if !(1..=MAX_BUFFER).contains(&self.subscriber_buffer) {
