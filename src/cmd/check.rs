@@ -105,6 +105,10 @@ pub fn check(name: &str, records: &[Record], cfg: &Config) -> Checked {
 /// What the figures say, and what to change (TUNING.md §1).
 fn findings(c: &SelfCheck, counters: &FuseCounters, cfg: &Config) -> Vec<String> {
     let mut f = Vec::new();
+    if counters.imu_samples == 0 {
+        f.push("no IMU sample: the filter has nothing to run on, so there is nothing to check (a recording of another format needs --from)".to_string());
+        return f;
+    }
     if counters.baro_fused == 0 {
         f.push("no barometer sample was fused: there is nothing to check".to_string());
         return f;
@@ -277,6 +281,7 @@ mod tests {
 
     fn counters() -> FuseCounters {
         FuseCounters {
+            imu_samples: 1000,
             baro_fused: 100,
             ..FuseCounters::default()
         }
@@ -317,8 +322,23 @@ mod tests {
     #[test]
     fn nothing_fused_is_said_first() {
         let c = SelfCheck::default();
-        let f = findings(&c, &FuseCounters::default(), &Config::default());
+        let imu = FuseCounters {
+            imu_samples: 10,
+            ..FuseCounters::default()
+        };
+        let f = findings(&c, &imu, &Config::default());
         assert_eq!(f.len(), 1);
-        assert!(f[0].contains("nothing to check"));
+        assert!(f[0].contains("no barometer sample was fused"), "{f:?}");
+        // no IMU at all: said so, not advice on the noise
+        let f = findings(&c, &counters_no_imu(), &Config::default());
+        assert_eq!(f.len(), 1);
+        assert!(f[0].contains("no IMU sample"), "{f:?}");
+    }
+
+    fn counters_no_imu() -> FuseCounters {
+        FuseCounters {
+            baro_fused: 13,
+            ..FuseCounters::default()
+        }
     }
 }

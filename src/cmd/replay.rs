@@ -115,6 +115,7 @@ pub fn summary_json(
             "baro_fused": c.baro_fused,
             "baro_rejected": c.baro_rejected,
             "baro_invalid": c.baro_invalid,
+            "baro_without_imu": c.baro_without_imu,
             "gate_reopens": c.gate_reopens,
             "zupts": c.zupts,
             "stationary_fraction": if c.imu_samples > 0 {

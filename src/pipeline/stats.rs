@@ -182,6 +182,13 @@ pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
         1 => line += " (re-opened once)",
         n => line += &format!(" (re-opened {n} times)"),
     }
+    if c.baro_without_imu > 0 {
+        line += &format!(
+            ", {} not fused (more than {} s past the last IMU sample)",
+            c.baro_without_imu,
+            altifuse_stages::fuse::BARO_AHEAD_S
+        );
+    }
     if c.baro_invalid > 0 {
         line += &format!(", {} invalid", c.baro_invalid);
     }
@@ -238,6 +245,7 @@ pub fn filter_health(f: &Fuse, now_ns: u64) -> FilterHealth {
         baro_fused: c.baro_fused,
         baro_rejected: c.baro_rejected,
         baro_invalid: c.baro_invalid,
+        baro_without_imu: c.baro_without_imu,
         gate_reopens: c.gate_reopens,
         accel_invalid: c.accel_invalid,
         time_gaps: c.time_gaps,
@@ -261,6 +269,7 @@ pub fn from_health(h: &FilterHealth) -> (FuseCounters, Consistency) {
             baro_fused: h.baro_fused,
             baro_rejected: h.baro_rejected,
             baro_invalid: h.baro_invalid,
+            baro_without_imu: h.baro_without_imu,
             gate_reopens: h.gate_reopens,
             accel_invalid: h.accel_invalid,
             time_gaps: h.time_gaps,

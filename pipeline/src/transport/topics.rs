@@ -166,7 +166,7 @@ pub struct StageStats {
 /// count, in motion and at rest: the mean is 1 when the noise model fits).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("altifuse.FilterHealth.v1")]
+#[type_name("altifuse.FilterHealth.v2")]
 pub struct FilterHealth {
     /// CLOCK_MONOTONIC of this report, ns.
     pub at_ns: u64,
@@ -189,6 +189,8 @@ pub struct FilterHealth {
     pub nis_count_at_rest: u64,
     /// The barometer noise std in use (white, with quantisation), m.
     pub baro_noise_std_m: f64,
+    /// Barometer samples not fused: too far past the last IMU sample.
+    pub baro_without_imu: u64,
 }
 
 /// "Everything up to `seq` has been consumed by `stage`": the replay flow control.
@@ -203,4 +205,4 @@ pub struct Progress {
 
 const _: () = assert!(core::mem::size_of::<StageStats>() == 88);
 const _: () = assert!(core::mem::size_of::<Progress>() == 16);
-const _: () = assert!(core::mem::size_of::<FilterHealth>() == 144);
+const _: () = assert!(core::mem::size_of::<FilterHealth>() == 152);

@@ -112,6 +112,10 @@ pub struct FuseCounters {
     pub baro_rejected: u64,
     /// Barometer samples flagged invalid or non-finite.
     pub baro_invalid: u64,
+    /// Barometer samples more than [`BARO_AHEAD_S`] past the last IMU sample
+    /// (the IMU stream ended, paused, or has not begun): not fused, since
+    /// the filter has no state at their time.
+    pub baro_without_imu: u64,
     /// Times the gate re-opened after rejecting everything for `gate_reopen_s`.
     pub gate_reopens: u64,
     /// Zero-velocity updates applied.
@@ -125,6 +129,9 @@ pub struct FuseCounters {
 /// The paper's noise levels (II-E): σ_a = 0.08 m/s², σ_baro = 1 m.
 pub const PAPER_SIGMA_ACCEL_MPS2: f64 = 0.08;
 pub const PAPER_SIGMA_BARO_M: f64 = 1.0;
+
+/// A barometer sample this far past the last IMU sample is not fused, s.
+pub const BARO_AHEAD_S: f64 = 0.5;
 
 /// Vertical net acceleration beyond this is not a person's (or a sensor fault).
 const MAX_PLAUSIBLE_ACCEL_MPS2: f64 = 100.0;
@@ -398,6 +405,8 @@ pub struct Fuse {
     last_zupt_t: f64,
     last_t: Option<f64>,
     last_baro_t: Option<f64>,
+    /// Before the first IMU sample: the first barometer sample's time.
+    first_baro_t: Option<f64>,
     /// Time of the first IMU sample (the barometer is stale this long after it).
     first_t: Option<f64>,
     origin_m: Option<f64>,
@@ -507,6 +516,7 @@ impl Fuse {
             last_zupt_t: f64::NEG_INFINITY,
             last_t: None,
             last_baro_t: None,
+            first_baro_t: None,
             first_t: None,
             origin_m: None,
             pending_flags: 0,
@@ -894,6 +904,17 @@ impl Fuse {
         let t = b.header.sensor_time_s;
         if !t.is_finite() {
             self.counters.baro_invalid += 1;
+            return;
+        }
+        // The filter's clock is the IMU's: a height far past it would be
+        // fused at a time it does not belong to (after the IMU stream ended,
+        // every one of them disagreed with a height no longer predicted).
+        let imu_t = match self.last_t {
+            Some(imu_t) => imu_t,
+            None => *self.first_baro_t.get_or_insert(t),
+        };
+        if t - imu_t > BARO_AHEAD_S {
+            self.counters.baro_without_imu += 1;
             return;
         }
         // The first valid barometer height is the origin; subtract the height

@@ -1172,3 +1172,48 @@ fn a_filter_started_from_another_continues_its_height_on_its_origin() {
     assert!(!f.start_from(0.0, 0.0));
     assert!(!Fuse::new(&c).start_from(f64::NAN, 0.0));
 }
+
+/// After the IMU stream ends the filter's state stays at its last sample:
+/// barometer heights past it used to be fused there all the same, each one
+/// disagreeing with a height no longer predicted (mean NIS 99 on a stairs
+/// recording whose IMU stopped at 40 s). They are counted, not fused; so
+/// are the heights of a recording with no IMU at all, past the first 0.5 s.
+#[test]
+fn barometer_heights_past_the_imu_stream_are_not_fused() {
+    for mode in [FilterMode::Default, FilterMode::Paper] {
+        let mut fuse = Fuse::new(&cfg(mode, SensorProfile::Auto));
+        let mut out = HeightEstimate::default();
+        // 10 s at rest with a 25 Hz barometer (0.1 m noise), then 10 s of
+        // barometer alone climbing 3 m
+        let mut lcg = 12345u64;
+        for i in 0..4000u64 {
+            let t = i as f64 * 0.005;
+            if i % 8 == 0 {
+                lcg = lcg
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let noise = ((lcg >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.35;
+                let h = if t < 10.0 { 0.0 } else { 0.3 * (t - 10.0) };
+                fuse.process(&baro(t, h + noise), &mut out);
+            }
+            if t < 10.0 {
+                assert!(fuse.process(&vertical(t, 0.0, 0.0), &mut out));
+            }
+        }
+        let c = fuse.counters();
+        // the heights within 0.5 s of the last IMU sample are still fused
+        assert_eq!(c.baro_fused + c.baro_rejected, 250 + 13, "{mode:?} {c:?}");
+        assert_eq!(c.baro_without_imu, 250 - 13, "{mode:?} {c:?}");
+        // (the paper filter keeps no NIS)
+        if let Some(nis) = fuse.consistency().mean_nis() {
+            assert!(nis < 3.0, "{mode:?}: mean NIS {nis}");
+        }
+
+        let mut alone = Fuse::new(&cfg(mode, SensorProfile::Auto));
+        for i in 0..100 {
+            alone.process(&baro(i as f64 * 0.04, 0.0), &mut out);
+        }
+        let c = alone.counters();
+        assert_eq!((c.baro_fused, c.baro_without_imu), (13, 87), "{mode:?}");
+    }
+}
