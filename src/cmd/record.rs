@@ -33,12 +33,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if s.end_of_stream { "; end of stream" } else { "" }
     );
     if s.runs > 1 {
+        let d = args.out.display();
+        let where_ = if s.runs == 2 {
+            format!("the second run is in {d}/run2")
+        } else {
+            format!("runs 2 to {} are in {d}/run2 … {d}/run{}", s.runs, s.runs)
+        };
         eprintln!(
-            "acquire restarted with its source's clock {} times: runs 2 to {} are in {}/run2 … run{}, each replayable on its own",
-            s.runs - 1,
-            s.runs,
-            args.out.display(),
-            s.runs
+            "acquire restarted with its source's clock (a new run): {where_}, each replayable on its own"
         );
     }
     Ok(())
