@@ -80,13 +80,32 @@ fn still_named(file: &File, path: &Path) -> bool {
 pub fn lock(ipc: &IpcConfig, replay: Option<&Path>) -> anyhow::Result<DaemonLock> {
     let path = lock_path(ipc);
     let mut file = loop {
-        let mut file = std::fs::OpenOptions::new()
+        let opened = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
-            .open(&path)
-            .with_context(|| format!("cannot open the daemon's lock file {}", path.display()))?;
+            .open(&path);
+        let mut file = match opened {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
+                // another user's daemon made it: running, or stopped hard
+                let who = running(ipc).and_then(|r| r.pid);
+                anyhow::bail!(
+                    "the daemon's lock file {} belongs to another user{}: run as that user, or give this daemon its own [ipc] prefix and iceoryx2_prefix",
+                    path.display(),
+                    who.map_or_else(
+                        || " (no daemon holds it now; it may be removed)".to_string(),
+                        |p| format!(", whose daemon (pid {p}) is running")
+                    )
+                );
+            }
+            Err(e) => {
+                return Err(e).with_context(|| {
+                    format!("cannot open the daemon's lock file {}", path.display())
+                })
+            }
+        };
         if !try_lock(&file, libc::LOCK_EX) {
             let mut text = String::new();
             let _ = file.read_to_string(&mut text);
