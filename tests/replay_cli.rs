@@ -210,6 +210,83 @@ fn eval_needs_truth_and_scores_it() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no truth rows"));
 }
 
+/// eval scores only what can be scored: a NaN height (which would make
+/// every figure NaN), rows out of time order (which were dropped unsaid) and
+/// rows all reversed (which "did not overlap the truth") are refused at
+/// their line, and nothing is printed.
+#[test]
+fn eval_refuses_estimates_that_are_not_finite_or_not_in_time_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rec, est) = replayed_rest(dir.path());
+    let text = std::fs::read_to_string(&est).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let mut nan: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+    let mut f: Vec<&str> = lines[1500].split(',').collect();
+    f[1] = "NaN";
+    nan[1500] = f.join(",");
+    let t = |i: usize| lines[i].split(',').next().unwrap().parse::<f64>().unwrap();
+    let mut swapped: Vec<&str> = lines.clone();
+    swapped.swap(1000, 1001);
+    let mut reversed = vec![lines[0]];
+    reversed.extend(lines[1..].iter().rev());
+    for (name, rows, want) in [
+        (
+            "nan.csv",
+            nan.join("\n"),
+            "nan.csv:1501: height_m is not finite".to_string(),
+        ),
+        (
+            "swapped.csv",
+            swapped.join("\n"),
+            format!(
+                "swapped.csv:1002: time goes backwards: t = {} after t = {}",
+                t(1000),
+                t(1001)
+            ),
+        ),
+        (
+            "reversed.csv",
+            reversed.join("\n"),
+            format!(
+                "reversed.csv:3: time goes backwards: t = {} after t = {}",
+                t(lines.len() - 2),
+                t(lines.len() - 1)
+            ),
+        ),
+    ] {
+        let bad = write(dir.path(), name, &(rows + "\n"));
+        for json in [false, true] {
+            let mut cmd = altifuse();
+            cmd.args(["eval", rec.to_str().unwrap(), bad.to_str().unwrap()]);
+            if json {
+                cmd.arg("--json");
+            }
+            let out = cmd.output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success(), "{name}: {err}");
+            assert!(err.contains(&want), "{name}: {err}");
+            assert!(
+                out.stdout.is_empty(),
+                "{name}: {}",
+                String::from_utf8_lossy(&out.stdout)
+            );
+        }
+        // and as --compare beside a good file
+        let out = altifuse()
+            .args([
+                "eval",
+                rec.to_str().unwrap(),
+                est.to_str().unwrap(),
+                "--compare",
+            ])
+            .arg(&bad)
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        assert!(String::from_utf8_lossy(&out.stderr).contains(&want));
+    }
+}
+
 /// `altifuse eval … | head` : the reader goes away before eval prints. eval
 /// ends as Unix tools do, by SIGPIPE, without a panic message.
 #[test]

@@ -132,20 +132,70 @@ pub enum EstimateReadError {
     },
 }
 
-/// Reads a whole estimate file (for `eval` and tests).
-pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, EstimateReadError> {
-    let f = std::fs::File::open(path).map_err(|source| EstimateReadError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    read_estimates_from(io::BufReader::new(f), path)
+/// What a reader of estimates checks beyond the format's syntax.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Check {
+    /// The columns parse: a value the writer wrote as `NaN` reads back as NaN.
+    Syntax,
+    /// Also every value finite and time never going backwards: rows that
+    /// can be scored (`eval`), each refusal naming its line.
+    Scorable,
 }
 
+/// The names of the five numeric columns, as in [`ESTIMATE_HEADER`].
+const VALUE_COLUMNS: [&str; 5] = [
+    "t",
+    "height_m",
+    "velocity_mps",
+    "height_std_m",
+    "accel_bias_mps2",
+];
+
+/// Reads a whole estimate file as written (tests comparing files): the
+/// syntax is checked, the values are not (`NaN` reads back as NaN).
+pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    read_file(path, Check::Syntax)
+}
+
+/// [`read_estimates`] from a reader; `path` names it in errors.
 pub fn read_estimates_from<R: BufRead>(
     input: R,
     path: &Path,
 ) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    read_rows(input, path, Check::Syntax)
+}
+
+/// Reads a whole estimate file to score it (`eval`): as [`read_estimates`],
+/// and a value that is not finite (`FILE:LINE: height_m is not finite`) or a
+/// time that goes backwards (`FILE:LINE: time goes backwards: t = X after
+/// t = Y`) is an error. Equal times are allowed.
+pub fn read_scorable_estimates(path: &Path) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    read_file(path, Check::Scorable)
+}
+
+/// [`read_scorable_estimates`] from a reader; `path` names it in errors.
+pub fn read_scorable_estimates_from<R: BufRead>(
+    input: R,
+    path: &Path,
+) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    read_rows(input, path, Check::Scorable)
+}
+
+fn read_file(path: &Path, check: Check) -> Result<Vec<EstimateRow>, EstimateReadError> {
+    let f = std::fs::File::open(path).map_err(|source| EstimateReadError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_rows(io::BufReader::new(f), path, check)
+}
+
+fn read_rows<R: BufRead>(
+    input: R,
+    path: &Path,
+    check: Check,
+) -> Result<Vec<EstimateRow>, EstimateReadError> {
     let mut rows = Vec::new();
+    let mut last_t = f64::NEG_INFINITY;
     let mut lines = input.lines();
     let bad = |line: u64, what: String| EstimateReadError::Line {
         path: path.to_path_buf(),
@@ -194,6 +244,18 @@ pub fn read_estimates_from<R: BufRead>(
             Some("1") => true,
             other => return Err(bad(n, format!("stationary must be 0 or 1, got {other:?}"))),
         };
+        if check == Check::Scorable {
+            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                return Err(bad(n, format!("{} is not finite", VALUE_COLUMNS[k])));
+            }
+            if v[0] < last_t {
+                return Err(bad(
+                    n,
+                    format!("time goes backwards: t = {} after t = {last_t}", v[0]),
+                ));
+            }
+            last_t = v[0];
+        }
         rows.push(EstimateRow {
             t_s: v[0],
             height_m: v[1],
@@ -310,6 +372,41 @@ mod tests {
         assert!(e.to_string().starts_with("e.csv:3:"), "{e}");
         let e = read_estimates_from(&b"a,b\n"[..], Path::new("e.csv")).unwrap_err();
         assert!(matches!(e, EstimateReadError::Header { .. }));
+    }
+
+    #[test]
+    fn scoring_refuses_non_finite_values_and_time_going_back() {
+        let read = |body: &str| {
+            let text = format!("{ESTIMATE_HEADER}\n{body}");
+            (
+                read_estimates_from(text.as_bytes(), Path::new("e.csv")),
+                read_scorable_estimates_from(text.as_bytes(), Path::new("e.csv")),
+            )
+        };
+        // what the writer writes for a non-finite value reads back as NaN …
+        let (plain, scored) = read("0,1,2,3,4,0\n0.1,NaN,2,3,4,0\n");
+        assert!(plain.unwrap()[1].height_m.is_nan());
+        // … and cannot be scored
+        assert_eq!(
+            scored.unwrap_err().to_string(),
+            "e.csv:3: height_m is not finite"
+        );
+        for (body, want) in [
+            ("inf,1,2,3,4,0\n", "e.csv:2: t is not finite"),
+            ("0,1,2,NaN,4,1\n", "e.csv:2: height_std_m is not finite"),
+            ("0,1,-inf,3,4,1\n", "e.csv:2: velocity_mps is not finite"),
+            (
+                "0,1,2,3,4,0\n\n0.5,1,2,3,4,0\n0.25,1,2,3,4,0\n",
+                "e.csv:5: time goes backwards: t = 0.25 after t = 0.5",
+            ),
+        ] {
+            let (plain, scored) = read(body);
+            assert!(plain.is_ok(), "{body:?}");
+            assert_eq!(scored.unwrap_err().to_string(), want, "{body:?}");
+        }
+        // equal times are in order
+        let (_, scored) = read("0,1,2,3,4,0\n0,1,2,3,4,0\n0.1,1,2,3,4,0\n");
+        assert_eq!(scored.unwrap().len(), 3);
     }
 
     proptest::proptest! {

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use altifuse_pipeline::estimate::read_estimates;
+use altifuse_pipeline::estimate::{read_estimates, read_scorable_estimates};
 use altifuse_pipeline::events::read_events;
 use altifuse_pipeline::import::{self, Format, Imported};
 use altifuse_pipeline::recording::Record;
@@ -215,6 +215,15 @@ proptest! {
         std::fs::write(&p, damaged(ESTIMATES_GOOD, &junk, at)).unwrap();
         match read_estimates(&p) {
             Ok(rows) => prop_assert!(rows.len() <= 6),
+            Err(e) => prop_assert!(names_file_and_line(&e.to_string(), "est.csv"), "{}", e),
+        }
+        // what eval reads: finite, in time order, or refused at a line
+        match read_scorable_estimates(&p) {
+            Ok(rows) => prop_assert!(
+                rows.len() <= 6
+                    && rows.windows(2).all(|w| w[1].t_s >= w[0].t_s)
+                    && rows.iter().all(|r| r.height_m.is_finite() && r.t_s.is_finite())
+            ),
             Err(e) => prop_assert!(names_file_and_line(&e.to_string(), "est.csv"), "{}", e),
         }
         prop_assert_eq!(read_estimates(Path::new(&d.path().join("none.csv"))).is_err(), true);

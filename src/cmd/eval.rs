@@ -2,7 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use altifuse_pipeline::estimate::{read_estimates, read_estimates_from, EstimateRow};
+use altifuse_pipeline::estimate::{
+    read_scorable_estimates, read_scorable_estimates_from, EstimateRow,
+};
 use altifuse_pipeline::recording::{Record, RecordingReader};
 use altifuse_pipeline::Config;
 use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
@@ -93,13 +95,15 @@ pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Record>> {
     Ok(out)
 }
 
-/// A whole estimate file; `-` reads standard input
-/// (`altifuse replay REC --out - | altifuse eval REC -`).
+/// A whole estimate file, to be scored: a value that is not finite or a
+/// time that goes backwards is an error naming its line (scored, the first
+/// would make every figure NaN, the second would drop rows unsaid);
+/// `-` reads standard input (`altifuse replay REC --out - | altifuse eval REC -`).
 pub fn estimates_of(path: &Path) -> anyhow::Result<Vec<EstimateRow>> {
     Ok(if crate::paths::is_std(path) {
-        read_estimates_from(std::io::stdin().lock(), crate::paths::input_name(path))?
+        read_scorable_estimates_from(std::io::stdin().lock(), crate::paths::input_name(path))?
     } else {
-        read_estimates(path)?
+        read_scorable_estimates(path)?
     })
 }
 
