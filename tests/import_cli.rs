@@ -43,6 +43,17 @@ fn counts(out: &Path) -> (usize, usize, usize, usize) {
     (imu, q, baro, lm)
 }
 
+/// How many gaps the reader notes in a written recording: a real phone's
+/// 1 Hz (phyphox) or 0.7 Hz (CoreMotion) barometer is not silent between
+/// its samples (it was, once per sample, by a fixed 1 s threshold).
+fn gap_count(out: &Path) -> u64 {
+    let mut r = RecordingReader::open(out).unwrap();
+    for rec in r.by_ref() {
+        rec.unwrap_or_else(|e| panic!("{e}"));
+    }
+    r.gaps().1
+}
+
 #[test]
 fn ipin_real_file() {
     let d = tempfile::tempdir().unwrap();
@@ -52,6 +63,7 @@ fn ipin_real_file() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert_eq!(counts(&out), (15078, 15078, 3016, 16));
+    assert_eq!(gap_count(&out), 0);
     assert!(err.contains("imu (with quaternion): 15078 rows"), "{err}");
     assert!(err.contains("landmark: 16 rows"), "{err}");
     assert!(err.contains("49.97 Hz"), "{err}");
@@ -76,6 +88,13 @@ fn phyphox_real_folder() {
     assert!(o.status.success(), "{err}");
     assert_eq!(counts(&out), (20164, 0, 188, 0));
     assert!(err.contains("imu (no quaternion): 20164 rows"), "{err}");
+    assert_eq!(gap_count(&out), 0);
+    // and replay warns of none
+    let est = d.path().join("e.csv");
+    let o = altifuse(&["replay", s(&out), "--out", s(&est)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!err.contains("gap"), "{err}");
 }
 
 #[test]
@@ -104,6 +123,7 @@ fn coremotion_real_episode_both_ways() {
         .count();
     assert_eq!(alt, baro);
     assert_eq!(baro, 52);
+    assert_eq!(gap_count(&a), 0);
 
     let b = d.path().join("b.csv");
     let prefix = folder.join("stairway_workout");

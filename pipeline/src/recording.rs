@@ -146,7 +146,8 @@ impl LineError {
     }
 }
 
-/// A gap in one stream longer than [`RecordingReader::gap_threshold_s`].
+/// A gap in one stream: a silence longer than [`RecordingReader::gap_threshold_s`]
+/// and than [`GAP_INTERVALS`] of the stream's typical interval.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gap {
     pub line: u64,
@@ -164,6 +165,20 @@ pub enum OpenError {
 
 const MAX_GAPS_KEPT: usize = 64;
 
+/// A stream is silent (a gap) when its samples are further apart than this
+/// many of its typical intervals (and than the reader's `gap_threshold_s`):
+/// a 1 Hz barometer is not silent until 3 s pass without a sample, a 200 Hz
+/// IMU after 1 s as before. Not 2: one sample lost, or jitter (phone
+/// barometers deliver up to 1.9 typical intervals apart), is no gap.
+pub const GAP_INTERVALS: f64 = 3.0;
+
+/// A stream's typical interval is the (lower) median of its last this many.
+const TYPICAL_OF: usize = 8;
+
+/// A stream's typical interval before its first is known: the slowest rate
+/// `FORMAT.md` expects of it (1 Hz; the reference barometer 0.1 Hz).
+const SLOWEST_INTERVAL_S: [f64; 4] = [1.0, 1.0, 10.0, 1.0];
+
 /// Streaming reader of recording v1.
 pub struct RecordingReader<R> {
     input: R,
@@ -171,8 +186,16 @@ pub struct RecordingReader<R> {
     line_no: u64,
     buf: Vec<u8>,
     last_t: f64,
-    last_stream_t: [f64; 5],
-    /// A stream whose consecutive samples are further apart than this is reported as a gap.
+    /// Per stream (imu, baro, refbaro, truth): the time of its last sample,
+    last_stream_t: [f64; 4],
+    /// its last [`TYPICAL_OF`] intervals (a ring) …
+    intervals_s: [[f64; TYPICAL_OF]; 4],
+    /// … and how many intervals it has had.
+    interval_count: [u64; 4],
+    /// The shortest silence of a stream that is a gap: a stream whose
+    /// consecutive samples are further apart than this and than
+    /// [`GAP_INTERVALS`] of its typical interval (the median of its last
+    /// few) is reported as a gap. Also the jump ahead that holds a line.
     pub gap_threshold_s: f64,
     gaps: Vec<Gap>,
     gap_count: u64,
@@ -219,7 +242,9 @@ impl<R: BufRead> RecordingReader<R> {
             line_no: 0,
             buf: Vec::with_capacity(256),
             last_t: f64::NEG_INFINITY,
-            last_stream_t: [f64::NAN; 5],
+            last_stream_t: [f64::NAN; 4],
+            intervals_s: [[0.0; TYPICAL_OF]; 4],
+            interval_count: [0; 4],
             gap_threshold_s: 1.0,
             gaps: Vec::new(),
             gap_count: 0,
@@ -510,24 +535,58 @@ impl<R: BufRead> RecordingReader<R> {
             Record::Landmark(_) | Record::Step(_) => return,
         };
         let prev = self.last_stream_t[idx];
-        // The reference barometer may legitimately be slow (0.1 Hz).
-        let threshold = if idx == 2 {
-            self.gap_threshold_s.max(30.0)
-        } else {
-            self.gap_threshold_s
-        };
-        if prev.is_finite() && t - prev > threshold {
+        if prev.is_finite() {
+            let dt = t - prev;
+            // the typical interval only when the silence is long (rare but
+            // for a stream as slow as 1 Hz): the hot path is a store
+            if dt > self.gap_threshold_s {
+                self.long_silence(idx, stream, line, prev, t);
+            }
+            let n = self.interval_count[idx];
+            self.intervals_s[idx][n as usize % TYPICAL_OF] = dt;
+            self.interval_count[idx] = n.wrapping_add(1);
+        }
+        self.last_stream_t[idx] = t;
+    }
+
+    /// Stream `idx` silent for longer than the threshold from `from_s` to
+    /// `to_s` (at `line`): a gap if also longer than [`GAP_INTERVALS`] of its
+    /// typical interval.
+    #[cold]
+    #[inline(never)]
+    fn long_silence(
+        &mut self,
+        idx: usize,
+        stream: &'static str,
+        line: u64,
+        from_s: f64,
+        to_s: f64,
+    ) {
+        if to_s - from_s > GAP_INTERVALS * self.typical_interval_s(idx) {
             self.gap_count += 1;
             if self.gaps.len() < MAX_GAPS_KEPT {
                 self.gaps.push(Gap {
                     line,
                     stream,
-                    from_s: prev,
-                    to_s: t,
+                    from_s,
+                    to_s,
                 });
             }
         }
-        self.last_stream_t[idx] = t;
+    }
+
+    /// Stream `idx`'s typical interval: the lower median of its last
+    /// [`TYPICAL_OF`] intervals (robust to a gap among them), or before it has
+    /// one, the slowest interval expected of it.
+    fn typical_interval_s(&self, idx: usize) -> f64 {
+        let n = (self.interval_count[idx] as usize).min(TYPICAL_OF);
+        if n == 0 {
+            return SLOWEST_INTERVAL_S[idx];
+        }
+        let mut v = self.intervals_s[idx];
+        let v = &mut v[..n];
+        v.sort_unstable_by(f64::total_cmp);
+        v[(n - 1) / 2]
     }
 }
 
@@ -1219,6 +1278,104 @@ mod tests {
         assert_eq!(n, 1);
         assert_eq!(gaps[0].line, 3);
         assert_eq!(gaps[0].stream, "imu");
+    }
+
+    /// (line, stream) of every gap the reader notes in `text`.
+    fn gaps_in(text: &str) -> Vec<(u64, &'static str)> {
+        let mut r = RecordingReader::new(text.as_bytes(), Path::new("g.csv"));
+        for x in r.by_ref() {
+            x.unwrap();
+        }
+        let (gaps, n) = r.gaps();
+        assert_eq!(gaps.len() as u64, n);
+        gaps.iter().map(|g| (g.line, g.stream)).collect()
+    }
+
+    /// Rows of each `(stream, times)`, interleaved by time, and a function
+    /// giving the line of `stream`'s row at `t`.
+    fn merged(streams: &[(&'static str, &[f64])]) -> (String, impl Fn(&str, f64) -> u64) {
+        let mut rows: Vec<(f64, &'static str)> = streams
+            .iter()
+            .flat_map(|(s, ts)| ts.iter().map(move |&t| (t, *s)))
+            .collect();
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let text = rows
+            .iter()
+            .map(|(t, s)| match *s {
+                "imu" => format!("imu,{t},0,0,9.8,0,0,0,,,,\n"),
+                s => format!("{s},{t},101325,\n"),
+            })
+            .collect();
+        let line = move |s: &str, t: f64| {
+            1 + rows.iter().position(|r| r.1 == s && r.0 == t).unwrap() as u64
+        };
+        (text, line)
+    }
+
+    /// A 100 Hz IMU from 0 to `end_s`.
+    fn imu_100hz(end_s: f64) -> Vec<f64> {
+        (0..=(end_s * 100.0) as usize)
+            .map(|i| i as f64 * 0.01)
+            .collect()
+    }
+
+    #[test]
+    fn a_slow_stream_is_silent_only_after_three_of_its_intervals() {
+        let imu = imu_100hz(70.0);
+        // a 1.000 Hz barometer (times 1 s apart but for rounding, above 1 s
+        // as often as not), its first interval included
+        let t: Vec<f64> = (0..60).map(|i| 0.1 + i as f64 * 1.0).collect();
+        assert!(t.windows(2).any(|w| w[1] - w[0] > 1.0));
+        assert_eq!(gaps_in(&merged(&[("imu", &imu), ("baro", &t)]).0), []);
+        assert_eq!(gaps_in(&baro_rows(&t)), []);
+        // a phone's: 1.07 s, one pair 1.9 of that apart; a 0.7 Hz one
+        let mut t: Vec<f64> = (0..60).map(|i| i as f64 * 1.0708).collect();
+        t[20] += 0.95;
+        assert_eq!(gaps_in(&merged(&[("imu", &imu), ("baro", &t)]).0), []);
+        let t: Vec<f64> = (0..40).map(|i| i as f64 * 1.404).collect();
+        assert_eq!(gaps_in(&baro_rows(&t)), []);
+        // 3.5 s without a sample of it is a gap, at its line
+        let mut t: Vec<f64> = (0..20).map(|i| i as f64).collect();
+        t.extend((0..10).map(|i| 22.5 + i as f64));
+        let (text, line) = merged(&[("imu", &imu), ("baro", &t)]);
+        assert_eq!(gaps_in(&text), [(line("baro", 22.5), "baro")]);
+        // a 0.1 Hz reference barometer, then silent 45 s
+        let mut t: Vec<f64> = (0..7).map(|i| i as f64 * 10.0).collect();
+        assert_eq!(gaps_in(&merged(&[("refbaro", &t)]).0), []);
+        t.extend([105.0, 115.0]);
+        let (text, line) = merged(&[("refbaro", &t)]);
+        assert_eq!(gaps_in(&text), [(line("refbaro", 105.0), "refbaro")]);
+        // a 1 Hz one silent 5 s (under the 30 s any reference was allowed)
+        let t = [0.0, 1.0, 2.0, 3.0, 8.0, 9.0];
+        let (text, line) = merged(&[("imu", &imu), ("refbaro", &t)]);
+        assert_eq!(gaps_in(&text), [(line("refbaro", 8.0), "refbaro")]);
+    }
+
+    #[test]
+    fn a_fast_stream_is_silent_after_a_second_as_before() {
+        // a 100 Hz IMU silent 1.1 s, a 10 Hz barometer silent 1.2 s
+        let imu: Vec<f64> = imu_100hz(10.0)
+            .into_iter()
+            .filter(|&t| t <= 5.0 || t >= 6.1)
+            .collect();
+        let baro: Vec<f64> = (0..=100)
+            .map(|i| i as f64 * 0.1)
+            .filter(|&t| t <= 3.0 || t >= 4.2)
+            .collect();
+        let (text, line) = merged(&[("imu", &imu), ("baro", &baro)]);
+        // the first samples after the silences: 4.2 s and about 6.1 s
+        let (imu_back, baro_back) = (imu[501], baro[31]);
+        assert!((imu_back - 6.1).abs() < 1e-9 && (baro_back - 4.2).abs() < 1e-9);
+        assert_eq!(
+            gaps_in(&text),
+            [
+                (line("baro", baro_back), "baro"),
+                (line("imu", imu_back), "imu")
+            ]
+        );
+        // a gap among its last few intervals does not make a stream "slow"
+        let t = [0.0, 0.1, 0.2, 0.3, 5.0, 5.1, 5.2, 6.5, 6.6];
+        assert_eq!(gaps_in(&baro_rows(&t)), [(5, "baro"), (8, "baro")]);
     }
 
     #[test]
