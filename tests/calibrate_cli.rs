@@ -116,6 +116,70 @@ fn prints_a_calibration_section_that_recovers_the_truth() {
     );
 }
 
+/// A site's g, latitude and altitude out of range are refused, naming the
+/// flag and the range, before the recording is read: `--altitude 2e7` gave
+/// g = -51.9 m/s² and negative gains, `--gravity 1e308` infinite residuals.
+#[test]
+fn a_site_out_of_range_names_the_flag_and_the_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("six.csv");
+    write_recording(&rec, &session(8));
+    let rec = rec.to_str().unwrap();
+    for (args, want) in [
+        (
+            &["--latitude", "45", "--altitude", "2e7"][..],
+            "--altitude must be within [-500, 9000] m, got 20000000",
+        ),
+        (
+            &["--latitude", "45", "--altitude", "-600"],
+            "--altitude must be within [-500, 9000] m, got -600",
+        ),
+        (
+            &["--latitude", "45", "--altitude", "nan"],
+            "--altitude must be within [-500, 9000] m, got NaN",
+        ),
+        (
+            &["--latitude", "91"],
+            "--latitude must be within [-90, 90] degrees, got 91",
+        ),
+    ] {
+        let out = calibrate(&[&[rec][..], args].concat());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+    for g in ["1e308", "9.5", "10", "-9.81", "inf"] {
+        let out = calibrate(&[rec, "--gravity", g]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{g}: {err}");
+        let want = format!("--gravity must be within [9.7, 9.9] m/s2, got {g}\n");
+        assert!(err.ends_with(&want), "{g}: {err}");
+    }
+    // the ends of the ranges are sites
+    for args in [
+        &["--latitude", "-90", "--altitude", "-500"][..],
+        &["--latitude", "90", "--altitude", "9000"],
+        &["--gravity", "9.7"],
+        &["--gravity", "9.9"],
+    ] {
+        let out = calibrate(&[&[rec][..], args].concat());
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let c = Config::from_toml(&String::from_utf8_lossy(&out.stdout), None).unwrap();
+        assert!(
+            c.calibration
+                .accel_gain
+                .iter()
+                .all(|k| (0.9..1.1).contains(k)),
+            "{args:?}"
+        );
+    }
+}
+
 #[test]
 fn too_few_orientations_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();

@@ -19,13 +19,13 @@ pub struct Args {
     /// A static segment lasts at least this long, s.
     #[arg(long, default_value_t = 4.0)]
     pub min_static_s: f64,
-    /// Local g, m/s², if known: makes the gains absolute (otherwise their mean is fixed to 1).
-    #[arg(long, conflicts_with = "latitude")]
+    /// Local g, m/s², if known (9.7 to 9.9): makes the gains absolute (otherwise their mean is fixed to 1).
+    #[arg(long, conflicts_with = "latitude", allow_hyphen_values = true)]
     pub gravity: Option<f64>,
-    /// Latitude of the site, degrees: g from the WGS84 normal gravity formula.
+    /// Latitude of the site, degrees (-90 to 90): g from the WGS84 normal gravity formula.
     #[arg(long, allow_hyphen_values = true)]
     pub latitude: Option<f64>,
-    /// Altitude of the site, m (with --latitude).
+    /// Altitude of the site, m (-500 to 9000; with --latitude).
     #[arg(long, requires = "latitude", allow_hyphen_values = true)]
     pub altitude: Option<f64>,
     /// Largest accelerometer std of a static window, m/s² (default: from the recording's noise).
@@ -45,6 +45,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Local g on the Earth's surface, m/s²: 9.76 (the Andes' summits) to 9.83
+/// (the poles), with a margin. Beyond, the gains come out absurd (or
+/// infinite: a g of 1e308 overflows the residuals).
+pub const GRAVITY_RANGE_MPS2: (f64, f64) = (9.7, 9.9);
+/// Altitudes a site can have, m: the Dead Sea's shore (-430 m) to above
+/// Everest's summit. Beyond, the normal gravity formula's free-air term is
+/// meaningless (2e7 m gave g = -51.9 m/s² and negative gains).
+pub const ALTITUDE_RANGE_M: (f64, f64) = (-500.0, 9000.0);
+pub const LATITUDE_RANGE_DEG: (f64, f64) = (-90.0, 90.0);
+
+/// `v` within `[lo, hi]` (in `unit`), naming the flag and the range otherwise.
+fn check_range(name: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        v.is_finite() && (lo..=hi).contains(&v),
+        "{name} must be within [{lo}, {hi}]{unit}, got {}",
+        altifuse_pipeline::config::shown(v)
+    );
+    Ok(())
+}
+
 fn check_positive(name: &str, v: f64) -> anyhow::Result<()> {
     anyhow::ensure!(
         v.is_finite() && v > 0.0,
@@ -58,16 +78,13 @@ pub fn calibrate(args: &Args) -> anyhow::Result<String> {
     check_positive("--min-static-s", args.min_static_s)?;
     let gravity = match (args.gravity, args.latitude) {
         (Some(g), _) => {
-            check_positive("--gravity", g)?;
+            check_range("--gravity", g, GRAVITY_RANGE_MPS2, " m/s2")?;
             Some(g)
         }
         (None, Some(lat)) => {
-            anyhow::ensure!(
-                lat.is_finite() && (-90.0..=90.0).contains(&lat),
-                "--latitude must be within [-90, 90], got {lat}"
-            );
+            check_range("--latitude", lat, LATITUDE_RANGE_DEG, " degrees")?;
             let alt = args.altitude.unwrap_or(0.0);
-            anyhow::ensure!(alt.is_finite(), "--altitude must be finite");
+            check_range("--altitude", alt, ALTITUDE_RANGE_M, " m")?;
             Some(normal_gravity_mps2(lat, alt))
         }
         (None, None) => None,

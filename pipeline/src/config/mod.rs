@@ -79,6 +79,16 @@ impl Invalid {
     }
 }
 
+/// `v` for a message: as Rust writes it, but in exponent form when that
+/// would be long (`1e308`, not 309 digits).
+pub fn shown(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e9).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// Checks that `v` is finite and > 0, naming `key` otherwise.
 pub fn positive(key: &str, v: f64) -> Result<(), Invalid> {
     if v.is_finite() && v > 0.0 {
@@ -192,6 +202,22 @@ mod tests {
         }
         let ok = Config::from_toml("[filter]\nbaro_delay_s = 3.0\n", None).unwrap();
         assert_eq!(ok.filter.baro_delay_s, 3.0);
+    }
+
+    #[test]
+    fn long_numbers_are_shown_short() {
+        for (v, want) in [
+            (1e308, "1e308"),
+            (-1e200, "-1e200"),
+            (2e7, "20000000"),
+            (1013.25, "1013.25"),
+            (0.0, "0"),
+            (1e-9, "1e-9"),
+            (f64::NAN, "NaN"),
+            (f64::INFINITY, "inf"),
+        ] {
+            assert_eq!(shown(v), want);
+        }
     }
 
     #[test]
