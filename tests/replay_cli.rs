@@ -287,6 +287,39 @@ fn eval_refuses_estimates_that_are_not_finite_or_not_in_time_order() {
     }
 }
 
+/// A configuration that would give wrong or non-finite heights is refused
+/// before replay writes anything: the sea-level pressure in hPa (2 m RMS
+/// error) with a hint, a barometer noise of 1e200 m (NaN stds).
+#[test]
+fn replay_refuses_a_config_in_hpa_or_with_a_noise_out_of_bounds() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = write(dir.path(), "rest.csv", &at_rest());
+    for (name, text, want) in [
+        (
+            "hpa.toml",
+            "[barometer]\nsea_level_pa = 1013.25\n",
+            "`barometer.sea_level_pa` must be within [30000, 120000] Pa, got 1013.25 (that looks like hPa: 1013.25 hPa is 101325 Pa)",
+        ),
+        (
+            "noise.toml",
+            "[filter]\nbaro_noise_m = 1e200\n",
+            "`filter.baro_noise_m` must be at most 100 m, got 1e200",
+        ),
+    ] {
+        let cfg = write(dir.path(), name, text);
+        let est = dir.path().join(format!("{name}.csv"));
+        let out = altifuse()
+            .args(["replay", rec.to_str().unwrap(), "--out", est.to_str().unwrap(), "--config"])
+            .arg(&cfg)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name}: {err}");
+        assert!(err.contains(want) && err.contains(name), "{name}: {err}");
+        assert!(!est.exists(), "{name}");
+    }
+}
+
 /// `altifuse eval … | head` : the reader goes away before eval prints. eval
 /// ends as Unix tools do, by SIGPIPE, without a panic message.
 #[test]

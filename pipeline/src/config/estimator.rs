@@ -1,6 +1,6 @@
 use serde::{Deserialize, Serialize};
 
-use super::{non_negative, positive, Invalid};
+use super::{at_most, non_negative, positive, shown, Invalid};
 
 /// Accelerometer calibration (paper eq. 2: y = K·(a − g) + b + n, K = I + D).
 /// `altifuse calibrate` prints this section.
@@ -84,6 +84,10 @@ impl OrientationConfig {
     }
 }
 
+/// `barometer.sea_level_pa` (P0 of eq. 5) within this, Pa: the pressures a
+/// barometer reads (as `min_pa`/`max_pa` by default), and never hPa.
+pub const SEA_LEVEL_RANGE_PA: (f64, f64) = (30_000.0, 120_000.0);
+
 /// Pressure → height, and the reference barometer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -127,13 +131,47 @@ impl Default for BarometerConfig {
 
 impl BarometerConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
-        positive("barometer.sea_level_pa", self.sea_level_pa)?;
+        let (lo, hi) = SEA_LEVEL_RANGE_PA;
+        let p0 = self.sea_level_pa;
+        if !(p0.is_finite() && (lo..=hi).contains(&p0)) {
+            // 1013.25 (hPa) gave heights off by a factor and 2 m of RMS error
+            let hint = if (lo / 100.0..=hi / 100.0).contains(&p0) {
+                format!(
+                    " (that looks like hPa: {p0} hPa is {} Pa)",
+                    shown(p0 * 100.0)
+                )
+            } else {
+                String::new()
+            };
+            return Err(Invalid::new(
+                "barometer.sea_level_pa",
+                format!("must be within [{lo}, {hi}] Pa, got {}{hint}", shown(p0)),
+            ));
+        }
         non_negative("barometer.reference_noise_m", self.reference_noise_m)?;
+        at_most(
+            "barometer.reference_noise_m",
+            self.reference_noise_m,
+            100.0,
+            " m",
+        )?;
         positive(
             "barometer.reference_rate_std_mps",
             self.reference_rate_std_mps,
         )?;
+        at_most(
+            "barometer.reference_rate_std_mps",
+            self.reference_rate_std_mps,
+            1.0,
+            " m/s",
+        )?;
         non_negative("barometer.reference_rate_walk", self.reference_rate_walk)?;
+        at_most(
+            "barometer.reference_rate_walk",
+            self.reference_rate_walk,
+            1.0,
+            " m/s per sqrt(s)",
+        )?;
         non_negative(
             "barometer.reference_extrapolate_s",
             self.reference_extrapolate_s,

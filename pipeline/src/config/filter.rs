@@ -1,6 +1,6 @@
 use serde::{Deserialize, Serialize};
 
-use super::{non_negative, positive, Invalid};
+use super::{at_most, non_negative, positive, Invalid};
 
 /// Which Kalman filter `fuse` runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -142,30 +142,82 @@ pub const MAX_BARO_DELAY_S: f64 = 10.0;
 
 impl FilterConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
-        non_negative("filter.accel_noise_mps2", self.accel_noise_mps2)?;
-        non_negative("filter.baro_noise_m", self.baro_noise_m)?;
-        non_negative("filter.baro_quantization_m", self.baro_quantization_m)?;
-        non_negative("filter.bias_random_walk", self.bias_random_walk)?;
-        non_negative("filter.initial_bias_std_mps2", self.initial_bias_std_mps2)?;
-        non_negative(
-            "filter.initial_bias_sensor_std_mps2",
-            self.initial_bias_sensor_std_mps2,
-        )?;
-        non_negative("filter.motion_accel_error", self.motion_accel_error)?;
-        non_negative(
-            "filter.weather_reference_factor",
-            self.weather_reference_factor,
-        )?;
-        non_negative(
-            "filter.weather_unreferenced_std_m",
-            self.weather_unreferenced_std_m,
-        )?;
+        // noise and std keys: 0 (from the profile, adapted, or off) up to a bound
+        for (key, v, max, unit) in [
+            (
+                "filter.accel_noise_mps2",
+                self.accel_noise_mps2,
+                10.0,
+                " m/s2",
+            ),
+            ("filter.baro_noise_m", self.baro_noise_m, 100.0, " m"),
+            (
+                "filter.baro_quantization_m",
+                self.baro_quantization_m,
+                100.0,
+                " m",
+            ),
+            (
+                "filter.bias_random_walk",
+                self.bias_random_walk,
+                1.0,
+                " m/s2 per sqrt(s)",
+            ),
+            (
+                "filter.initial_bias_std_mps2",
+                self.initial_bias_std_mps2,
+                10.0,
+                " m/s2",
+            ),
+            (
+                "filter.initial_bias_sensor_std_mps2",
+                self.initial_bias_sensor_std_mps2,
+                10.0,
+                " m/s2",
+            ),
+            (
+                "filter.motion_accel_error",
+                self.motion_accel_error,
+                1.0,
+                "",
+            ),
+            (
+                "filter.weather_reference_factor",
+                self.weather_reference_factor,
+                100.0,
+                "",
+            ),
+            (
+                "filter.weather_unreferenced_std_m",
+                self.weather_unreferenced_std_m,
+                1000.0,
+                " m",
+            ),
+        ] {
+            non_negative(key, v)?;
+            at_most(key, v, max, unit)?;
+        }
         positive("filter.weather_tau_s", self.weather_tau_s)?;
         positive("filter.gate_sigma", self.gate_sigma)?;
         positive("filter.gate_reopen_s", self.gate_reopen_s)?;
         positive("filter.max_dt_s", self.max_dt_s)?;
-        positive("filter.zupt_velocity_std_mps", self.zupt_velocity_std_mps)?;
-        positive("filter.rest_accel_std_mps2", self.rest_accel_std_mps2)?;
+        for (key, v, max, unit) in [
+            (
+                "filter.zupt_velocity_std_mps",
+                self.zupt_velocity_std_mps,
+                10.0,
+                " m/s",
+            ),
+            (
+                "filter.rest_accel_std_mps2",
+                self.rest_accel_std_mps2,
+                10.0,
+                " m/s2",
+            ),
+        ] {
+            positive(key, v)?;
+            at_most(key, v, max, unit)?;
+        }
         positive("filter.rest_gyro_rps", self.rest_gyro_rps)?;
         positive("filter.rest_baro_rate_mps", self.rest_baro_rate_mps)?;
         positive("filter.rest_baro_window_s", self.rest_baro_window_s)?;

@@ -3,7 +3,9 @@
 //! Search order when no file is named: `$ALTIFUSE_CONFIG`, then
 //! `./config.toml`, then the built-in defaults (identical to the
 //! repository's `config.toml`). Unknown keys are errors; so is a rate of 0,
-//! and every such error names the key.
+//! a sea-level pressure outside 30 000–120 000 Pa (in hPa, say), and a noise
+//! or std beyond its bound (no accepted value may make an estimate that is
+//! not finite: `stages/tests/config_bounds.rs`); every such error names the key.
 
 mod estimator;
 mod filter;
@@ -96,7 +98,7 @@ pub fn positive(key: &str, v: f64) -> Result<(), Invalid> {
     } else {
         Err(Invalid::new(
             key,
-            format!("must be a positive number, got {v}"),
+            format!("must be a positive number, got {}", shown(v)),
         ))
     }
 }
@@ -106,7 +108,25 @@ pub fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Invalid::new(key, format!("must be a number >= 0, got {v}")))
+        Err(Invalid::new(
+            key,
+            format!("must be a number >= 0, got {}", shown(v)),
+        ))
+    }
+}
+
+/// Checks that `v` is at most `max` (`unit` follows it in the message). The
+/// noise and std keys have one, beside their lower bound: generous for any
+/// sensor, and small enough that no accepted value overflows the filter's
+/// variances (`filter.baro_noise_m = 1e200` wrote NaN stds).
+pub fn at_most(key: &str, v: f64, max: f64, unit: &str) -> Result<(), Invalid> {
+    if v <= max {
+        Ok(())
+    } else {
+        Err(Invalid::new(
+            key,
+            format!("must be at most {max}{unit}, got {}", shown(v)),
+        ))
     }
 }
 
@@ -202,6 +222,43 @@ mod tests {
         }
         let ok = Config::from_toml("[filter]\nbaro_delay_s = 3.0\n", None).unwrap();
         assert_eq!(ok.filter.baro_delay_s, 3.0);
+    }
+
+    #[test]
+    fn a_sea_level_pressure_in_hpa_is_named_with_a_hint() {
+        let e = Config::from_toml("[barometer]\nsea_level_pa = 1013.25\n", None)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "config: `barometer.sea_level_pa` must be within [30000, 120000] Pa, got 1013.25 \
+             (that looks like hPa: 1013.25 hPa is 101325 Pa)"
+        );
+        for bad in ["0.0", "-101325.0", "1e9", "nan", "29999.0", "120001.0"] {
+            let e = Config::from_toml(&format!("[barometer]\nsea_level_pa = {bad}\n"), None)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("barometer.sea_level_pa") && !e.contains("hPa:"),
+                "{bad}: {e}"
+            );
+        }
+        for ok in ["30000.0", "101325", "120000.0"] {
+            Config::from_toml(&format!("[barometer]\nsea_level_pa = {ok}\n"), None).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_noise_too_large_to_compute_with_is_named() {
+        let e = Config::from_toml("[filter]\nbaro_noise_m = 1e200\n", None)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "config: `filter.baro_noise_m` must be at most 100 m, got 1e200"
+        );
+        let ok = Config::from_toml("[filter]\nbaro_noise_m = 100.0\n", None).unwrap();
+        assert_eq!(ok.filter.baro_noise_m, 100.0);
     }
 
     #[test]
