@@ -150,6 +150,101 @@ fn coremotion_real_episode_both_ways() {
     );
 }
 
+/// Every record of a written recording (the comments, which name the input,
+/// aside), as text: a missing temperature is NaN, which no NaN equals.
+fn records(out: &Path) -> Vec<String> {
+    RecordingReader::open(out)
+        .unwrap()
+        .map(|r| format!("{:?}", r.unwrap_or_else(|e| panic!("{e}"))))
+        .collect()
+}
+
+/// `a` and `b` equal, or the first difference.
+fn same(a: &[String], b: &[String]) {
+    if let Some(i) = (0..a.len().min(b.len())).find(|&i| a[i] != b[i]) {
+        panic!("record {i}: {} vs {}", a[i], b[i]);
+    }
+    assert_eq!(a.len(), b.len());
+}
+
+/// `files` of `from` copied into `to`, each with a UTF-8 byte order mark
+/// put before it (as Excel's "CSV UTF-8" and Notepad save).
+fn copied_with_bom(from: &Path, files: &[&str], to: &Path) {
+    for f in files {
+        let dst = to.join(f);
+        std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+        let mut bytes = b"\xEF\xBB\xBF".to_vec();
+        bytes.extend(std::fs::read(from.join(f)).unwrap());
+        std::fs::write(dst, bytes).unwrap();
+    }
+}
+
+/// A byte order mark before each file of a phyphox folder or a CoreMotion
+/// episode changes nothing (phyphox refused the folder: the mark made the
+/// first header line "not a phyphox header").
+#[test]
+fn a_byte_order_mark_before_each_file_changes_nothing() {
+    let d = tempfile::tempdir().unwrap();
+    let import = |from: &str, input: &Path, out: &Path| {
+        let o = altifuse(&[
+            "import",
+            "--from",
+            from,
+            s(input),
+            "--out",
+            s(out),
+            "--quiet",
+        ]);
+        assert!(
+            o.status.success(),
+            "{from} {}: {}",
+            input.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        records(out)
+    };
+    let phy = data("phyphox-iphone");
+    let bom = d.path().join("phy");
+    copied_with_bom(
+        &phy,
+        &[
+            "Accelerometer.csv",
+            "Barometer.csv",
+            "Gyroscope.csv",
+            "meta/device.csv",
+            "meta/time.csv",
+        ],
+        &bom,
+    );
+    let (a, b) = (d.path().join("a.csv"), d.path().join("b.csv"));
+    let want = import("phyphox", &phy, &a);
+    same(&import("phyphox", &bom, &b), &want);
+    assert!(want.len() > 20000);
+    // the meta notes are read through the mark too
+    let notes = |p: &Path| -> Vec<String> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .filter(|l| l.starts_with("# phyphox meta"))
+            .map(String::from)
+            .collect()
+    };
+    assert!(!notes(&a).is_empty());
+    assert_eq!(notes(&b), notes(&a));
+
+    let cm = data("coremotion-iphone");
+    let files = ["accel", "gyro", "attitude", "baro"].map(|k| format!("stairway_workout_{k}.csv"));
+    let files: Vec<&str> = files.iter().map(String::as_str).collect();
+    let bom = d.path().join("cm");
+    copied_with_bom(&cm, &files, &bom);
+    let want = import("coremotion", &cm.join("stairway_workout"), &a);
+    assert_eq!(
+        import("coremotion", &bom.join("stairway_workout"), &b),
+        want
+    );
+    assert!(want.len() > 1800);
+}
+
 /// Times of the `baro` rows of a written recording.
 fn baro_times(out: &Path) -> Vec<f64> {
     RecordingReader::open(out)

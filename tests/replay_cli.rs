@@ -126,6 +126,36 @@ fn a_bad_line_stops_with_its_line_number_and_keeps_what_was_good() {
     assert_eq!(rows(&est), 199);
 }
 
+/// A recording saved with a UTF-8 byte order mark (Excel's "CSV UTF-8",
+/// Notepad) replays as without it: the mark was read as part of the first
+/// line ("unknown row type \"\\u{feff}# altifuse recording v1\"").
+#[test]
+fn a_byte_order_mark_before_the_recording_is_not_a_bad_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = at_rest();
+    let plain = write(dir.path(), "plain.csv", &text);
+    let bom = write(dir.path(), "bom.csv", &format!("\u{feff}{text}"));
+    let no_header = text.split_once('\n').unwrap().1;
+    let bom_data = write(dir.path(), "bom_data.csv", &format!("\u{feff}{no_header}"));
+    let (a, b, c) = (
+        dir.path().join("a.csv"),
+        dir.path().join("b.csv"),
+        dir.path().join("c.csv"),
+    );
+    for (rec, est) in [(&plain, &a), (&bom, &b), (&bom_data, &c)] {
+        let out = replay(rec.to_str().unwrap(), est.to_str().unwrap());
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let want = std::fs::read(&a).unwrap();
+    assert_eq!(rows(&a), 2000);
+    assert_eq!(std::fs::read(&b).unwrap(), want);
+    assert_eq!(std::fs::read(&c).unwrap(), want);
+}
+
 #[test]
 fn time_going_backwards_is_reported() {
     let dir = tempfile::tempdir().unwrap();

@@ -597,11 +597,21 @@ impl<R: BufRead> Iterator for RecordingReader<R> {
     }
 }
 
+/// The UTF-8 byte order mark some editors (Windows Notepad, Excel's "CSV
+/// UTF-8") put at the start of a file.
+pub const UTF8_BOM: &[u8] = b"\xEF\xBB\xBF";
+
 /// One raw line (without or with its `\n`): `None` for blank and comment
-/// lines, else the record or the problem.
+/// lines, else the record or the problem. A file's first line may start with
+/// a byte order mark, which is not part of it (here only: no row type starts
+/// with its bytes, so the fast path never takes such a line, and no other
+/// line pays for the test).
 #[inline]
 fn classify(raw: &[u8], path: &Path, line_no: u64) -> Option<Result<Record, LineError>> {
     let mut line = raw;
+    if line_no == 1 {
+        line = line.strip_prefix(UTF8_BOM).unwrap_or(line);
+    }
     while let [rest @ .., b'\n' | b'\r'] = line {
         line = rest;
     }
@@ -1249,6 +1259,36 @@ mod tests {
         assert!(out[0].is_ok() && out[8].is_ok());
         let msg = out[1].as_ref().unwrap_err().to_string();
         assert_eq!(msg, "test.csv:2: field az is not finite");
+    }
+
+    #[test]
+    fn a_byte_order_mark_before_the_first_line_is_not_part_of_it() {
+        let plain = "# altifuse recording v1\nimu,0,0,0,9.8,0,0,0,,,,\nbaro,0.01,101325,20\n";
+        let want = read_all(plain);
+        assert!(want.iter().all(Result::is_ok) && want.len() == 2);
+        // before the header comment, and before a first data line
+        assert_eq!(read_all(&format!("\u{feff}{plain}")), want);
+        let data = plain.split_once('\n').unwrap().1;
+        assert_eq!(read_all(&format!("\u{feff}{data}")), read_all(data));
+        // straddling the input buffer's end: the first line read in pieces
+        let text = format!("\u{feff}{plain}");
+        let split = RecordingReader::new(
+            io::BufReader::with_capacity(2, text.as_bytes()),
+            Path::new("test.csv"),
+        )
+        .collect::<Vec<_>>();
+        assert_eq!(split, want);
+        // anywhere else it is a bad line, as before
+        let later = format!("{data}\u{feff}baro,0.02,101325,20\n");
+        let out = read_all(&later);
+        assert!(matches!(
+            &out[2],
+            Err(LineError {
+                line: 3,
+                problem: LineProblem::UnknownType(_),
+                ..
+            })
+        ));
     }
 
     #[test]

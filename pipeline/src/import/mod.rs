@@ -98,12 +98,16 @@ pub const STANDARD_GRAVITY: f64 = 9.806_65;
 pub const MAX_LISTED_PROBLEMS: usize = 20;
 
 /// Reads a whole text file; bytes that are not UTF-8 become U+FFFD, so the
-/// line holding them fails to parse and is reported, not the whole file.
+/// line holding them fails to parse and is reported, not the whole file. A
+/// byte order mark at the start (Excel's "CSV UTF-8", Notepad) is dropped.
 pub fn read_text(path: &Path) -> Result<String, ImportError> {
-    let bytes = std::fs::read(path).map_err(|source| ImportError::Io {
+    let mut bytes = std::fs::read(path).map_err(|source| ImportError::Io {
         path: path.to_path_buf(),
         source,
     })?;
+    if bytes.starts_with(crate::recording::UTF8_BOM) {
+        bytes.drain(..crate::recording::UTF8_BOM.len());
+    }
     Ok(match String::from_utf8(bytes) {
         Ok(s) => s,
         Err(e) => String::from_utf8_lossy(e.as_bytes()).into_owned(),

@@ -235,7 +235,7 @@ fn meta_notes(input: &Path) -> Vec<String> {
     let mut notes = Vec::new();
     let cell = |s: &str| s.trim().trim_matches('"').to_string();
     let dev: PathBuf = input.join("meta").join("device.csv");
-    if let Ok(text) = std::fs::read_to_string(&dev) {
+    if let Ok(text) = read_text(&dev) {
         let want = ["deviceModel", "deviceBrand", "deviceRelease", "version"];
         let kv: Vec<String> = text
             .lines()
@@ -249,7 +249,7 @@ fn meta_notes(input: &Path) -> Vec<String> {
         }
     }
     let time = input.join("meta").join("time.csv");
-    if let Ok(text) = std::fs::read_to_string(&time) {
+    if let Ok(text) = read_text(&time) {
         let mut last_pause: Option<(f64, f64)> = None;
         for l in text.lines().skip(1) {
             let f: Vec<String> = l.split(',').map(cell).collect();
