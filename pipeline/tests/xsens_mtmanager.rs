@@ -279,6 +279,62 @@ fn unusable_files_fail_with_file_and_line() {
     assert!(e.contains("missing.txt"), "{e}");
 }
 
+/// Rows that cannot be timed (SampleTimeFine empty, as MT Manager leaves it
+/// when the time was not exported, and no `// Update Rate:` line) are said
+/// to be the cause: the error used to say no row had a complete Acc/Gyr set.
+#[test]
+fn rows_without_a_time_are_named_as_the_cause() {
+    let dir = tempfile::tempdir().unwrap();
+    let header = "// Firmware Version: 4.0.2\nPacketCounter\tSampleTimeFine\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n";
+    let row = |i: usize| format!("{i:05}\t\t0.1\t0.2\t9.8\t0\t0\t0\n");
+    let text: String = std::iter::once(header.to_string())
+        .chain((1..=2000).map(row))
+        .collect();
+    let e = mtmanager::import(&write(&dir, "notime.txt", &text))
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        format!(
+            "{}: line 3: 2000 data rows, none with a time: SampleTimeFine is empty, and without a \
+             `// Update Rate:` line PacketCounter cannot time a row",
+            dir.path().join("notime.txt").display()
+        )
+    );
+    // with a rate, PacketCounter times them
+    let rated = format!("// Update Rate: 100.0Hz\n{text}");
+    let imp = mtmanager::import(&write(&dir, "rated.txt", &rated)).unwrap();
+    assert_eq!(imu(&imp.records).len(), 2000);
+    // with a rate but no counter either
+    let text = format!("// Update Rate: 100.0Hz\n{header}\t\t0.1\t0.2\t9.8\t0\t0\t0\n");
+    let e = mtmanager::import(&write(&dir, "nocounter.txt", &text))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("line 4: 1 data rows, none with a time: neither SampleTimeFine nor PacketCounter has a value"),
+        "{e}"
+    );
+    // untimed rows beside rows with nothing to record: both counted
+    let text = format!("{header}{}00002\t1000\t\t\t\t\t\t\n", row(1));
+    let e = mtmanager::import(&write(&dir, "both.txt", &text))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("line 3: 2 data rows: 1 without a time (")
+            && e.contains("1 without a complete Acc/Gyr set or a Pressure value"),
+        "{e}"
+    );
+    // rows with a time and nothing to record: as before
+    let text = format!("{header}00001\t1000\t\t\t\t\t\t\n");
+    let e = mtmanager::import(&write(&dir, "empty.txt", &text))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("line 2: 1 data rows, none with a complete Acc/Gyr set or a Pressure value"),
+        "{e}"
+    );
+}
+
 mod never_panics {
     use super::*;
     use proptest::prelude::*;

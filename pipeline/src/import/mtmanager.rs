@@ -252,6 +252,7 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     let mut first_bad: Option<(usize, String)> = None;
     let mut rows = 0usize;
     let mut untimed = 0usize;
+    let mut first_untimed: Option<usize> = None;
     let mut incomplete = 0usize;
     let (mut by_fine, mut by_counter) = (0usize, 0usize);
     let mut note = |line: usize, what: String, line_notes: &mut Vec<String>| {
@@ -383,14 +384,37 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
                 records.extend(imu.map(Record::Imu));
                 records.extend(baro.map(Record::Baro));
             }
-            Ok(None) => untimed += 1,
+            Ok(None) => {
+                untimed += 1;
+                first_untimed.get_or_insert(n);
+            }
             Err(e) => note(n, e, &mut line_notes),
         }
     }
     if records.is_empty() {
-        return Err(match first_bad {
-            Some((line, what)) => bad(input, line, what),
-            None => bad(
+        // why no row gave a record: no time (an empty SampleTimeFine, and no
+        // rate to time PacketCounter by), or nothing to record
+        let why_untimed = if rate_hz.is_none() {
+            "SampleTimeFine is empty, and without a `// Update Rate:` line PacketCounter cannot time a row"
+        } else {
+            "neither SampleTimeFine nor PacketCounter has a value"
+        };
+        return Err(match (first_bad, first_untimed) {
+            (Some((line, what)), _) => bad(input, line, what),
+            (None, Some(line)) if incomplete == 0 => bad(
+                input,
+                line,
+                format!("{rows} data rows, none with a time: {why_untimed}"),
+            ),
+            (None, Some(line)) => bad(
+                input,
+                line,
+                format!(
+                    "{rows} data rows: {untimed} without a time ({why_untimed}), \
+                     {incomplete} without a complete Acc/Gyr set or a Pressure value"
+                ),
+            ),
+            (None, None) => bad(
                 input,
                 header_line,
                 format!("{rows} data rows, none with a complete Acc/Gyr set or a Pressure value"),
