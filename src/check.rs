@@ -20,6 +20,9 @@ pub struct SelfCheck {
     pub nis_at_rest: Option<f64>,
     /// The barometer noise std the filter used at the end (white), m.
     pub baro_white_std_m: f64,
+    /// Whether that std was estimated from the data (else it is the
+    /// configuration's: a profile or `baro_noise_m`).
+    pub baro_noise_estimated: bool,
     pub baro_rate_hz: f64,
     /// Time at rest in spans of at least [`MIN_REST_SPAN_S`], s.
     pub rest_s: f64,
@@ -100,6 +103,7 @@ impl SelfCheck {
             nis_moving: consistency.mean_nis_moving(),
             nis_at_rest: consistency.mean_nis_at_rest(),
             baro_white_std_m: white,
+            baro_noise_estimated: est.fuse.baro_noise_adapted(),
             baro_rate_hz,
             rest_s: spans.iter().map(|(a, b)| b - a).sum::<f64>().max(0.0),
             baro_allan_at_rest: ALLAN_TAUS_S

@@ -352,12 +352,15 @@ fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
     assert!(!out.join("run3").exists());
 }
 
-/// The daemon's replay skips a bad line as `altifuse replay --skip-bad-lines`
-/// does (the same estimates), but no longer silently: its log names the
-/// line when it is met and counts them at the end; a file with no sample
-/// at all (a config file given by mistake) is said to have given nothing.
+/// A bad line of the recording the daemon is to replay is an error before
+/// anything starts, naming it, as `altifuse replay` makes it (the daemon
+/// used to skip it unasked and exit 0). With `--skip-bad-lines` it skips
+/// it as `altifuse replay --skip-bad-lines` does (the same estimates), and
+/// its log names the line when it is met and counts them at the end; a file
+/// with no sample at all (a config file given by mistake) is said to have
+/// given nothing.
 #[test]
-fn the_daemon_says_which_lines_of_its_replay_it_skipped() {
+fn the_daemon_refuses_a_bad_line_or_says_which_lines_it_skipped() {
     let ns = Namespace::new("badline", "");
     let good = ns.path("good.csv");
     write_recording(&good, 10.0);
@@ -367,9 +370,24 @@ fn the_daemon_says_which_lines_of_its_replay_it_skipped() {
     let rec = ns.path("bad.csv");
     std::fs::write(&rec, lines.join("\n") + "\n").unwrap();
     let out = ns.path("out");
+    for cmd in ["daemon", "run"] {
+        let o = ns
+            .cmd(cmd)
+            .args(["--replay", rec.to_str().unwrap(), "--speed", "1000000"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{cmd} ran: {err}");
+        assert!(
+            err.contains("bad.csv:501:") && err.contains("--skip-bad-lines"),
+            "{cmd}: {err}"
+        );
+    }
+    assert!(!out.exists());
     let mut d = ns.daemon(&[
         "--replay",
         rec.to_str().unwrap(),
+        "--skip-bad-lines",
         "--speed",
         "1000000",
         "--exit-at-end",
@@ -388,7 +406,12 @@ fn the_daemon_says_which_lines_of_its_replay_it_skipped() {
 
     let toml = ns.path("not-a-recording.toml");
     std::fs::write(&toml, "[source]\nkind = \"sim\"\n").unwrap();
-    let mut d = ns.daemon(&["--replay", toml.to_str().unwrap(), "--exit-at-end"]);
+    let mut d = ns.daemon(&[
+        "--replay",
+        toml.to_str().unwrap(),
+        "--skip-bad-lines",
+        "--exit-at-end",
+    ]);
     assert!(d.wait(Duration::from_secs(60)), "{}", d.log());
     let log = d.log();
     assert!(log.contains("the source gave no IMU sample"), "{log}");

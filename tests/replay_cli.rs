@@ -668,3 +668,25 @@ fn the_summary_as_json() {
         "{err}"
     );
 }
+
+/// A flag that only means something with another was accepted alone and
+/// ignored (`--smooth-lag 5` without `--smooth`).
+#[test]
+fn a_flag_without_the_one_it_qualifies_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.est");
+    for (flag, needs) in [
+        (["--smooth-lag", "5"], "--smooth"),
+        (["--floor-height-m", "3"], "--events"),
+    ] {
+        let o = altifuse()
+            .args(["replay", "no-matter.csv", "--out", out.to_str().unwrap()])
+            .args(flag)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(needs), "{err}");
+    }
+    assert!(!out.exists());
+}

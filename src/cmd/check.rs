@@ -113,6 +113,17 @@ fn findings(c: &SelfCheck, counters: &FuseCounters, cfg: &Config) -> Vec<String>
         f.push("no barometer sample was fused: there is nothing to check".to_string());
         return f;
     }
+    if c.nis_moving.is_none() && c.nis_at_rest.is_none() {
+        f.push(format!(
+            "no NIS was computed, so the noise model is not checked{}",
+            if cfg.filter.mode == altifuse_pipeline::config::FilterMode::Paper {
+                ": the paper filter keeps none; check with the default filter (filter.mode = \"default\")"
+            } else {
+                ""
+            }
+        ));
+        return f;
+    }
     let high = |v: Option<f64>| v.is_some_and(|v| v > NIS_FITS);
     let low = |v: Option<f64>| v.is_some_and(|v| v < 1.0 / NIS_FITS);
     let coloured = c
@@ -206,8 +217,13 @@ pub fn report(k: &Checked) -> String {
         return s;
     }
     s += &format!(
-        "barometer noise: white {:.3} m (from successive samples); at rest {:.0} s (spans of {} s or more)",
+        "barometer noise: white {:.3} m ({}); at rest {:.0} s (spans of {} s or more)",
         c.baro_white_std_m,
+        if c.baro_noise_estimated {
+            "from successive samples"
+        } else {
+            "as configured, not measured: the profile or baro_noise_m sets it"
+        },
         c.rest_s,
         crate::check::MIN_REST_SPAN_S
     );
@@ -333,6 +349,20 @@ mod tests {
         let f = findings(&c, &counters_no_imu(), &Config::default());
         assert_eq!(f.len(), 1);
         assert!(f[0].contains("no IMU sample"), "{f:?}");
+    }
+
+    /// The paper filter keeps no NIS: "the noise model fits" was said of
+    /// figures never computed.
+    #[test]
+    fn no_nis_is_not_a_fit() {
+        let mut cfg = Config::default();
+        cfg.filter.mode = altifuse_pipeline::config::FilterMode::Paper;
+        let f = findings(&SelfCheck::default(), &counters(), &cfg);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(
+            f[0].contains("no NIS was computed") && f[0].contains("paper filter"),
+            "{f:?}"
+        );
     }
 
     fn counters_no_imu() -> FuseCounters {

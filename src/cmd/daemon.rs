@@ -17,6 +17,11 @@ pub struct Args {
     /// Replay speed factor (1 = real time).
     #[arg(long)]
     pub speed: Option<f64>,
+    /// Replay a recording with bad lines, skipping them (logged and counted),
+    /// as `altifuse replay --skip-bad-lines` does; without it the first bad
+    /// line is an error before anything starts.
+    #[arg(long)]
+    pub skip_bad_lines: bool,
     /// Stop once the recording is exhausted and every estimate is written.
     #[arg(long)]
     pub exit_at_end: bool,
@@ -29,7 +34,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     crate::pipeline::init_tracing();
     install_stop_handlers();
     let cfg = crate::pipeline::load_config(args.config.as_deref())?;
-    let cfg = crate::pipeline::with_replay(cfg, args.replay.as_ref(), args.speed)?;
+    let cfg =
+        crate::pipeline::with_replay(cfg, args.replay.as_ref(), args.speed, args.skip_bad_lines)?;
     let opts = DaemonOptions {
         record: args.record,
         exit_at_end: args.exit_at_end,

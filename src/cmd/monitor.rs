@@ -233,13 +233,21 @@ impl Screen {
             }
             for (i, ev) in self.transits.iter().rev().enumerate() {
                 let mode = ev.mode().map(|m| m.name()).unwrap_or("?");
+                // a classifier without a floor height counts no floors (its
+                // events say floor 0): no floor is shown then
+                let counts_floors =
+                    self.floor_height_m.is_some() || ev.floor != 0 || ev.floor_change != 0;
+                let floor = if counts_floors {
+                    format!(", floor {:+}", ev.floor)
+                } else {
+                    String::new()
+                };
                 let _ = writeln!(
                     s,
-                    "{} {mode} {:+.2} m, {} steps, floor {:+}, ended {:.0} s ago",
+                    "{} {mode} {:+.2} m, {} steps{floor}, ended {:.0} s ago",
                     if i == 0 { "transits " } else { "         " },
                     ev.rise_m,
                     ev.steps,
-                    ev.floor,
                     (e.header.sensor_time_s - ev.t_end_s).max(0.0)
                 );
             }
@@ -504,6 +512,17 @@ mod tests {
         assert!(f.contains("steps     up 1 · down 1 · level 0"), "{f}");
         assert!(
             f.contains("transits  stairs +3.41 m, 20 steps, floor +1, ended 10 s ago"),
+            "{f}"
+        );
+        // with no floor height anywhere, no "floor +0"
+        let mut s = Screen::new("p", 60.0, None);
+        let mut tr = StepEvent::new(EventMode::Stairs, 10.0, 20.0, 3.36);
+        tr.steps = 20;
+        s.event(&tr);
+        s.estimate(&est(30.0, 3.4, 1));
+        let f = s.render();
+        assert!(
+            f.contains("transits  stairs +3.36 m, 20 steps, ended 10 s ago"),
             "{f}"
         );
     }

@@ -60,7 +60,7 @@ pub struct Args {
     pub events: Option<PathBuf>,
     /// With --events: count floors of this height (overrides `steps.floor_height_m`;
     /// neither set: transits only).
-    #[arg(long, value_name = "M")]
+    #[arg(long, value_name = "M", requires = "events")]
     pub floor_height_m: Option<f64>,
     /// Smooth the estimates offline (Rauch–Tung–Striebel: each height from
     /// the barometer before and after it, not only before).
@@ -69,7 +69,7 @@ pub struct Args {
     /// With --smooth: smooth each estimate with this much of what came
     /// after it, holding ~2× this in memory (~0.65 KB per IMU sample);
     /// 0 = the whole recording at once, written at the end.
-    #[arg(long, value_name = "S", default_value_t = DEFAULT_SMOOTH_LAG_S)]
+    #[arg(long, value_name = "S", default_value_t = DEFAULT_SMOOTH_LAG_S, requires = "smooth")]
     pub smooth_lag: f64,
     /// Also write the summary as JSON (counts, what the filter did, the
     /// NIS), for scripts; - writes standard output.
@@ -826,9 +826,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
         if s.consistency.mean_nis().is_some_and(|n| n > 2.0) {
+            // the same input as this replay's: its format, episode, config
+            let mut cmd = format!("altifuse check {}", args.recording.display());
+            if let Some(f) = format {
+                cmd += &format!(" --from {}", f.name());
+            }
+            if let Some(e) = &args.episode {
+                cmd += &format!(" --episode {e}");
+            }
+            if let Some(c) = &args.config {
+                cmd += &format!(" --config {}", c.display());
+            }
             eprintln!(
-                "hint: `altifuse check {}` tells what the NIS points to (a late barometer, a coloured error, the accelerometer trusted too much) and the key to change",
-                recording.display()
+                "hint: `{cmd}` tells what the NIS points to (a late barometer, a coloured error, the accelerometer trusted too much) and the key to change"
             );
         }
         if s.unbridged.is_some() && cfg.filter.mode == FilterMode::Paper {

@@ -16,6 +16,11 @@ pub struct Args {
     /// Replay speed factor (1 = real time).
     #[arg(long)]
     pub speed: Option<f64>,
+    /// Replay a recording with bad lines, skipping them (logged and counted),
+    /// as `altifuse replay --skip-bad-lines` does; without it the first bad
+    /// line is an error before anything starts.
+    #[arg(long)]
+    pub skip_bad_lines: bool,
     /// Write DIR/recording.csv and DIR/estimates.csv (default: estimates on stdout).
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
@@ -25,7 +30,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     crate::pipeline::init_tracing();
     install_stop_handlers();
     let cfg = crate::pipeline::load_config(args.config.as_deref())?;
-    let cfg = crate::pipeline::with_replay(cfg, args.replay.as_ref(), args.speed)?;
+    let cfg =
+        crate::pipeline::with_replay(cfg, args.replay.as_ref(), args.speed, args.skip_bad_lines)?;
     let s = run_inproc(
         &cfg,
         &RunOptions {

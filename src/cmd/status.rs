@@ -53,8 +53,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if !args.json {
         println!(
-            "{:<9} {:>7} {:>9} {:>10} {:>8} {:>11} {:>11} {:>9}",
-            "stage", "pid", "rate_hz", "out", "dropped", "lat_mean_us", "lat_max_us", "uptime_s"
+            "{:<9} {:>7} {:>9} {:>10} {:>8} {:>11} {:>11} {:>9} {:>13}",
+            "stage",
+            "pid",
+            "rate_hz",
+            "out",
+            "dropped",
+            "lat_mean_us",
+            "lat_max_us",
+            "uptime_s",
+            "jitter_max_us"
         );
     }
     for (i, s) in latest.iter().enumerate() {
@@ -71,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 })
             ),
             Some(s) => println!(
-                "{:<9} {:>7} {:>9.1} {:>10} {:>8} {:>11.1} {:>11.1} {:>9.1}",
+                "{:<9} {:>7} {:>9.1} {:>10} {:>8} {:>11.1} {:>11.1} {:>9.1} {:>13}",
                 name,
                 s.pid,
                 s.rate_hz,
@@ -79,7 +87,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 s.dropped,
                 s.latency_mean_us,
                 s.latency_max_us,
-                s.uptime_s
+                s.uptime_s,
+                // acquire's wake-up jitter; the other stages do not pace
+                if s.stage == altifuse_pipeline::transport::STAGE_ACQUIRE {
+                    format!("{:.1}", s.jitter_max_us)
+                } else {
+                    "-".to_string()
+                }
             ),
             None if i < 4 && !args.json => println!("{name:<9} {:>7}", "-"),
             None => {}

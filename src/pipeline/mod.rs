@@ -48,16 +48,43 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
     Ok(cfg)
 }
 
-/// `--replay FILE [--speed X]` over the config, validated again.
 /// The recording the configured source replays, if it replays one.
 pub fn replayed(cfg: &Config) -> Option<&Path> {
     (cfg.source.kind == SourceKind::Replay).then(|| Path::new(cfg.source.file.as_str()))
 }
 
+/// A recording v1 to replay is read once before anything starts, as
+/// `altifuse replay` reads it: its first bad line is an error naming it,
+/// unless `skip_bad_lines` (then the replay skips them and its log counts
+/// them). Without this the daemon skipped bad lines unasked and exited 0
+/// where `altifuse replay` exits 1. Reading costs ~0.3 µs per line.
+fn check_replay_lines(path: &Path) -> anyhow::Result<()> {
+    use altifuse_pipeline::recording::{Record, RecordingReader, TruthStep};
+    let mut r = RecordingReader::open(path)
+        .with_context(|| format!("cannot open recording to replay {}", path.display()))?;
+    let mut rec = Record::Step(TruthStep {
+        t_s: 0.0,
+        rise_m: 0.0,
+    });
+    while let Some(x) = r.next_checked_into(&mut rec) {
+        if let Err(e) = x {
+            if e.is_read_error() {
+                anyhow::bail!("{e}");
+            }
+            anyhow::bail!(
+                "{e} (--skip-bad-lines replays without the bad lines, as `altifuse replay --skip-bad-lines` does)"
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `--replay FILE [--speed X] [--skip-bad-lines]` over the config, validated again.
 pub fn with_replay(
     mut cfg: Config,
     replay: Option<&PathBuf>,
     speed: Option<f64>,
+    skip_bad_lines: bool,
 ) -> anyhow::Result<Config> {
     if let Some(f) = replay {
         cfg.source.kind = SourceKind::Replay;
@@ -71,6 +98,9 @@ pub fn with_replay(
         .context("invalid options")?;
     if cfg.source.kind == SourceKind::Replay && !Path::new(&cfg.source.file).exists() {
         anyhow::bail!("recording to replay not found: {}", cfg.source.file);
+    }
+    if cfg.source.kind == SourceKind::Replay && cfg.source.format == "v1" && !skip_bad_lines {
+        check_replay_lines(Path::new(&cfg.source.file))?;
     }
     Ok(cfg)
 }

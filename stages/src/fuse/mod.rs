@@ -673,6 +673,12 @@ impl Fuse {
         }
     }
 
+    /// Is the barometer noise estimated from the data (`auto` profile, no
+    /// `baro_noise_m`), not taken from the configuration?
+    pub fn baro_noise_adapted(&self) -> bool {
+        self.noise.adapt_baro
+    }
+
     /// Barometer measurement variance in use (noise + quantisation), m².
     pub fn baro_noise_var(&self) -> f64 {
         if self.noise.adapt_baro {
