@@ -485,6 +485,56 @@ fn a_device_that_never_acknowledges_fails_naming_device_and_step() {
     let log = run.finish();
     let gotos = log.iter().filter(|(m, _)| *m == mid::GO_TO_CONFIG).count();
     assert!(gotos >= 6, "GoToConfig resent only {gotos} times");
+    // every 100 ms, not again at once after each Error reply (that sent
+    // tens of thousands a second to a device whose link is overloaded)
+    assert!(gotos <= 20, "GoToConfig sent {gotos} times in 800 ms");
+}
+
+/// Bytes that decode to no sample (a wrong baud rate, line noise) count as
+/// silence: they used to hold the stream open, no sample and no word, for
+/// as long as they came.
+#[test]
+fn bytes_that_are_no_sample_are_silence_too() {
+    let good = capture(5)[..2000].to_vec();
+    // 2 s of noise at the fake's pace (~100 kB/s), with no frame start in it
+    let mut noise = Vec::with_capacity(200_000);
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    for _ in 0..200_000 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let b = (x >> 32) as u8;
+        noise.push(if b == 0xFA { 0 } else { b });
+    }
+    let (p, run) = start(Fake {
+        goto_config: GoToConfig::Ack,
+        output_config: OutputConfigReply::Echo,
+        stream: [good, noise].concat(),
+        already_measuring: None,
+        ignore_first: 0,
+    });
+    let mut src = XsensSource::open(&config(&p.path)).unwrap();
+    let t0 = Instant::now();
+    let mut last_sample = Instant::now();
+    let e = loop {
+        match src.next_record() {
+            Ok(Some(_)) => last_sample = Instant::now(),
+            Ok(None) => panic!("a device never ends"),
+            Err(e) => break e.to_string(),
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10));
+    };
+    assert!(
+        e.contains("no data for 500 ms") && e.contains("bytes arrive but none is a sample"),
+        "{e}"
+    );
+    // within the noise, not after it (it lasts ~2 s)
+    let after = last_sample.elapsed();
+    assert!(
+        after < Duration::from_millis(1500),
+        "error {after:?} after the last sample"
+    );
+    run.finish();
 }
 
 #[test]

@@ -187,7 +187,10 @@ pub struct XsensSource {
     /// At most two records per message (IMU, barometer).
     queue: [Option<Record>; 2],
     data_timeout: Duration,
+    /// When the last sample was decoded.
     last_data: Instant,
+    /// Bytes came since then (that decoded to no sample).
+    bytes_without_sample: bool,
     stats: XsensStats,
     applied: Vec<(u16, u16)>,
     low_latency: bool,
@@ -225,6 +228,7 @@ impl XsensSource {
             queue: [None, None],
             data_timeout: Duration::from_millis(cfg.data_timeout_ms),
             last_data: Instant::now(),
+            bytes_without_sample: false,
             stats: XsensStats::default(),
             applied: Vec::new(),
             low_latency,
@@ -425,7 +429,24 @@ impl XsensSource {
                     Ok(Some(_)) => return Ok(()),
                     Ok(None) => {}
                     Err(e) if e.message.starts_with("device answered Error") => {
-                        last_error = Some(e.message)
+                        last_error = Some(e.message);
+                        // listen on until the resend is due (an ack may
+                        // follow): resending at once flooded the device with
+                        // GoToConfig, 25 000 a second, on a link that is
+                        // already overloaded
+                        loop {
+                            match self.await_reply(STEP, mid::GO_TO_CONFIG_ACK, next) {
+                                Ok(Some(_)) => return Ok(()),
+                                Ok(None) => break,
+                                Err(e) if e.message.starts_with("device answered Error") => {
+                                    last_error = Some(e.message);
+                                    if Instant::now() >= next {
+                                        break;
+                                    }
+                                }
+                                Err(e) => return Err(e),
+                            }
+                        }
                     }
                     Err(e) => return Err(e),
                 }
@@ -512,6 +533,10 @@ impl SampleSource for XsensSource {
                             continue;
                         };
                         let c = self.converter.convert(&m, None, monotonic_ns());
+                        if c.imu.is_some() || c.baro.is_some() {
+                            self.last_data = Instant::now();
+                            self.bytes_without_sample = false;
+                        }
                         if let Some(imu) = c.imu {
                             self.stats.imu += 1;
                             self.queue[0] = Some(Record::Imu(imu));
@@ -544,13 +569,24 @@ impl SampleSource for XsensSource {
             if self.queue[0].is_some() {
                 continue;
             }
-            if self.fill(STEP)? {
-                self.last_data = Instant::now();
-            } else if self.last_data.elapsed() > self.data_timeout {
+            // the timeout counts from the last *sample*: bytes that decode to
+            // none (a wrong baud rate, line noise) used to hold the stream
+            // open, silent, for as long as they came
+            let bytes = self.fill(STEP)?;
+            self.bytes_without_sample |= bytes;
+            if self.last_data.elapsed() > self.data_timeout {
+                let why = if self.bytes_without_sample {
+                    format!(
+                        ": bytes arrive but none is a sample ({} undecodable messages so far; a wrong baud rate, line noise, or another output configuration?)",
+                        self.stats.bad_messages
+                    )
+                } else {
+                    String::new()
+                };
                 return Err(self
                     .error(
                         STEP,
-                        format!("no data for {} ms", self.data_timeout.as_millis()),
+                        format!("no data for {} ms{why}", self.data_timeout.as_millis()),
                     )
                     .into());
             }
