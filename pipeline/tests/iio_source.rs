@@ -332,6 +332,16 @@ fn clear_errors() {
         e.contains("no accelerometer found") && e.contains("lps22hb"),
         "{e}"
     );
+    // one axis missing: named by its usual file (it used to name the
+    // `_input` file, which a raw driver never has)
+    let d4 = tempfile::tempdir().unwrap();
+    fake_tree(d4.path(), false);
+    std::fs::remove_file(d4.path().join("sys/iio:device0/in_accel_z_raw")).unwrap();
+    let e = IioSource::open(&cfg(d4.path())).err().unwrap().to_string();
+    assert!(
+        e.contains("in_accel_z_raw") && e.contains("no accel_z channel"),
+        "{e}"
+    );
     // bad config is named
     let mut c = cfg(d.path());
     c.imu_rate_hz = 0.0;

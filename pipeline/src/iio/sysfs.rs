@@ -216,8 +216,16 @@ impl PolledChannel {
         let input = dev.dir.join(format!("in_{chan}_input"));
         let (path, processed) = if raw.exists() {
             (raw, false)
-        } else {
+        } else if input.exists() {
             (input, true)
+        } else {
+            // neither: name the one a driver usually has
+            return Err(IioError::new(
+                &raw,
+                format!(
+                    "cannot open: no such file (nor in_{chan}_input): the device has no {chan} channel"
+                ),
+            ));
         };
         let file =
             File::open(&path).map_err(|e| IioError::new(&path, format!("cannot open: {e}")))?;
