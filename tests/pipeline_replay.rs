@@ -316,8 +316,11 @@ fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
     ]);
     ns.wait_for_stages(Duration::from_secs(20));
     // some of the first run through (of 6000 samples, at 2000 a second)
-    let tap = ns.tap("estimate");
+    let mut tap = ns.tap("estimate");
     tap.wait_rows(200, Duration::from_secs(20));
+    // detached in order: a tap killed later would leave its node behind
+    let (ok, err) = tap.detach();
+    assert!(ok, "{err}");
     let acquire = ns
         .status()
         .into_iter()
@@ -350,6 +353,12 @@ fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
     let run2 = records(&out.join("run2").join("recording.csv"));
     assert_eq!(run2.len(), records(&rec).len());
     assert!(!out.join("run3").exists());
+    // the killed acquire's resources were removed with the rest
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
 }
 
 /// A bad line of the recording the daemon is to replay is an error before
