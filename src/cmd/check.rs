@@ -256,10 +256,7 @@ pub fn report(k: &Checked) -> String {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (cfg, _) = Config::load(args.config.as_deref())?;
-    let format = match args.from.as_deref().filter(|f| *f != "v1") {
-        Some(name) => Some(super::replay::from_format(name)?),
-        None => None,
-    };
+    let format = super::replay::from_format(args.from.as_deref())?;
     let recording = super::import::episode_input(&args.recording, args.episode.as_deref(), format)?;
     let mut inputs = vec![("the recording", recording.as_path())];
     inputs.extend(args.config.as_deref().map(|c| ("--config", c)));

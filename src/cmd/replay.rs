@@ -686,9 +686,13 @@ fn count(s: &mut Summary, rec: &Record) {
     }
 }
 
-/// The format a `--from NAME` other than v1 names (`replay`, `check`).
-pub fn from_format(name: &str) -> anyhow::Result<Format> {
-    Format::from_name(name).with_context(|| {
+/// The importer a `--from NAME` names (`replay`, `check`);
+/// `None` for v1 or no `--from` (the recording reader reads it).
+pub fn from_format(from: Option<&str>) -> anyhow::Result<Option<Format>> {
+    let Some(name) = from.filter(|f| *f != "v1") else {
+        return Ok(None);
+    };
+    Format::from_name(name).map(Some).with_context(|| {
         format!(
             "unknown format {name:?} for --from (expected v1, {})",
             Format::ALL.map(Format::name).join(", ")
@@ -720,13 +724,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // recording, a failed import or a refused setting must not cost the
     // files that were there, nor may an output be one of the inputs.
     let stdin = crate::paths::is_std(&args.recording);
-    let format = match args.from.as_deref().filter(|f| *f != "v1") {
-        Some(_) if stdin => bail!(
+    let format = from_format(args.from.as_deref())?;
+    if stdin && format.is_some() {
+        bail!(
             "--from reads a file or folder: give its path, not - (standard input reads recording v1)"
-        ),
-        Some(name) => Some(from_format(name)?),
-        None => None,
-    };
+        );
+    }
     let recording = super::import::episode_input(&args.recording, args.episode.as_deref(), format)?;
     let mut inputs = vec![("the recording", recording.as_path())];
     inputs.extend(args.config.as_deref().map(|c| ("--config", c)));
