@@ -42,6 +42,7 @@ fn trial(file: &str) -> Trial {
         })
         .collect();
     let events = run_chain(&imp.records, &chain_config(), &StepConfig::default());
+    assert_transits_disjoint(&events, file);
     Trial { events, landmarks }
 }
 
@@ -128,4 +129,30 @@ fn ipin_flat_walking_no_floor_change() {
         "{f}: only {} steps while walking",
         steps.len()
     );
+}
+
+/// With floors counted, the smallest transit is half a floor: down to the
+/// smallest floor height accepted (twice the plateau band), the transits of
+/// every recording still partition time (the look back before a transit
+/// stopped where the last one ended; transits used to overlap by up to 3 s,
+/// and came out with no span when half a floor was below `near_m`).
+#[test]
+fn ipin_transits_never_overlap_at_any_floor_height() {
+    for f in [
+        "T21r1_flat_S7.txt",
+        "T51r2_stairs_mezzanine_S7.txt",
+        "T52r1_stairs_S7.txt",
+        "T53r1_elevator_A5.txt",
+    ] {
+        let imp = import(Format::Ipin, std::path::Path::new(&format!("{IPIN}{f}")))
+            .unwrap_or_else(|e| panic!("real recording needed: {e}"));
+        for fh in [None, Some(0.8), Some(3.0)] {
+            let cfg = StepConfig {
+                floor_height_m: fh,
+                ..StepConfig::default()
+            };
+            let events = run_chain(&imp.records, &chain_config(), &cfg);
+            assert_transits_disjoint(&events, &format!("{f} floor height {fh:?}"));
+        }
+    }
 }

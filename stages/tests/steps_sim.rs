@@ -43,6 +43,7 @@ fn run(scenario: Scenario, sensor: SensorKind, seed: u64, step_cfg: &StepConfig)
     let events = run_chain_with(&records, &Config::default(), step_cfg, &mut |e| {
         fused.push((e.header.sensor_time_s, e.height_m))
     });
+    assert_transits_disjoint(&events, &format!("{scenario:?} {sensor:?} seed {seed}"));
     let truth = records
         .iter()
         .filter_map(|r| match r {

@@ -385,6 +385,36 @@ fn config_errors_name_the_key() {
         ..cfg()
     };
     assert_eq!(StepClassifier::new(&bad).unwrap_err().key, "floor_height_m");
+    // Half a floor below the plateau band is not a transit that can be told.
+    // The config's bound is the classifier's.
+    let least = altifuse_pipeline::config::MIN_FLOOR_HEIGHT_M;
+    for (fh, ok) in [
+        (0.1, false),
+        (least - 1e-9, false),
+        (least, true),
+        (3.0, true),
+    ] {
+        let c = StepConfig {
+            floor_height_m: Some(fh),
+            ..cfg()
+        };
+        match StepClassifier::new(&c) {
+            Ok(_) => assert!(ok, "floor height {fh} accepted"),
+            Err(e) => {
+                assert!(!ok, "floor height {fh} refused: {}", e.problem);
+                assert_eq!(e.key, "floor_height_m");
+                assert!(e.problem.contains("plateau_band_m"), "{}", e.problem);
+            }
+        }
+    }
+    let bad = StepConfig {
+        transit_min_rise_m: Some(0.2),
+        ..cfg()
+    };
+    assert_eq!(
+        StepClassifier::new(&bad).unwrap_err().key,
+        "transit_min_rise_m"
+    );
     for v in [-1.0, f64::NAN] {
         let bad = StepConfig {
             landing_max_s: v,

@@ -17,6 +17,11 @@ pub struct StepsConfig {
     pub landing_max_s: f64,
 }
 
+/// The smallest floor height the classifier takes: half a floor is its
+/// smallest transit, and a change under its plateau band (0.4 m, the range a
+/// floor's height may wander in) cannot be told from the wander.
+pub const MIN_FLOOR_HEIGHT_M: f64 = 0.8;
+
 impl Default for StepsConfig {
     fn default() -> Self {
         Self {
@@ -30,6 +35,15 @@ impl StepsConfig {
     pub fn validate(&self) -> Result<(), Invalid> {
         if let Some(h) = self.floor_height_m {
             positive("steps.floor_height_m", h)?;
+            if h < MIN_FLOOR_HEIGHT_M {
+                return Err(Invalid::new(
+                    "steps.floor_height_m",
+                    format!(
+                        "must be at least {MIN_FLOOR_HEIGHT_M} m, got {h}: half a floor is the \
+                         smallest transit, and a change under 0.4 m is a floor's own wander"
+                    ),
+                ));
+            }
         }
         non_negative("steps.landing_max_s", self.landing_max_s)
     }
@@ -49,6 +63,15 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("steps.floor_height_m"), "{e}");
+        let e = Config::from_toml("[steps]\nfloor_height_m = 0.5\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("steps.floor_height_m") && e.contains("0.8"),
+            "{e}"
+        );
+        let c = Config::from_toml("[steps]\nfloor_height_m = 0.8\n", None).unwrap();
+        assert_eq!(c.steps.floor_height_m, Some(0.8));
         let e = Config::from_toml("[steps]\nlanding_max_s = -1\n", None)
             .unwrap_err()
             .to_string();

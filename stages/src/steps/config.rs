@@ -208,6 +208,26 @@ impl StepConfig {
                 problem: format!("must not exceed plateau_band_m ({})", self.plateau_band_m),
             });
         }
+        // A change of height smaller than the band a floor may wander in is
+        // not told from that wander: it would never leave the plateau, or come
+        // out as a transit with no span.
+        if self.min_rise_m() < self.plateau_band_m {
+            let (key, what) = match self.transit_min_rise_m {
+                Some(_) => ("transit_min_rise_m", String::new()),
+                None => (
+                    "floor_height_m",
+                    format!(" (a transit is half a floor: {} m)", self.min_rise_m()),
+                ),
+            };
+            return Err(StepConfigError {
+                key,
+                problem: format!(
+                    "is too small{what}: the smallest transit must be at least plateau_band_m ({} m), \
+                     the range a floor's height may wander in",
+                    self.plateau_band_m
+                ),
+            });
+        }
         if self.settle_s * 0.5 < self.history_dt_s {
             return Err(StepConfigError {
                 key: "settle_s",

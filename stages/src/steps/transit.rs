@@ -196,6 +196,9 @@ pub struct TransitDetector {
     last_step_dir: i8,
     /// End of the last step that was climbing (see `record_step`).
     climb_t_s: f64,
+    /// End of the last transit published or held: the next one starts no
+    /// earlier (transits are a partition of time into disjoint spans).
+    covered_t_s: f64,
     floor: i32,
 }
 
@@ -232,6 +235,7 @@ impl TransitDetector {
             n_steps: 0,
             last_step_dir: 0,
             climb_t_s: f64::NEG_INFINITY,
+            covered_t_s: f64::NEG_INFINITY,
             floor: 0,
         }
     }
@@ -415,7 +419,12 @@ impl TransitDetector {
         let p = self.p;
         let left = old.left_seq.unwrap_or(new.seq0);
         let lookback = (LOOKBACK_S / p.dt).ceil() as u64;
-        let scan0 = left.saturating_sub(lookback).max(self.oldest());
+        let mut scan0 = left.saturating_sub(lookback).max(self.oldest());
+        // The look back stops where the last transit ended: its span is not
+        // examined twice (it would come out again as an overlapping `other`).
+        while scan0 < left && self.at(scan0).t_s < self.covered_t_s {
+            scan0 += 1;
+        }
         let new_level = new.level();
         let rise = new_level - old.level_m;
         // Departure: the last time at the old level; arrival: the first time at the new one.
@@ -425,7 +434,9 @@ impl TransitDetector {
             .rev()
             .find(|&i| near_old(self, i))
             .unwrap_or(scan0);
-        let end = (start..=now)
+        // After the departure: a change within `near` of both levels has no
+        // span, and the validated minimum rise keeps it out anyway.
+        let end = (start + 1..=now)
             .find(|&i| near_new(self, i))
             .unwrap_or(new.seq0.max(start));
         let (t0, t1) = (self.at(start).t_s, self.at(end).t_s);
@@ -528,10 +539,12 @@ impl TransitDetector {
                     alone: None,
                     merged: true,
                 });
+                self.covered_t_s = self.covered_t_s.max(part.t1_s);
                 return;
             }
             self.flush(emit);
         }
+        self.covered_t_s = self.covered_t_s.max(part.t1_s);
         self.pending = Some(part);
     }
 
@@ -600,6 +613,7 @@ impl TransitDetector {
             _ => 0,
         };
         self.floor += floor_change;
+        self.covered_t_s = self.covered_t_s.max(ev.t_end_s);
         ev.floor_change = floor_change;
         ev.floor = self.floor;
         emit(ev);

@@ -248,6 +248,30 @@ pub fn transits_of(evs: &[StepEvent]) -> Vec<StepEvent> {
         .collect()
 }
 
+/// Transits partition time: each has a span and none starts before the
+/// previous one ended (steps do overlap them: a step is inside a transit).
+pub fn assert_transits_disjoint(evs: &[StepEvent], what: &str) {
+    let tr = transits_of(evs);
+    for e in &tr {
+        assert!(
+            e.t_end_s > e.t_start_s,
+            "{what}: a transit with no span: {}",
+            describe(evs)
+        );
+    }
+    for w in tr.windows(2) {
+        assert!(
+            w[1].t_start_s >= w[0].t_end_s,
+            "{what}: transits {:.2}-{:.2} and {:.2}-{:.2} s overlap: {}",
+            w[0].t_start_s,
+            w[0].t_end_s,
+            w[1].t_start_s,
+            w[1].t_end_s,
+            describe(evs)
+        );
+    }
+}
+
 pub fn count_mode(evs: &[StepEvent], m: EventMode) -> usize {
     evs.iter().filter(|e| e.mode() == Some(m)).count()
 }
