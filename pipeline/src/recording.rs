@@ -78,8 +78,9 @@ pub enum LineProblem {
         t_s: f64,
         previous_s: f64,
     },
-    /// A time far ahead of both the line before it and the line after it
-    /// (which continues from the line before): this line's time is wrong.
+    /// A time far ahead of both the good line before it and the line after
+    /// it, or after the run of lines it belongs to (which continues from the
+    /// line before): this line's time is wrong.
     TimeJumpsAhead {
         t_s: f64,
         before_s: f64,
@@ -115,7 +116,7 @@ impl fmt::Display for LineProblem {
                 after_s,
             } if before_s.is_finite() => write!(
                 f,
-                "time jumps ahead: t = {t_s} between t = {before_s} and t = {after_s} (the lines before and after it)"
+                "time jumps ahead: t = {t_s} between t = {before_s} and t = {after_s} (the good lines around it)"
             ),
             LineProblem::TimeJumpsAhead { t_s, after_s, .. } => write!(
                 f,
@@ -179,6 +180,18 @@ const TYPICAL_OF: usize = 8;
 /// `FORMAT.md` expects of it (1 Hz; the reference barometer 0.1 Hz).
 const SLOWEST_INTERVAL_S: [f64; 4] = [1.0, 1.0, 10.0, 1.0];
 
+/// Most records held after a jump ahead before the jump is taken as a real
+/// gap: a run of up to `AHEAD_MAX − 1` lines with a wrong time (a clock
+/// glitch stamps the barometer's and the IMU's lines alike) costs those
+/// lines, not every line after them.
+const AHEAD_MAX: usize = 16;
+
+/// A placeholder for the slots of the held-records ring.
+const NO_RECORD: Record = Record::Step(TruthStep {
+    t_s: 0.0,
+    rise_m: 0.0,
+});
+
 /// Streaming reader of recording v1.
 pub struct RecordingReader<R> {
     input: R,
@@ -200,11 +213,23 @@ pub struct RecordingReader<R> {
     gaps: Vec<Gap>,
     gap_count: u64,
     done: bool,
-    /// A record whose time jumped ahead by more than the gap threshold, and
-    /// its line: held back until the next record shows whether time jumped
-    /// (a gap: it is returned) or this one line is wrong (it is reported and
-    /// dropped, and nothing after it is lost).
+    /// The first record, and its line, while the start is judged (see `starting`).
     held: Option<(Record, u64)>,
+    /// A record whose time jumped ahead by more than the gap threshold and
+    /// the records going on from it, with their lines: held back until a
+    /// record shows whether time jumped (`AHEAD_MAX` of them in order: a
+    /// gap, they are returned) or these lines are wrong (the next goes on
+    /// from before the jump: each is reported and dropped, and nothing
+    /// after them is lost).
+    ahead: [(Record, u64); AHEAD_MAX],
+    ahead_len: usize,
+    /// Judged: `ahead` is being given out from `drain` on, as records or,
+    /// when `drain_wrong`, as errors (the time they jumped from is
+    /// `last_t`, the one the next record went on with `resume_t`).
+    draining: bool,
+    drain: usize,
+    drain_wrong: bool,
+    resume_t: f64,
     /// The record read after a held one, returned next, and its line …
     pending: Option<(Record, u64)>,
     /// … and the one after that (only at the start, see `starting`).
@@ -250,6 +275,12 @@ impl<R: BufRead> RecordingReader<R> {
             gap_count: 0,
             done: false,
             held: None,
+            ahead: [(NO_RECORD, 0); AHEAD_MAX],
+            ahead_len: 0,
+            draining: false,
+            drain: 0,
+            drain_wrong: false,
+            resume_t: 0.0,
             pending: None,
             pending2: None,
             starting: true,
@@ -381,6 +412,9 @@ impl<R: BufRead> RecordingReader<R> {
     #[inline]
     pub fn next_checked_into(&mut self, out: &mut Record) -> Option<Result<(), LineError>> {
         loop {
+            if self.draining {
+                return Some(self.drain_one(out));
+            }
             let line = if let Some((rec, line)) = self.pending.take() {
                 *out = rec;
                 self.pending = self.pending2.take();
@@ -391,6 +425,13 @@ impl<R: BufRead> RecordingReader<R> {
                 match self.read_into(out) {
                     Some(Ok(())) => self.line_no,
                     Some(Err(e)) => {
+                        if self.ahead_len > 0 {
+                            // a bad line after a jump: what is held comes
+                            // out first, as it is (the bad line cannot judge it)
+                            self.pending_err = Some(e);
+                            self.start_drain(false);
+                            continue;
+                        }
                         let Some((rec, line)) = self.held.take() else {
                             return Some(Err(e));
                         };
@@ -404,6 +445,11 @@ impl<R: BufRead> RecordingReader<R> {
                         return Some(Ok(()));
                     }
                     None => {
+                        if self.ahead_len > 0 {
+                            // the end: the records after a jump were the last, and right
+                            self.start_drain(false);
+                            continue;
+                        }
                         // the end: a record held back was the last, and right
                         // (at the start, a second one that went back from it
                         // is then taken as wrong)
@@ -423,29 +469,30 @@ impl<R: BufRead> RecordingReader<R> {
                     None => continue,
                 }
             }
-            if let Some((held, held_line)) = &self.held {
-                let (held_t, held_line) = (held.t_s(), *held_line);
-                if t >= held_t {
-                    // time did jump (a gap): the held record first, this one next
-                    let rec = std::mem::replace(out, *held);
-                    self.held = None;
-                    self.pending = Some((rec, line));
-                    self.accept(out, held_line);
-                    return Some(Ok(()));
+            if self.ahead_len > 0 {
+                let first_t = self.ahead[0].0.t_s();
+                let last_t = self.ahead[self.ahead_len - 1].0.t_s();
+                if t >= last_t {
+                    // goes on from the jump: once enough do, time did jump (a gap)
+                    self.ahead[self.ahead_len] = (*out, line);
+                    self.ahead_len += 1;
+                    if self.ahead_len == AHEAD_MAX {
+                        self.start_drain(false);
+                    }
+                    continue;
                 }
                 if t >= self.last_t {
-                    // this one continues from before the jump: the held line is wrong
-                    self.held = None;
                     self.pending = Some((*out, line));
-                    return Some(Err(LineError {
-                        path: self.path.clone(),
-                        line: held_line,
-                        problem: LineProblem::TimeJumpsAhead {
-                            t_s: held_t,
-                            before_s: self.last_t,
-                            after_s: t,
-                        },
-                    }));
+                    if t < first_t {
+                        // this one continues from before the jump: the held lines are wrong
+                        self.resume_t = t;
+                        self.start_drain(true);
+                    } else {
+                        // back into the held run, not before it: the jump
+                        // stands, and this one is judged after them
+                        self.start_drain(false);
+                    }
+                    continue;
                 }
             }
             if t < self.last_t {
@@ -458,16 +505,50 @@ impl<R: BufRead> RecordingReader<R> {
                     },
                 }));
             }
-            if self.held.is_none()
+            if self.ahead_len == 0
                 && t - self.last_t > self.gap_threshold_s
                 && self.last_t.is_finite()
             {
-                self.held = Some((*out, line));
+                self.ahead[0] = (*out, line);
+                self.ahead_len = 1;
                 continue;
             }
             self.accept(out, line);
             return Some(Ok(()));
         }
+    }
+
+    /// The records held after a jump are judged: give them out next, as
+    /// records or (`wrong`) as errors.
+    #[cold]
+    fn start_drain(&mut self, wrong: bool) {
+        self.draining = true;
+        self.drain = 0;
+        self.drain_wrong = wrong;
+    }
+
+    /// The next of the judged records held after a jump, into `out`.
+    fn drain_one(&mut self, out: &mut Record) -> Result<(), LineError> {
+        let (rec, line) = self.ahead[self.drain];
+        self.drain += 1;
+        if self.drain == self.ahead_len {
+            self.draining = false;
+            self.ahead_len = 0;
+        }
+        if self.drain_wrong {
+            return Err(LineError {
+                path: self.path.clone(),
+                line,
+                problem: LineProblem::TimeJumpsAhead {
+                    t_s: rec.t_s(),
+                    before_s: self.last_t,
+                    after_s: self.resume_t,
+                },
+            });
+        }
+        *out = rec;
+        self.accept(out, line);
+        Ok(())
     }
 
     /// The first records, `out` from line `line` the latest: `None` while
@@ -1094,6 +1175,73 @@ mod tests {
         let lines: Vec<u64> = ok.iter().map(|x| x.0).collect();
         assert_eq!(lines, vec![1, 2, 3, 5, 6, 7, 8, 9, 10]);
         assert!(ok.iter().all(|&(l, t)| t == (l - 1) as f64 * 0.1));
+    }
+
+    #[test]
+    fn a_run_of_wild_times_costs_its_own_lines_not_the_rest() {
+        // a clock glitch stamps a few consecutive lines (the barometer's and
+        // the IMU's) a day ahead; the lines after go on from before it
+        for run in [2usize, 5, AHEAD_MAX - 1] {
+            let mut t: Vec<f64> = (0..40).map(|i| i as f64 * 0.1).collect();
+            for k in 0..run {
+                t[10 + k] = 86400.0 + t[10 + k];
+            }
+            let (ok, bad) = times_and_errors(&baro_rows(&t));
+            let wrong: Vec<u64> = (11..11 + run as u64).collect();
+            assert_eq!(
+                bad.iter().map(|b| b.0).collect::<Vec<_>>(),
+                wrong,
+                "run {run}"
+            );
+            for (k, (_, p)) in bad.iter().enumerate() {
+                assert_eq!(
+                    *p,
+                    LineProblem::TimeJumpsAhead {
+                        t_s: t[10 + k],
+                        before_s: t[9],
+                        after_s: t[10 + run]
+                    },
+                    "run {run}"
+                );
+            }
+            let lines: Vec<u64> = ok.iter().map(|x| x.0).collect();
+            let kept: Vec<u64> = (1..=40).filter(|l| !wrong.contains(l)).collect();
+            assert_eq!(lines, kept, "run {run}");
+        }
+        // AHEAD_MAX lines going on from the jump: time did jump (a gap), and
+        // the lines after it that go back are the wrong ones
+        let mut t: Vec<f64> = (0..40).map(|i| i as f64 * 0.1).collect();
+        for v in &mut t[10..10 + AHEAD_MAX] {
+            *v += 86400.0;
+        }
+        let (ok, bad) = times_and_errors(&baro_rows(&t));
+        assert_eq!(ok.len(), 10 + AHEAD_MAX);
+        assert_eq!(bad.len(), 40 - 10 - AHEAD_MAX);
+        assert!(bad
+            .iter()
+            .all(|b| matches!(b.1, LineProblem::TimeBackwards { .. })));
+    }
+
+    #[test]
+    fn a_real_gap_comes_out_whole_whatever_follows_it() {
+        // a gap followed by fewer than AHEAD_MAX lines, then the end, or a bad line
+        let t = [0.0, 0.1, 0.2, 50.0, 50.1, 50.2];
+        let (ok, bad) = times_and_errors(&baro_rows(&t));
+        assert!(bad.is_empty());
+        assert_eq!(ok.iter().map(|x| x.1).collect::<Vec<_>>(), t);
+        let text = format!("{}baro,50.3,oops,\nbaro,50.4,101325,\n", baro_rows(&t));
+        let out = read_all(&text);
+        let lines: Vec<String> = out
+            .iter()
+            .map(|r| match r {
+                Ok(r) => format!("{}", r.t_s()),
+                Err(e) => format!("err {}", e.line),
+            })
+            .collect();
+        assert_eq!(
+            lines,
+            ["0", "0.1", "0.2", "50", "50.1", "50.2", "err 7", "50.4"]
+        );
     }
 
     #[test]
