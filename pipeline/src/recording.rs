@@ -1184,7 +1184,7 @@ mod tests {
         for run in [2usize, 5, AHEAD_MAX - 1] {
             let mut t: Vec<f64> = (0..40).map(|i| i as f64 * 0.1).collect();
             for k in 0..run {
-                t[10 + k] = 86400.0 + t[10 + k];
+                t[10 + k] += 86400.0;
             }
             let (ok, bad) = times_and_errors(&baro_rows(&t));
             let wrong: Vec<u64> = (11..11 + run as u64).collect();
