@@ -189,6 +189,11 @@ fn read_file(path: &Path, check: Check) -> Result<Vec<EstimateRow>, EstimateRead
     read_rows(io::BufReader::new(f), path, check)
 }
 
+/// The lines of a file whose lines end in a carriage return alone (classic
+/// Mac OS) read as one: said so, not taken for one bad row.
+pub const CR_ONLY: &str = "lines end in a carriage return (CR) alone, not a line feed: \
+                           convert them first, e.g. `tr '\\r' '\\n' < FILE > FIXED`";
+
 fn read_rows<R: BufRead>(
     input: R,
     path: &Path,
@@ -214,7 +219,14 @@ fn read_rows<R: BufRead>(
         }
     };
     match lines.next() {
-        Some(Ok(h)) if h.trim_end().starts_with(ESTIMATE_HEADER) => {}
+        // A byte order mark (an editor's "CSV UTF-8") is not part of the header.
+        Some(Ok(h)) if h.trim_start_matches('\u{feff}').trim_end().contains('\r') => {
+            return Err(bad(1, CR_ONLY.into()))
+        }
+        Some(Ok(h))
+            if h.trim_start_matches('\u{feff}')
+                .trim_end()
+                .starts_with(ESTIMATE_HEADER) => {}
         Some(Err(source)) => return Err(read_err(1, source)),
         _ => {
             return Err(EstimateReadError::Header {
@@ -372,6 +384,21 @@ mod tests {
         assert!(e.to_string().starts_with("e.csv:3:"), "{e}");
         let e = read_estimates_from(&b"a,b\n"[..], Path::new("e.csv")).unwrap_err();
         assert!(matches!(e, EstimateReadError::Header { .. }));
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_read_past_and_cr_alone_is_named() {
+        let body = "0,1,2,3,4,0\n0.1,1,2,3,4,0\n";
+        let text = format!("\u{feff}{ESTIMATE_HEADER}\n{body}");
+        let rows = read_estimates_from(text.as_bytes(), Path::new("e.csv")).unwrap();
+        assert_eq!(rows.len(), 2);
+        let text = format!("{ESTIMATE_HEADER}\n{body}").replace('\n', "\r");
+        let e = read_estimates_from(text.as_bytes(), Path::new("e.csv")).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("e.csv:1: lines end in a carriage return"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -87,6 +87,8 @@ pub enum LineProblem {
         after_s: f64,
     },
     PartialQuaternion,
+    /// A carriage return inside the line: the file's lines end in CR alone.
+    CrOnly,
     Io(String),
 }
 
@@ -125,6 +127,7 @@ impl fmt::Display for LineProblem {
             LineProblem::PartialQuaternion => {
                 write!(f, "quaternion fields must be all given or all empty")
             }
+            LineProblem::CrOnly => f.write_str(crate::estimate::CR_ONLY),
             LineProblem::Io(e) => write!(f, "read error: {e}"),
         }
     }
@@ -697,13 +700,26 @@ fn classify(raw: &[u8], path: &Path, line_no: u64) -> Option<Result<Record, Line
         line = rest;
     }
     let line = trim(line);
+    // A carriage return inside a line: the lines end in CR alone, and the
+    // whole file reads as this one line (a comment, when it starts with the
+    // header comment). Comments and bad lines are rare: only they pay.
+    let cr = |line: &[u8]| {
+        memchr::memchr(b'\r', line).map(|_| LineError {
+            path: path.to_path_buf(),
+            line: line_no,
+            problem: LineProblem::CrOnly,
+        })
+    };
     if line.is_empty() || line[0] == b'#' {
-        return None;
+        return cr(line).map(Err);
     }
     if let Some(r) = fast_parse_line(line) {
         return Some(Ok(r));
     }
-    Some(parse_line(path, line_no, line))
+    match parse_line(path, line_no, line) {
+        Err(e) => Some(Err(cr(line).unwrap_or(e))),
+        ok => Some(ok),
+    }
 }
 
 /// The row types the fast path takes.
@@ -1437,6 +1453,24 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn lines_ending_in_cr_alone_are_an_error_that_says_so() {
+        for text in [
+            "# altifuse recording v1\rbaro,0.0,101325,\rbaro,0.1,101325,\r",
+            "baro,0.0,101325,\rbaro,0.1,101325,\r",
+        ] {
+            let out = read_all(text);
+            assert_eq!(out.len(), 1, "{text:?}");
+            let e = out[0].as_ref().unwrap_err();
+            assert_eq!((e.line, &e.problem), (1, &LineProblem::CrOnly));
+            assert!(e.to_string().contains("carriage return"), "{e}");
+        }
+        // CRLF is read as before
+        let out = read_all("# altifuse recording v1\r\nbaro,0.0,101325,\r\nbaro,0.1,101325,\r\n");
+        assert_eq!(out.len(), 2);
+        assert!(out.iter().all(|r| r.is_ok()));
     }
 
     #[test]

@@ -62,6 +62,33 @@ fn ipin_good_synthetic_file() {
     assert!((i.records[0].t_s() - 0.010).abs() < 1e-9);
 }
 
+/// Lines ending in CR alone (classic Mac OS) or CRLF import as the same
+/// records as LF; a bad line's number is the one an editor shows.
+#[test]
+fn line_endings_cr_alone_and_crlf_read_as_lf() {
+    let d = tempfile::tempdir().unwrap();
+    let lf = import::import(Format::Ipin, &write(d.path(), "lf.txt", IPIN_GOOD)).unwrap();
+    for (name, eol) in [("cr.txt", "\r"), ("crlf.txt", "\r\n")] {
+        let p = write(d.path(), name, &IPIN_GOOD.replace('\n', eol));
+        let i = import::import(Format::Ipin, &p).unwrap();
+        // (Debug, not ==: the absent temperature is NaN)
+        assert_eq!(
+            format!("{:?}", i.records),
+            format!("{:?}", lf.records),
+            "{name}"
+        );
+        let bad = IPIN_GOOD
+            .replace("GYRO;0.031;", "GYRO;zero;")
+            .replace('\n', eol);
+        let i = import::import(Format::Ipin, &write(d.path(), name, &bad)).unwrap();
+        assert!(
+            notes(&i).contains(&format!("{name}:7:")),
+            "{name}: {}",
+            notes(&i)
+        );
+    }
+}
+
 #[test]
 fn ipin_bad_lines_are_skipped_and_named() {
     let d = tempfile::tempdir().unwrap();

@@ -99,7 +99,8 @@ pub const MAX_LISTED_PROBLEMS: usize = 20;
 
 /// Reads a whole text file; bytes that are not UTF-8 become U+FFFD, so the
 /// line holding them fails to parse and is reported, not the whole file. A
-/// byte order mark at the start (Excel's "CSV UTF-8", Notepad) is dropped.
+/// byte order mark at the start (Excel's "CSV UTF-8", Notepad) is dropped,
+/// and lines may end in LF, CRLF or CR alone.
 pub fn read_text(path: &Path) -> Result<String, ImportError> {
     let mut bytes = std::fs::read(path).map_err(|source| ImportError::Io {
         path: path.to_path_buf(),
@@ -108,10 +109,17 @@ pub fn read_text(path: &Path) -> Result<String, ImportError> {
     if bytes.starts_with(crate::recording::UTF8_BOM) {
         bytes.drain(..crate::recording::UTF8_BOM.len());
     }
-    Ok(match String::from_utf8(bytes) {
+    let mut text = match String::from_utf8(bytes) {
         Ok(s) => s,
         Err(e) => String::from_utf8_lossy(e.as_bytes()).into_owned(),
-    })
+    };
+    // Lines that end in a carriage return alone (classic Mac OS, some
+    // exporters) are lines too: a lone CR becomes a line feed, so that line
+    // numbers are the ones an editor shows.
+    if text.contains('\r') && text.replace("\r\n", "").contains('\r') {
+        text = text.replace("\r\n", "\n").replace('\r', "\n");
+    }
+    Ok(text)
 }
 
 /// Lines that were skipped, with where they are, for the notes.
