@@ -180,7 +180,23 @@ fn findings(c: &SelfCheck, counters: &FuseCounters, cfg: &Config) -> Vec<String>
         );
     }
     if f.is_empty() {
-        f.push("the noise model fits: mean NIS within 0.5–2 in motion and at rest".to_string());
+        // only what was measured: a recording never at rest has no NIS there
+        f.push(
+            match (c.nis_moving, c.nis_at_rest) {
+                (Some(_), Some(_)) => {
+                    "the noise model fits: mean NIS within 0.5–2 in motion and at rest"
+                }
+                (Some(_), None) => {
+                    "the noise model fits in motion (mean NIS within 0.5–2); it was never at rest, \
+                 so the barometer's own noise was not checked there"
+                }
+                (None, Some(_)) => {
+                    "the noise model fits at rest (mean NIS within 0.5–2); it never moved"
+                }
+                (None, None) => "no barometer innovation was measured: nothing to check",
+            }
+            .to_string(),
+        );
     }
     f
 }
@@ -360,6 +376,29 @@ mod tests {
             f[0].contains("no NIS was computed") && f[0].contains("paper filter"),
             "{f:?}"
         );
+    }
+
+    /// Never at rest (a 1 Hz barometer once kept rest from being detected):
+    /// the fit is claimed only where the NIS was measured.
+    #[test]
+    fn a_fit_is_claimed_only_where_it_was_measured() {
+        let c = SelfCheck {
+            nis_moving: Some(1.1),
+            nis_at_rest: None,
+            ..SelfCheck::default()
+        };
+        let f = findings(&c, &counters(), &Config::default());
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(
+            f[0].contains("fits in motion") && f[0].contains("never at rest"),
+            "{f:?}"
+        );
+        let c = SelfCheck {
+            nis_at_rest: Some(0.9),
+            ..c
+        };
+        let f = findings(&c, &counters(), &Config::default());
+        assert!(f[0].contains("in motion and at rest"), "{f:?}");
     }
 
     fn counters_no_imu() -> FuseCounters {

@@ -184,7 +184,7 @@ pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
     }
     if c.baro_without_imu > 0 {
         line += &format!(
-            ", {} not fused (more than {} s past the last IMU sample)",
+            ", {} not fused (before the IMU began, or more than {} s past the last IMU sample)",
             c.baro_without_imu,
             altifuse_stages::fuse::BARO_AHEAD_S
         );

@@ -113,8 +113,10 @@ pub struct FuseCounters {
     /// Barometer samples flagged invalid or non-finite.
     pub baro_invalid: u64,
     /// Barometer samples more than [`BARO_AHEAD_S`] past the last IMU sample
-    /// (the IMU stream ended, paused, or has not begun): not fused, since
-    /// the filter has no state at their time.
+    /// (the IMU stream ended or paused), or before the IMU began (all but
+    /// the newest, and that one too when it is more than `BARO_AHEAD_S`
+    /// older than the first IMU sample): not fused, since the filter has no
+    /// state at their time.
     pub baro_without_imu: u64,
     /// Times the gate re-opened after rejecting everything for `gate_reopen_s`.
     pub gate_reopens: u64,
@@ -148,7 +150,9 @@ const INITIAL_VELOCITY_STD_MPS: f64 = 0.5;
 const REST_HOLD_S: f64 = 0.5;
 /// Zero-velocity updates are applied at most this often (20 Hz), s.
 const ZUPT_INTERVAL_S: f64 = 0.05;
-/// A barometer rest verdict older than this is stale, s.
+/// A barometer rest verdict older than this is stale, s — or than one and a
+/// half of the barometer's last interval, for one slower than 1.5 Hz (a
+/// verdict can be no newer than the last sample).
 const BARO_STILL_MAX_AGE_S: f64 = 1.0;
 /// Baro samples fused without gating at start (noise estimate settling).
 const GATE_WARMUP_SAMPLES: u32 = 20;
@@ -401,12 +405,16 @@ pub struct Fuse {
     baro_rate: BaroRate,
     /// Time of the last barometer verdict "flat", or −∞.
     baro_still_t: f64,
+    /// How old the barometer's rest verdict may be (see `BARO_STILL_MAX_AGE_S`).
+    baro_still_max_age_s: f64,
     rest_since: Option<f64>,
     last_zupt_t: f64,
     last_t: Option<f64>,
     last_baro_t: Option<f64>,
     /// Before the first IMU sample: the first barometer sample's time.
-    first_baro_t: Option<f64>,
+    /// The newest barometer height before the first IMU sample: fused as
+    /// the IMU begins (it is counted in `baro_without_imu` until then).
+    before_imu: Option<BaroHeight>,
     /// Time of the first IMU sample (the barometer is stale this long after it).
     first_t: Option<f64>,
     origin_m: Option<f64>,
@@ -512,11 +520,12 @@ impl Fuse {
             imu_still: ImuStillness::new(),
             baro_rate: BaroRate::new(cfg.rest_baro_window_s),
             baro_still_t: f64::NEG_INFINITY,
+            baro_still_max_age_s: BARO_STILL_MAX_AGE_S,
             rest_since: None,
             last_zupt_t: f64::NEG_INFINITY,
             last_t: None,
             last_baro_t: None,
-            first_baro_t: None,
+            before_imu: None,
             first_t: None,
             origin_m: None,
             pending_flags: 0,
@@ -740,6 +749,9 @@ impl Fuse {
     // always inlined: `process_vertical` compiles it a second time with AVX2
     #[inline(always)]
     fn on_vertical<const TRACE: bool>(&mut self, v: &VerticalAccel, out: &mut HeightEstimate) {
+        if self.last_t.is_none() && self.before_imu.is_some() {
+            self.baro_before_imu(v.header.sensor_time_s);
+        }
         self.counters.imu_samples += 1;
         if TRACE {
             self.trace_close();
@@ -893,7 +905,7 @@ impl Fuse {
     fn at_rest(&mut self, t: f64) -> bool {
         let v_limit = 0.1 + 3.0 * self.core.var(V).max(0.0).sqrt();
         let still = self.imu_still.still()
-            && t - self.baro_still_t <= BARO_STILL_MAX_AGE_S
+            && t - self.baro_still_t <= self.baro_still_max_age_s
             && self.core.velocity().abs() < v_limit;
         if !still {
             self.rest_since = None;
@@ -915,14 +927,39 @@ impl Fuse {
         // The filter's clock is the IMU's: a height far past it would be
         // fused at a time it does not belong to (after the IMU stream ended,
         // every one of them disagreed with a height no longer predicted).
-        let imu_t = match self.last_t {
-            Some(imu_t) => imu_t,
-            None => *self.first_baro_t.get_or_insert(t),
+        let Some(imu_t) = self.last_t else {
+            // Before the IMU begins there is no state to fuse into: the
+            // newest height waits for the first IMU sample (fusing them all
+            // made the origin the first, and a barometer 30 s ahead of the
+            // IMU left the height to jump by what the wearer climbed since).
+            self.counters.baro_without_imu += 1;
+            self.before_imu = Some(*b);
+            return;
         };
         if t - imu_t > BARO_AHEAD_S {
             self.counters.baro_without_imu += 1;
             return;
         }
+        self.fuse_baro(b, t);
+    }
+
+    /// The barometer height held from before the IMU began, as it does (at
+    /// `imu_t`): fused, in the order it came, when that recent.
+    #[cold]
+    #[inline(never)]
+    fn baro_before_imu(&mut self, imu_t: f64) {
+        let Some(b) = self.before_imu.take() else {
+            return;
+        };
+        let t = b.header.sensor_time_s;
+        if imu_t.is_finite() && imu_t - t <= BARO_AHEAD_S {
+            self.counters.baro_without_imu -= 1;
+            self.fuse_baro(&b, t);
+        }
+    }
+
+    /// A valid barometer height at `t`, near the IMU's time: fused.
+    fn fuse_baro(&mut self, b: &BaroHeight, t: f64) {
         // The first valid barometer height is the origin; subtract the height
         // integrated so far so the estimate does not jump.
         let origin = match self.origin_m {
@@ -958,6 +995,8 @@ impl Fuse {
             if t - last > BARO_GAP_S || t <= last {
                 self.baro_noise.break_sequence();
                 self.baro_rate.clear();
+            } else {
+                self.baro_still_max_age_s = BARO_STILL_MAX_AGE_S.max(1.5 * (t - last));
             }
         }
         self.last_baro_t = Some(t);

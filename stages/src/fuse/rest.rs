@@ -119,6 +119,18 @@ impl ImuStillness {
 /// spare; faster barometers are thinned to fit.
 pub const BARO_WINDOW_CAP: usize = 64;
 
+/// Fewest samples a rate is fitted to; a barometer too slow to give them
+/// within the window (under 2.5 Hz for 2 s: FORMAT.md's barometers go down
+/// to 1 Hz) keeps this many, over up to `SLOW_WINDOW_FACTOR` windows.
+pub const RATE_MIN_SAMPLES: usize = 5;
+/// How far a slow barometer's window may stretch, in windows: 4.5 s, in
+/// which FORMAT.md's slowest, 1 Hz with some jitter, gives its five. Not
+/// further: on the CoreMotion episodes (0.7 Hz, five samples in 5.7 s) rest
+/// was then detected, but 3 of 6 came out further from Apple's altitude and a
+/// lift ride was lost — a window that long still holds the samples from
+/// before a ride has begun.
+pub const SLOW_WINDOW_FACTOR: f64 = 2.25;
+
 /// Barometer height rate by least squares over a sliding time window
 /// (fixed-size ring buffer, barometer rate only).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,10 +180,14 @@ impl BaroRate {
         self.h[self.head] = h;
         self.head = (self.head + 1) % BARO_WINDOW_CAP;
         self.len = (self.len + 1).min(BARO_WINDOW_CAP);
-        // Drop samples older than the window.
+        // Drop samples older than the window (a slow barometer's fewest
+        // samples older than the stretched window).
         while self.len > 0 {
             let oldest = (self.head + BARO_WINDOW_CAP - self.len) % BARO_WINDOW_CAP;
-            if t - self.t[oldest] > self.window_s {
+            let age = t - self.t[oldest];
+            if age > self.window_s
+                && (self.len > RATE_MIN_SAMPLES || age > SLOW_WINDOW_FACTOR * self.window_s)
+            {
                 self.len -= 1;
             } else {
                 break;
@@ -182,7 +198,7 @@ impl BaroRate {
     /// The slope, when the window spans at least 3/4 of its length with ≥ 5
     /// samples; `noise_var` is the barometer's variance (for the slope's std).
     pub fn rate(&self, noise_var: f64) -> Option<Rate> {
-        if self.len < 5 {
+        if self.len < RATE_MIN_SAMPLES {
             return None;
         }
         let newest = self.newest_t()?;

@@ -587,6 +587,35 @@ fn zupt_fires_at_rest_but_not_in_a_cruising_elevator() {
     }
 }
 
+/// A barometer as slow as FORMAT.md allows (1 Hz; phyphox's iPhone 0.93 Hz):
+/// its rate is fitted to its last five samples (a 2 s window held two or
+/// three, and rest was never detected), and its verdict lasts until the next.
+#[test]
+fn a_slow_barometer_still_tells_rest_from_a_cruising_elevator() {
+    for (name, base) in [("phone", Synth::phone()), ("mtig", Synth::mtig())] {
+        for baro_hz in [1.0, 0.93, 1.5] {
+            let synth = Synth { baro_hz, ..base };
+            for seed in 1..=2 {
+                let mut fuse = Fuse::new(&FilterConfig::default());
+                let (mut rest_zupts, mut ride_zupts) = (0, 0);
+                synth.run(&mut fuse, seed, 60.0, elevator, |_, t, _, _, e| {
+                    let zupt = e.flags & EST_ZUPT != 0;
+                    if (10.0..20.0).contains(&t) || t > 45.0 {
+                        rest_zupts += zupt as u32;
+                    }
+                    if t > 20.0 && t < 35.0 {
+                        ride_zupts += zupt as u32;
+                    }
+                });
+                let what = format!("{name} {baro_hz} Hz seed {seed}");
+                assert_eq!(ride_zupts, 0, "{what}: ZUPT during the ride");
+                // 15 s at rest, ZUPTs at up to 20 Hz: most of it
+                assert!(rest_zupts > 150, "{what}: {rest_zupts} ZUPTs at rest");
+            }
+        }
+    }
+}
+
 #[test]
 fn paper_mode_uses_the_seeds_numbers() {
     let mut cfg = cfg(FilterMode::Paper, SensorProfile::Phone);
@@ -1213,7 +1242,47 @@ fn barometer_heights_past_the_imu_stream_are_not_fused() {
         for i in 0..100 {
             alone.process(&baro(i as f64 * 0.04, 0.0), &mut out);
         }
+        // none fused: there is no IMU to fuse them with (the first 0.5 s of
+        // them used to be)
         let c = alone.counters();
-        assert_eq!((c.baro_fused, c.baro_without_imu), (13, 87), "{mode:?}");
+        assert_eq!((c.baro_fused, c.baro_without_imu), (0, 100), "{mode:?}");
+    }
+}
+
+/// A barometer that starts 30 s before the IMU, the wearer climbing 3.4 m in
+/// that time: the height starts from the newest barometer sample when the
+/// IMU begins (it jumped 3.4 m at 9 m/s towards where the wearer had gone,
+/// from an origin 30 s old), and the earlier samples are counted as not fused.
+#[test]
+fn a_barometer_ahead_of_the_imu_starts_the_height_where_the_imu_begins() {
+    for mode in [FilterMode::Default, FilterMode::Paper] {
+        let mut fuse = Fuse::new(&cfg(mode, SensorProfile::Phone));
+        let mut out = HeightEstimate::default();
+        let h = |t: f64| (t / 30.0).min(1.0) * 3.4;
+        let (mut first, mut max_jump, mut max_v) = (None, 0.0f64, 0.0f64);
+        let mut n_baro = 0u64;
+        for i in 0..(40 * 200) {
+            let t = i as f64 * 0.005;
+            if i % 8 == 0 {
+                fuse.process(&baro(t, h(t)), &mut out);
+                n_baro += 1;
+            }
+            if t >= 30.0 {
+                assert!(fuse.process(&vertical(t, 0.0, 0.0), &mut out));
+                let prev = *first.get_or_insert(out.height_m);
+                max_jump = max_jump.max((out.height_m - prev).abs());
+                max_v = max_v.max(out.velocity_mps.abs());
+            }
+        }
+        assert!(
+            max_jump < 0.1,
+            "{mode:?}: height moved {max_jump} m at rest"
+        );
+        assert!(max_v < 0.1, "{mode:?}: velocity {max_v} m/s at rest");
+        let c = fuse.counters();
+        // 0–29.96 s of a 25 Hz barometer: 750 samples before the IMU; the
+        // one at 30 s comes just before the first IMU sample and is fused
+        assert_eq!(c.baro_without_imu, 750, "{mode:?} {c:?}");
+        assert_eq!(c.baro_fused + c.baro_rejected, n_baro - 750, "{mode:?}");
     }
 }
