@@ -328,6 +328,64 @@ fn ipin_t21_flat() {
     check_ipin("T21r1_flat_S7.txt", 10, &[-2], (9.9, 10.1));
 }
 
+/// One wrong time on one ACCE/GYRO/AHRS line of T21 costs that line: the
+/// rest of the import is as without it (the smallest AppTs − SensorTs set
+/// the clock of the whole stream: a line 100 s early moved the accelerometer
+/// off the gyro's span and lost 2/3 of the rows, 1 s early shifted every row,
+/// 1 day early lost the file).
+#[test]
+fn ipin_t21_one_wrong_time_costs_one_line() {
+    let path = data("ipin2023/T21r1_flat_S7.txt");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let good = import::import(Format::Ipin, &path).unwrap();
+    let others = |imp: &Imported| -> Vec<(f64, bool)> {
+        imp.records
+            .iter()
+            .filter(|r| !matches!(r, Record::Imu(_)))
+            .map(|r| (r.t_s(), matches!(r, Record::Baro(_))))
+            .collect()
+    };
+    let imu_t =
+        |imp: &Imported| -> Vec<f64> { imus(imp).iter().map(|s| s.header.sensor_time_s).collect() };
+    let d = tempfile::tempdir().unwrap();
+    // (line, field, replacement, whether the line is an accelerometer sample)
+    for (line, field, value, acce) in [
+        (17015, 1, "-25.3838", true),
+        (17015, 1, "73.6162", true),
+        (17015, 1, "-86325.3838", true),
+        (17015, 2, "102743.0049", true),
+        (17017, 2, "102743.0049", false),
+        (17018, 1, "-86325.3810", false),
+        (17018, 2, "102743.0049", false),
+    ] {
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        let mut f: Vec<&str> = lines[line - 1].split(';').collect();
+        f[field] = value;
+        let tag = f[0].to_string();
+        lines[line - 1] = f.join(";");
+        let p = d.path().join("damaged.txt");
+        std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+        let what = format!("{tag} line {line} field {field} = {value}");
+        let imp = import::import(Format::Ipin, &p).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let n = imp.notes.join("\n");
+        assert!(n.contains("skipped 1 malformed line(s)"), "{what}:\n{n}");
+        let want = format!("{}:{line}: {tag}: ", p.display());
+        assert!(n.contains(&want), "{what}: line not named:\n{n}");
+        let mut t = imu_t(&good);
+        if acce {
+            // that line's accelerometer sample (every ACCE line is an imu row on T21)
+            let k = text
+                .lines()
+                .take(line - 1)
+                .filter(|l| l.starts_with("ACCE;"))
+                .count();
+            t.remove(k);
+        }
+        assert_eq!(imu_t(&imp), t, "{what}");
+        assert_eq!(others(&imp), others(&good), "{what}");
+    }
+}
+
 // ------------------------------------------------------------------- phyphox
 
 #[test]

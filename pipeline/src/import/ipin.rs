@@ -13,9 +13,12 @@
 //! sample spacing) are moved onto the app clock (`AppTs`, the clock of the
 //! POSI landmarks) by one constant offset: the smallest `AppTs − SensorTs` over
 //! the ACCE lines (the app reads an event after it happened, so the smallest
-//! difference is the least-delayed read). Streams whose own smallest
-//! difference is further than 1 s from that one are on another clock and get
-//! their own offset.
+//! difference is the least-delayed read). A line whose difference is more
+//! than [`EARLY_S`] below its stream's lower decile claims a read before the
+//! sample was taken: one of its two times is wrong, and it is skipped and
+//! named rather than let set the clock of the whole stream. Streams whose
+//! own smallest difference is further than 1 s from that one are on another
+//! clock and get their own offset.
 //!
 //! IMU rows are emitted on the accelerometer timeline; gyro and rotation
 //! vector are linearly interpolated (non-causal, offline) at each
@@ -36,6 +39,11 @@ pub const MAX_GAP_S: f64 = 0.25;
 /// Separate-clock threshold for the per-stream offset, s.
 const SAME_CLOCK_S: f64 = 1.0;
 
+/// How far a line's `AppTs − SensorTs` may lie below its stream's lower
+/// decile, s. The real logfiles' lowest tenth spans under 0.01 s (the app's
+/// delay varies upwards only); a line further below cannot be a late read.
+pub const EARLY_S: f64 = 0.1;
+
 #[derive(Default)]
 struct Stream<const N: usize> {
     /// (line, AppTs, SensorTs, values)
@@ -48,6 +56,38 @@ impl<const N: usize> Stream<N> {
             .iter()
             .map(|r| r.1 - r.2)
             .min_by(|a, b| a.total_cmp(b))
+    }
+
+    /// Skips and names the lines whose `AppTs − SensorTs` is more than
+    /// [`EARLY_S`] below the stream's lower decile (of fewer than ten lines,
+    /// the median: the majority), so that one wrong time costs its line and
+    /// not the clock of every other. A difference far above is kept: a late
+    /// read (the app stalled) is possible, and the time used is SensorTs,
+    /// which [`Track::from_rows`] checks against its neighbours.
+    fn skip_early(&mut self, tag: &str, input: &Path, skipped: &mut Skipped) {
+        let n = self.rows.len();
+        if n == 0 {
+            return;
+        }
+        let mut d: Vec<f64> = self.rows.iter().map(|r| r.1 - r.2).collect();
+        let k = if n >= 10 { n / 10 } else { (n - 1) / 2 };
+        let reference = *d.select_nth_unstable_by(k, f64::total_cmp).1;
+        self.rows.retain(|&(line, app, sensor, _)| {
+            let below = reference - (app - sensor);
+            if below <= EARLY_S {
+                return true;
+            }
+            skipped.add(
+                input,
+                line,
+                format!(
+                    "{tag}: AppTimestamp {app} − SensorTimestamp {sensor} is {below:.3} s below \
+                     the other lines' difference: one of the two times is wrong (the app cannot \
+                     read a sample before it was taken)"
+                ),
+            );
+            false
+        });
     }
 }
 
@@ -125,6 +165,10 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
             what: "no data lines (empty file or only % comments)".into(),
         });
     }
+    acce.skip_early("ACCE", input, &mut skipped);
+    gyro.skip_early("GYRO", input, &mut skipped);
+    ahrs.skip_early("AHRS", input, &mut skipped);
+    pres.skip_early("PRES", input, &mut skipped);
     let Some(acce_offset) = acce.min_offset() else {
         return Err(ImportError::Bad {
             path: input.to_path_buf(),
