@@ -394,3 +394,47 @@ mod never_panics {
         }
     }
 }
+
+/// A byte that is not UTF-8 in a text export costs its row, not the file
+/// (a Latin-1 `// Operator: Müller` line, or a flipped byte in a data row,
+/// rejected the whole export as "not UTF-8 text"); a binary file is still
+/// refused with the .mtb hint.
+#[test]
+fn a_stray_byte_costs_its_row_not_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let header = b"// Update Rate: 100.0Hz\n// Operator: M\xfcller\n\
+                   PacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n";
+    let mut text = header.to_vec();
+    for k in 1..=4 {
+        text.extend_from_slice(format!("{k}\t0\t0\t9.8\t0\t0\t0\n").as_bytes());
+    }
+    let p = dir.path().join("latin1.txt");
+    std::fs::write(&p, &text).unwrap();
+    let imp = mtmanager::import(&p).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(imu(&imp.records).len(), 4);
+
+    // a flipped byte on line 5 (row 2): that row goes, named
+    let at = text.len() - 3 * "k\t0\t0\t9.8\t0\t0\t0\n".len() + 6;
+    assert_eq!(&text[at..at + 3], b"9.8");
+    text[at + 1] = 0xAE;
+    std::fs::write(&p, &text).unwrap();
+    let imp = mtmanager::import(&p).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(imu(&imp.records).len(), 3);
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.starts_with("line 5:") && n.contains("Acc_Z")),
+        "{:?}",
+        imp.notes
+    );
+
+    // a real Xbus capture (what an .mtb log holds) is refused with the hint
+    let bin = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/xsens-xbus/1/output.bin"
+    );
+    let e = mtmanager::import(std::path::Path::new(bin))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not UTF-8 text") && e.contains(".mtb"), "{e}");
+}

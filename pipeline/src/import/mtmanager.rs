@@ -132,14 +132,26 @@ fn pressure_scale(v: f64) -> Option<(f64, &'static str)> {
     }
 }
 
+/// A binary file, not a text export with a bad byte: NUL or control bytes
+/// (other than tab, line feed, carriage return, form feed) are more than
+/// 1/64 of its first KiB. An .mtb log (Xbus frames) has 4–25 % there.
+fn looks_binary(bytes: &[u8]) -> bool {
+    let head = &bytes[..bytes.len().min(1024)];
+    let control = head
+        .iter()
+        .filter(|&&b| (b < 0x20 && !matches!(b, b'\t' | b'\n' | b'\r' | 0x0c)) || b == 0x7f)
+        .count();
+    control * 64 > head.len()
+}
+
 pub fn import(input: &Path) -> Result<Imported, ImportError> {
     let bytes = std::fs::read(input).map_err(|source| ImportError::Io {
         path: input.to_path_buf(),
         source,
     })?;
     let text = match std::str::from_utf8(&bytes) {
-        Ok(t) => t,
-        Err(e) => {
+        Ok(t) => std::borrow::Cow::Borrowed(t),
+        Err(e) if looks_binary(&bytes) => {
             let line = bytes[..e.valid_up_to()]
                 .iter()
                 .filter(|b| **b == b'\n')
@@ -151,8 +163,12 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
                 "not UTF-8 text (is this an .mtb binary log?)",
             ));
         }
+        // A text file with a stray byte (a Latin-1 `// Operator: Müller`, a
+        // flipped bit): it becomes U+FFFD and only its row fails, as with
+        // `read_text`.
+        Err(_) => String::from_utf8_lossy(&bytes),
     };
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
 
     let mut rate_hz: Option<f64> = None;
     let mut frame = CoordFrame::Enu;
