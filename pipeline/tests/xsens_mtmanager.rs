@@ -438,3 +438,50 @@ fn a_stray_byte_costs_its_row_not_the_file() {
         .to_string();
     assert!(e.contains("not UTF-8 text") && e.contains(".mtb"), "{e}");
 }
+
+/// One wrong SampleTimeFine costs its row, named, as in the other
+/// importers: the sample was moved to the time it claimed (#200 written at
+/// 8.0 s, next to #700).
+#[test]
+fn a_wrong_sample_time_fine_costs_its_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::from(
+        "// Update Rate: 100.0Hz\nPacketCounter\tSampleTimeFine\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\tPressure\n",
+    );
+    for k in 0..1000u32 {
+        let fine = 10000 + 100 * k + if k == 200 { 50000 } else { 0 };
+        text.push_str(&format!("{k:05}\t{fine}\t{k}\t0\t9.8\t0\t0\t0\t\n"));
+        if k == 500 {
+            // a barometer-only row 50 ticks before the IMU row above it: its
+            // own stream, kept
+            text.push_str(&format!("{k:05}\t{}\t\t\t\t\t\t\t1013.25\n", fine - 50));
+        }
+    }
+    let p = write(&dir, "jump.txt", &text);
+    let imp = mtmanager::import(&p).unwrap();
+    let s = imu(&imp.records);
+    let acc_x: Vec<f64> = s.iter().map(|s| s.accel_mps2[0]).collect();
+    let want: Vec<f64> = (0..1000).filter(|&k| k != 200).map(f64::from).collect();
+    assert_eq!(acc_x, want);
+    assert!(s
+        .windows(2)
+        .all(|w| w[1].header.sensor_time_s > w[0].header.sensor_time_s));
+    let b = baro(&imp.records);
+    assert_eq!(b.len(), 1);
+    assert!((b[0].header.sensor_time_s - 5.995).abs() < 1e-9);
+    // row #200 is line 203
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.starts_with("line 203:") && n.contains("does not advance")),
+        "{:?}",
+        imp.notes
+    );
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.contains("1 rows skipped as bad")),
+        "{:?}",
+        imp.notes
+    );
+}

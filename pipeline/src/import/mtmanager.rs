@@ -7,7 +7,9 @@
 //! Rows with acceleration and rate of turn become IMU records (with the
 //! quaternion, else the rotation matrix, else Euler angles as orientation);
 //! rows with `Pressure` become barometer records. Time is SampleTimeFine
-//! (10 kHz ticks, unwrapped), else PacketCounter / update rate.
+//! (10 kHz ticks, unwrapped), else PacketCounter / update rate. Of the IMU
+//! and of the barometer records the most rows whose times increase are
+//! kept; a row left out is named (`does not advance`).
 
 use std::path::Path;
 
@@ -263,6 +265,8 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     let mut last_counter: Option<u64> = None;
     let mut p_scale: Option<(f64, &'static str)> = None;
     let mut records = Vec::new();
+    // the line of each record, to name the ones whose time does not advance
+    let mut record_lines = Vec::new();
     let mut line_notes = Vec::new();
     let mut bad_rows = 0usize;
     let mut first_bad: Option<(usize, String)> = None;
@@ -397,8 +401,13 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         match row {
             Ok(Some((None, None))) => incomplete += 1,
             Ok(Some((imu, baro))) => {
-                records.extend(imu.map(Record::Imu));
-                records.extend(baro.map(Record::Baro));
+                for r in [imu.map(Record::Imu), baro.map(Record::Baro)]
+                    .into_iter()
+                    .flatten()
+                {
+                    records.push(r);
+                    record_lines.push(n);
+                }
             }
             Ok(None) => {
                 untimed += 1;
@@ -407,6 +416,62 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
             Err(e) => note(n, e, &mut line_notes),
         }
     }
+    // Of each stream the most rows whose times increase are kept, as in the
+    // other importers: one wrong SampleTimeFine costs its row, instead of the
+    // sample being moved to the time it claims. The streams are apart
+    // because a baro-only row may carry a time before the IMU row above it
+    // (SENSORS.md 1.7).
+    let mut keep = vec![false; records.len()];
+    for want_imu in [true, false] {
+        let idx: Vec<usize> = (0..records.len())
+            .filter(|&k| matches!(records[k], Record::Imu(_)) == want_imu)
+            .collect();
+        let t: Vec<f64> = idx.iter().map(|&k| records[k].t_s()).collect();
+        for (&k, kept) in idx.iter().zip(super::longest_increasing(&t)) {
+            keep[k] = kept;
+        }
+    }
+    let mut k = 0;
+    while k < records.len() {
+        let (line, first) = (record_lines[k], k);
+        let (mut imu_out, mut baro_out, t) = (false, false, records[k].t_s());
+        while k < records.len() && record_lines[k] == line {
+            if !keep[k] {
+                match records[k] {
+                    Record::Imu(_) => imu_out = true,
+                    _ => baro_out = true,
+                }
+            }
+            k += 1;
+        }
+        let (out, kept) = match (imu_out, baro_out) {
+            (false, false) => continue,
+            (true, false) => ("IMU", "barometer"),
+            (false, true) => ("barometer", "IMU"),
+            (true, true) => {
+                note(
+                    line,
+                    format!("time {t} s does not advance"),
+                    &mut line_notes,
+                );
+                continue;
+            }
+        };
+        if k - first == 1 {
+            note(
+                line,
+                format!("time {t} s does not advance"),
+                &mut line_notes,
+            );
+        } else if line_notes.len() < MAX_LINE_NOTES {
+            // half a row: not counted as a bad row
+            line_notes.push(format!(
+                "line {line}: time {t} s does not advance for the {out} sample (its {kept} sample is used)"
+            ));
+        }
+    }
+    let mut keep = keep.into_iter();
+    records.retain(|_| keep.next().unwrap_or(false));
     if records.is_empty() {
         // why no row gave a record: no time (an empty SampleTimeFine, and no
         // rate to time PacketCounter by), or nothing to record
