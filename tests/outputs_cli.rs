@@ -259,7 +259,13 @@ const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
 fn real_inputs(dir: &Path) -> (PathBuf, PathBuf) {
     let phy = dir.join("phyphox");
     std::fs::create_dir_all(phy.join("meta")).unwrap();
-    for f in ["Accelerometer.csv", "Gyroscope.csv", "Barometer.csv"] {
+    for f in [
+        "Accelerometer.csv",
+        "Gyroscope.csv",
+        "Barometer.csv",
+        "meta/device.csv",
+        "meta/time.csv",
+    ] {
         std::fs::copy(Path::new(DATA).join("phyphox-iphone").join(f), phy.join(f)).unwrap();
     }
     let cm = dir.join("cm");
@@ -288,14 +294,19 @@ fn no_output_may_be_a_file_an_import_reads() {
     let cm_gyro = cm.join("stairway_workout_gyro.csv");
     let episode = cm.join("stairway_workout");
     let cm_accel = cm.join("stairway_workout_accel.csv");
-    let before: Vec<Vec<u8>> = [&baro, &acc, &gyr, &cm_baro, &cm_gyro]
+    let time = phy.join("meta").join("time.csv");
+    let device = phy.join("meta").join("device.csv");
+    let before: Vec<Vec<u8>> = [&baro, &acc, &gyr, &cm_baro, &cm_gyro, &time, &device]
         .iter()
         .map(|f| std::fs::read(f).unwrap())
         .collect();
     let phyphox = p("phyphox");
     let coremotion = p("coremotion");
-    let runs: [Vec<&Path>; 6] = [
+    let runs: [Vec<&Path>; 8] = [
         vec![p("replay"), p("--from"), phyphox, &phy, p("--out"), &baro],
+        // the meta files, read for the notes (time.csv was overwritten)
+        vec![p("import"), p("--from"), phyphox, &phy, p("--out"), &time],
+        vec![p("replay"), p("--from"), phyphox, &phy, p("--out"), &device],
         vec![
             p("replay"),
             p("--from"),
@@ -329,7 +340,10 @@ fn no_output_may_be_a_file_an_import_reads() {
         let o = altifuse(args);
         refused(&o, &["read by the import"]);
     }
-    for (f, b) in [&baro, &acc, &gyr, &cm_baro, &cm_gyro].iter().zip(&before) {
+    for (f, b) in [&baro, &acc, &gyr, &cm_baro, &cm_gyro, &time, &device]
+        .iter()
+        .zip(&before)
+    {
         assert_eq!(&std::fs::read(f).unwrap(), b, "{} changed", f.display());
     }
     // the episode by its prefix, and by --episode, as import takes it

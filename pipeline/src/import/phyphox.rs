@@ -108,7 +108,14 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         ));
     }
     skipped.report(&mut notes);
-    let mut files = vec![acc_path, gyr_path, input.join("meta").join("device.csv")];
+    // meta_notes reads both meta files: an output must not be one of them either
+    let meta = input.join("meta");
+    let mut files = vec![
+        acc_path,
+        gyr_path,
+        meta.join("device.csv"),
+        meta.join("time.csv"),
+    ];
     files.extend(baro_path);
     Ok(Imported {
         records,
