@@ -55,6 +55,42 @@ impl Record {
             Record::Step(s) => s.t_s,
         }
     }
+
+    /// The first field of the record's line (named as in `FORMAT.md`) that
+    /// must be a number but is not finite. The optional ones — a missing
+    /// temperature, an IMU row without orientation — are not asked for: an
+    /// empty field is how they are written.
+    pub fn non_finite_field(&self) -> Option<&'static str> {
+        fn first<const N: usize>(names: [&'static str; N], v: [f64; N]) -> Option<&'static str> {
+            names
+                .into_iter()
+                .zip(v)
+                .find(|(_, v)| !v.is_finite())
+                .map(|(n, _)| n)
+        }
+        match self {
+            Record::Imu(s) => {
+                let [ax, ay, az] = s.accel_mps2;
+                let [gx, gy, gz] = s.gyro_rps;
+                first(
+                    ["t", "ax", "ay", "az", "gx", "gy", "gz"],
+                    [s.header.sensor_time_s, ax, ay, az, gx, gy, gz],
+                )
+                .or_else(|| {
+                    (s.has_orientation != 0)
+                        .then(|| first(["qw", "qx", "qy", "qz"], s.orientation_wxyz))
+                        .flatten()
+                })
+            }
+            Record::Baro(s) => first(
+                ["t", "pressure_pa"],
+                [s.header.sensor_time_s, s.pressure_pa],
+            ),
+            Record::Truth(s) => first(["t", "height_m"], [s.t_s, s.height_m]),
+            Record::Landmark(s) => first(["t"], [s.t_s]),
+            Record::Step(s) => first(["t", "rise_m"], [s.t_s, s.rise_m]),
+        }
+    }
 }
 
 /// What is wrong with a line.
@@ -1012,6 +1048,25 @@ fn parse_f64(text: &[u8], field: &'static str) -> Result<f64, LineProblem> {
     }
 }
 
+/// Why [`RecordingWriter::write`] refused a record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NonFiniteRecord {
+    pub field: &'static str,
+    pub t_s: f64,
+}
+
+impl fmt::Display for NonFiniteRecord {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "record at t = {}: field {} is not finite (recording v1 has no way to write it)",
+            self.t_s, self.field
+        )
+    }
+}
+
+impl std::error::Error for NonFiniteRecord {}
+
 /// Writes recording v1. Floats are written in their shortest exact form,
 /// so a written recording reads back bit for bit.
 pub struct RecordingWriter<W: Write> {
@@ -1037,6 +1092,7 @@ impl<W: Write> RecordingWriter<W> {
         Ok(())
     }
 
+    /// A number, or an empty field for an optional one that is not finite.
     fn num(&mut self, v: f64) -> io::Result<()> {
         self.out.write_all(b",")?;
         if v.is_finite() {
@@ -1046,7 +1102,19 @@ impl<W: Write> RecordingWriter<W> {
         }
     }
 
+    /// Writes one line. A record with a required field that is not finite
+    /// is refused (`InvalidData`, nothing written): written as an empty
+    /// field it made a file the reader rejects at that line.
     pub fn write(&mut self, rec: &Record) -> io::Result<()> {
+        if let Some(field) = rec.non_finite_field() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                NonFiniteRecord {
+                    field,
+                    t_s: rec.t_s(),
+                },
+            ));
+        }
         match rec {
             Record::Imu(s) => {
                 self.out.write_all(b"imu")?;
@@ -1598,6 +1666,63 @@ mod tests {
         // a gap among its last few intervals does not make a stream "slow"
         let t = [0.0, 0.1, 0.2, 0.3, 5.0, 5.1, 5.2, 6.5, 6.6];
         assert_eq!(gaps_in(&baro_rows(&t)), [(5, "baro"), (8, "baro")]);
+    }
+
+    #[test]
+    fn writer_refuses_a_required_field_that_is_not_finite() {
+        let imu = |t: f64, a: f64, q: f64, has_orientation: u32| {
+            Record::Imu(ImuSample {
+                header: Header {
+                    sensor_time_s: t,
+                    ..Header::default()
+                },
+                accel_mps2: [0.1, a, 9.8],
+                gyro_rps: [0.0; 3],
+                orientation_wxyz: [q, 0.0, 0.0, 0.0],
+                has_orientation,
+                _reserved: 0,
+            })
+        };
+        let mut w = RecordingWriter::new(Vec::new()).unwrap();
+        w.write(&imu(0.0, 0.2, 1.0, 1)).unwrap();
+        for (bad, field) in [
+            (imu(0.01, f64::NAN, 1.0, 1), "ay"),
+            (imu(0.01, 0.2, f64::INFINITY, 1), "qw"),
+            (imu(f64::NAN, 0.2, 1.0, 1), "t"),
+        ] {
+            let e = w.write(&bad).unwrap_err();
+            assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+            assert!(
+                e.to_string()
+                    .contains(&format!("field {field} is not finite")),
+                "{e}"
+            );
+        }
+        // the optional fields are written empty, as before
+        w.write(&imu(0.02, 0.2, f64::NAN, 0)).unwrap();
+        w.write(&Record::Baro(BaroSample {
+            header: Header {
+                sensor_time_s: 0.03,
+                ..Header::default()
+            },
+            pressure_pa: 101_325.0,
+            temperature_c: f64::NAN,
+            source: BARO_MOBILE,
+            _reserved: 0,
+        }))
+        .unwrap();
+        let e = w
+            .write(&Record::Truth(TruthSample {
+                t_s: 0.04,
+                height_m: f64::NEG_INFINITY,
+            }))
+            .unwrap_err();
+        assert!(e.to_string().contains("field height_m"), "{e}");
+        // nothing of a refused record was written: the file reads back whole
+        let bytes = w.into_inner();
+        let back: Vec<_> = RecordingReader::new(&bytes[..], Path::new("m")).collect();
+        assert_eq!(back.len(), 3, "{}", String::from_utf8_lossy(&bytes));
+        assert!(back.iter().all(Result::is_ok), "{back:?}");
     }
 
     #[test]

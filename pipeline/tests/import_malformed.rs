@@ -387,3 +387,108 @@ fn ipin_gyro_on_another_clock_gets_its_own_offset() {
     // accelerometer sample has no gyro before it
     assert_eq!(count_imu(&i), 2);
 }
+
+/// What `replay` sees of an import: every record written as recording v1
+/// and read back; none refused.
+fn replayable(i: &Imported) {
+    use altifuse_pipeline::recording::{RecordingReader, RecordingWriter};
+    let mut w = RecordingWriter::new(Vec::new()).unwrap();
+    for r in &i.records {
+        w.write(r)
+            .unwrap_or_else(|e| panic!("the import cannot be written: {e}"));
+    }
+    let bytes = w.into_inner();
+    let mut n = 0;
+    for r in RecordingReader::new(&bytes[..], Path::new("imported.csv")) {
+        r.unwrap_or_else(|e| panic!("replay would refuse the import: {e}"));
+        n += 1;
+    }
+    assert_eq!(n, i.records.len());
+}
+
+/// Finite readings that are not once scaled to SI units (1e307 hPa) are
+/// skipped and named by file and time; the rest is kept and replays.
+#[test]
+fn readings_scaled_past_the_range_of_f64_are_skipped_and_named() {
+    // IPIN: hPa → Pa
+    let d = tempfile::tempdir().unwrap();
+    let text = IPIN_GOOD.replace(
+        "PRES;0.013;100.001;1000.5;3\n",
+        "PRES;0.013;100.001;1000.5;3\nPRES;0.033;100.021;1e307;3\n",
+    );
+    let p = write(d.path(), "big.txt", &text);
+    let i = import::import(Format::Ipin, &p).unwrap();
+    let n = notes(&i);
+    assert!(
+        n.contains(&format!(
+            "{}:6: PRES: pressure 1e307 hPa is not finite in Pa",
+            p.display()
+        )),
+        "{n}"
+    );
+    assert_eq!(count_imu(&i), 3);
+    assert_eq!(
+        i.records
+            .iter()
+            .filter(|r| matches!(r, Record::Baro(_)))
+            .count(),
+        1
+    );
+    replayable(&i);
+
+    // phyphox: hPa → Pa
+    let gyr = "\"Time (s)\",\"x\",\"y\",\"z\"\n0,0,0,0\n0.01,0,0,0\n0.02,0,0,0\n";
+    let acc = "\"Time (s)\",\"x\",\"y\",\"z\"\n0.005,0,0,9.8\n0.015,0,0,9.8\n";
+    let d = phyphox_dir(
+        acc,
+        gyr,
+        Some("\"Time (s)\",\"Pressure (hPa)\"\n0.5,1000\n0.6,1e307\n0.7,1000\n"),
+    );
+    let i = import::import(Format::Phyphox, d.path()).unwrap();
+    let n = notes(&i);
+    let baro = d.path().join("Barometer.csv").display().to_string();
+    assert!(
+        n.contains(&format!("{baro}:t = 0.6: field pressure_pa is not finite")),
+        "{n}"
+    );
+    assert_eq!(i.records.len(), 2 + 2);
+    replayable(&i);
+
+    // CoreMotion: g → m/s², kPa → Pa
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "ep_accel.csv",
+        "t_unix_s,ax_g,ay_g,az_g\n10.0,0,0,-1\n10.1,0,-1e308,-1\n10.2,0,0,-1\n",
+    );
+    write(
+        d.path(),
+        "ep_gyro.csv",
+        "t_unix_s,gx_rad_s,gy_rad_s,gz_rad_s\n9.95,0,0,0\n10.1,0,0,0\n10.25,0,0,0\n",
+    );
+    write(
+        d.path(),
+        "ep_attitude.csv",
+        "t_unix_s,qw,qx,qy,qz,rx,ry,rz\n9.9,1,0,0,0,0,0,0\n10.1,1,0,0,0,0,0,0\n10.3,1,0,0,0,0,0,0\n",
+    );
+    write(
+        d.path(),
+        "ep_baro.csv",
+        "t_unix_s,pressure_kPa,relativeAltitude_m\n10.0,101.325,0\n10.1,1e306,0\n",
+    );
+    let i = import::import(Format::Coremotion, &d.path().join("ep")).unwrap();
+    let n = notes(&i);
+    let accel = d.path().join("ep_accel.csv").display().to_string();
+    let baro = d.path().join("ep_baro.csv").display().to_string();
+    assert!(
+        n.contains(&format!("{accel}:t = 10.1: field ay is not finite")),
+        "{n}"
+    );
+    assert!(
+        n.contains(&format!("{baro}:t = 10.1: field pressure_pa is not finite")),
+        "{n}"
+    );
+    assert_eq!(count_imu(&i), 2);
+    assert_eq!(i.records.len(), 3);
+    replayable(&i);
+}

@@ -8,6 +8,10 @@ use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::xsens::frame::{mid, Scanned, Scanner};
 use altifuse_pipeline::xsens::mtdata2::{self, CoordFrame, Measurement};
 
+#[path = "common/xbus_synth.rs"]
+mod xbus_synth;
+use xbus_synth::synthetic_capture;
+
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/xsens-xbus");
 
 fn capture(n: u32, file: &str) -> PathBuf {
@@ -667,4 +671,60 @@ fn orientation_outputs_agree_with_each_other_on_real_data() {
     let a = angle_deg(matrix_to_quat(euler_deg_to_matrix(e)), q5.unwrap());
     assert!(a < 3.0, "capture 1 Euler vs capture 5 quaternion: {a}°");
     eprintln!("Euler (capture 1) vs quaternion (capture 5): {a:.3}°");
+}
+
+/// The records written as recording v1 and read back: what `replay` sees.
+fn written_and_read_back(records: &[Record]) -> Vec<Record> {
+    use altifuse_pipeline::recording::{RecordingReader, RecordingWriter};
+    let mut w = RecordingWriter::new(Vec::new()).unwrap();
+    for r in records {
+        w.write(r).unwrap();
+    }
+    let bytes = w.into_inner();
+    RecordingReader::new(&bytes[..], Path::new("imported.csv"))
+        .map(|r| r.unwrap_or_else(|e| panic!("replay would refuse the import: {e}")))
+        .collect()
+}
+
+#[test]
+fn xbus_importer_drops_a_message_with_a_value_that_is_not_finite() {
+    let good = ([0.1, 0.2, 9.8], [0.0, 0.0, 0.01], [1.0, 0.0, 0.0, 0.0]);
+    let (bin, offsets) = synthetic_capture(
+        200,
+        |k| 1000 + 50 * k as u32,
+        |k| {
+            let (mut a, mut g, mut q) = good;
+            match k {
+                100 => a[0] = f32::NAN,
+                120 => q = [f32::NAN; 4],
+                140 => g[2] = f32::INFINITY,
+                _ => {}
+            }
+            (a, g, q)
+        },
+    );
+    let imp = xbus::import_bytes(&bin, Path::new("nan.bin")).unwrap();
+    let imu = imp
+        .records
+        .iter()
+        .filter(|r| matches!(r, Record::Imu(_)))
+        .count();
+    // three messages lost, with their barometer readings; the rest kept
+    assert_eq!(imu, 197, "{:?}", imp.notes);
+    assert_eq!(imp.records.len() - imu, 50 - 3);
+    for (k, field) in [(100, "ax"), (120, "qw"), (140, "gz")] {
+        let want = format!("byte {}: field {field} is not finite", offsets[k]);
+        assert!(
+            imp.notes.iter().any(|n| n.starts_with(&want)),
+            "{want}: {:?}",
+            imp.notes
+        );
+    }
+    assert!(
+        imp.notes.iter().any(|n| n.contains("3 messages dropped")),
+        "{:?}",
+        imp.notes
+    );
+    let back = written_and_read_back(&imp.records);
+    assert_eq!(back.len(), imp.records.len());
 }

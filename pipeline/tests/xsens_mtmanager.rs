@@ -481,6 +481,18 @@ fn a_wrong_sample_time_fine_costs_its_row() {
         imp.notes
             .iter()
             .any(|n| n.contains("1 rows skipped as bad")),
+
+#[test]
+fn a_reading_scaled_past_the_range_of_f64_is_a_bad_row() {
+    // 1e307 hPa is a finite number; in Pa it is not
+    let dir = tempfile::tempdir().unwrap();
+    let t = "// Update Rate: 50Hz\nPacketCounter,Pressure\n1,1013.25\n2,1e307\n3,1013.5\n";
+    let imp = mtmanager::import(&write(&dir, "p.csv", t)).unwrap();
+    assert_eq!(baro(&imp.records).len(), 2);
+    assert!(
+        imp.notes
+            .iter()
+            .any(|n| n.starts_with("line 4:") && n.contains("field pressure_pa is not finite")),
         "{:?}",
         imp.notes
     );

@@ -15,9 +15,14 @@ use altifuse_pipeline::config::XsensConfig;
 use altifuse_pipeline::import::xbus;
 use altifuse_pipeline::recording::Record;
 use altifuse_pipeline::source::SampleSource;
+use altifuse_pipeline::xsens::device::XsensStats;
 use altifuse_pipeline::xsens::device::{output_configuration, output_configuration_data};
 use altifuse_pipeline::xsens::frame::{self, mid, FrameDecoder, Scanned};
 use altifuse_pipeline::xsens::XsensSource;
+
+#[path = "common/xbus_synth.rs"]
+mod xbus_synth;
+use xbus_synth::synthetic_capture;
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/xsens-xbus");
 
@@ -364,6 +369,66 @@ fn fake_mti_on_a_pty_streams_every_capture_through_the_source() {
             got.len()
         );
     }
+}
+
+/// `bytes` streamed by a fake device through the source: the records (as
+/// many as the importer makes of them) and the source's counts.
+fn live(bytes: &[u8], want: usize) -> (Vec<Record>, XsensStats) {
+    let (p, run) = start(Fake {
+        goto_config: GoToConfig::Ack,
+        output_config: OutputConfigReply::Echo,
+        stream: bytes.to_vec(),
+        already_measuring: None,
+        ignore_first: 0,
+    });
+    let mut src = XsensSource::open(&config(&p.path)).unwrap();
+    let mut got = Vec::new();
+    while got.len() < want {
+        match src.next_record() {
+            Ok(Some(r)) => got.push(strip(&r)),
+            Ok(None) => break,
+            Err(e) => panic!("after {} records: {e}", got.len()),
+        }
+    }
+    let stats = src.stats();
+    drop(src);
+    run.finish();
+    (got, stats)
+}
+
+#[test]
+fn a_sample_that_is_not_finite_is_dropped_live_as_on_import() {
+    let (bytes, _) = synthetic_capture(
+        200,
+        |k| 1000 + 50 * k as u32,
+        |k| {
+            let mut a = [0.1, 0.2, 9.8];
+            let mut g = [0.0, 0.0, 0.01];
+            if k == 100 {
+                a[0] = f32::NAN;
+            }
+            if k == 150 {
+                g[1] = f32::NEG_INFINITY;
+            }
+            (a, g, [1.0, 0.0, 0.0, 0.0])
+        },
+    );
+    let want: Vec<Record> = xbus::import_bytes(&bytes, std::path::Path::new("nan.bin"))
+        .unwrap()
+        .records
+        .iter()
+        .map(strip)
+        .collect();
+    let (got, stats) = live(&bytes, want.len());
+    // a message's barometer sample comes first live, after its IMU sample
+    // once imported (sorted by time, stably): compare each stream
+    let by_kind = |r: &[Record]| -> (Vec<Record>, Vec<Record>) {
+        r.iter().partition(|r| matches!(r, Record::Imu(_)))
+    };
+    assert!(by_kind(&got) == by_kind(&want), "the live records differ");
+    assert_eq!((stats.imu, stats.non_finite), (198, 2), "{stats:?}");
+    // nothing that the filters downstream or the recorder cannot take
+    assert!(got.iter().all(|r| r.non_finite_field().is_none()));
 }
 
 #[test]

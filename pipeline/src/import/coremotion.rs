@@ -28,8 +28,8 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    baro_record, imu_record, number, rate_note, read_text, sort_by_time, ImportError, Imported,
-    Skipped, Track, STANDARD_GRAVITY,
+    baro_record, drop_non_finite, imu_record, number, rate_note, read_text, sort_by_time,
+    ImportError, Imported, Skipped, Track, STANDARD_GRAVITY,
 };
 
 /// Longest gap interpolated across at 10 Hz, s.
@@ -170,6 +170,12 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     for (k, &t) in baro.t.iter().enumerate() {
         records.push(baro_record(t, baro.v[k][0] * 1000.0, f64::NAN));
     }
+    drop_non_finite(
+        &mut records,
+        &mut skipped,
+        &file(SUFFIXES[0]),
+        &file(SUFFIXES[3]),
+    );
     sort_by_time(&mut records);
 
     notes.push(

@@ -28,8 +28,8 @@
 use std::path::Path;
 
 use super::{
-    baro_record, imu_record, number, rate_note, read_text, sort_by_time, ImportError, Imported,
-    Skipped, Track,
+    baro_record, drop_non_finite, imu_record, number, rate_note, read_text, sort_by_time,
+    ImportError, Imported, Skipped, Track,
 };
 use crate::recording::{Landmark, Record};
 
@@ -270,6 +270,7 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     for &(_, t, floor) in &posi {
         records.push(Record::Landmark(Landmark { t_s: t, floor }));
     }
+    drop_non_finite(&mut records, &mut skipped, input, input);
     sort_by_time(&mut records);
 
     notes.push(rate_note("ACCE", &acc_t.t));
@@ -352,6 +353,16 @@ fn parse_line(tag: &str, f: &[&str]) -> Result<Parsed, String> {
             let n = (w * w + x * x + y * y + z * z).sqrt();
             Ok(Parsed::Quat(app, sensor, [w / n, x / n, y / n, z / n]))
         }
-        _ => Ok(Parsed::Pres(app, sensor, number(f[3], "pressure")?)),
+        _ => {
+            let hpa = number(f[3], "pressure")?;
+            // in Pa, as it is written
+            if !(hpa * 100.0).is_finite() {
+                return Err(format!(
+                    "pressure {} hPa is not finite in Pa",
+                    f[3].trim().chars().take(40).collect::<String>()
+                ));
+            }
+            Ok(Parsed::Pres(app, sensor, hpa))
+        }
     }
 }

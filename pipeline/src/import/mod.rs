@@ -157,6 +157,34 @@ impl Skipped {
     }
 }
 
+/// Drops the records with a required field that is not finite — finite
+/// readings scaled or interpolated past f64's range, e.g. 1e308 hPa — each
+/// named in `skipped` by its file (`baro_file` for barometer records) and
+/// time: recording v1 cannot write them, and the rest is kept.
+pub fn drop_non_finite(
+    records: &mut Vec<Record>,
+    skipped: &mut Skipped,
+    file: &Path,
+    baro_file: &Path,
+) {
+    records.retain(|r| {
+        let Some(field) = r.non_finite_field() else {
+            return true;
+        };
+        let path = if matches!(r, Record::Baro(_)) {
+            baro_file
+        } else {
+            file
+        };
+        skipped.add_at(
+            path,
+            &format!("t = {}", r.t_s()),
+            format!("field {field} is not finite (sample skipped)"),
+        );
+        false
+    });
+}
+
 /// A finite number, or a message saying what is wrong with `text`.
 pub fn number(text: &str, field: &str) -> Result<f64, String> {
     let t = text.trim().trim_matches('"');

@@ -396,6 +396,11 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
                 }
                 None => None,
             };
+            // a finite reading scaled past f64's range: recording v1 cannot write it
+            let records = [imu.map(Record::Imu), baro.map(Record::Baro)];
+            if let Some(f) = records.iter().flatten().find_map(Record::non_finite_field) {
+                return Err(format!("field {f} is not finite"));
+            }
             Ok(Some((imu, baro)))
         })();
         match row {

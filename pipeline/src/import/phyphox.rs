@@ -18,8 +18,8 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    baro_record, imu_record, number, rate_note, read_text, sort_by_time, ImportError, Imported,
-    Skipped, Track,
+    baro_record, drop_non_finite, imu_record, number, rate_note, read_text, sort_by_time,
+    ImportError, Imported, Skipped, Track,
 };
 
 /// Longest gyro gap interpolated across, s.
@@ -86,6 +86,8 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     for (k, &t) in baro.t.iter().enumerate() {
         records.push(baro_record(t, baro.v[k][0] * baro_scale, f64::NAN));
     }
+    let baro_file = baro_path.as_deref().unwrap_or(&acc_path);
+    drop_non_finite(&mut records, &mut skipped, &acc_path, baro_file);
     sort_by_time(&mut records);
 
     notes.extend(meta_notes(input));

@@ -93,6 +93,9 @@ pub fn import_bytes(bytes: &[u8], path: &Path) -> Result<Imported, ImportError> 
                             baro += 1;
                             records.push(Record::Baro(s));
                         }
+                        if let Some(why) = c.dropped {
+                            note_damage(format!("byte {offset}: {why}"), &mut damage);
+                        }
                         if c.lost_before > 0 {
                             note_damage(
                                 format!(
@@ -151,6 +154,12 @@ pub fn import_bytes(bytes: &[u8], path: &Path) -> Result<Imported, ImportError> 
         notes.push(format!(
             "{} messages without SampleTimeFine or sample counter were not used",
             conv.untimed
+        ));
+    }
+    if conv.non_finite > 0 {
+        notes.push(format!(
+            "{} messages dropped: a value that is not finite",
+            conv.non_finite
         ));
     }
     if conv.orientation_not_valid > 0 {

@@ -1,6 +1,7 @@
 //! Decoded messages → altifuse records: timestamps from SampleTimeFine
 //! (with wrap), drops from PacketCounter, barometer as its own stream.
 
+use crate::recording::Record;
 use crate::wire::{BaroSample, Header, ImuSample, BARO_MOBILE};
 
 use super::legacy::LegacyPressure;
@@ -134,6 +135,8 @@ pub struct Converter {
     legacy_last_age: Option<u8>,
     /// Messages without any usable timestamp (skipped).
     pub untimed: u64,
+    /// Messages dropped for a value that is not finite.
+    pub non_finite: u64,
     /// IMU samples whose orientation was dropped because the device flagged
     /// its filter output as not valid (StatusWord/StatusByte bit 1).
     pub orientation_not_valid: u64,
@@ -146,6 +149,27 @@ pub struct Converted {
     pub baro: Option<BaroSample>,
     /// Messages lost just before this one (PacketCounter gap).
     pub lost_before: u64,
+    /// Why the message gave no record, when it had one to give.
+    pub dropped: Option<Dropped>,
+}
+
+/// Why a message was dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dropped {
+    /// This output (named as in the recording: ax, gx, qw, …) is NaN or
+    /// infinite; recording v1 has no way to write it, and the filters
+    /// downstream must not see it.
+    NonFinite { field: &'static str },
+}
+
+impl std::fmt::Display for Dropped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Dropped::NonFinite { field } => {
+                write!(f, "field {field} is not finite (message dropped)")
+            }
+        }
+    }
 }
 
 impl Converter {
@@ -194,10 +218,20 @@ impl Converter {
             ..Default::default()
         };
         if let (Some(acc), Some(gyr)) = (m.acceleration, m.rate_of_turn) {
+            // matrix_to_quat makes a matrix that is not finite the identity:
+            // such a rotation stays not finite, so the message is dropped below
+            let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+            let rotation = |m: [f64; 9]| {
+                if finite(&m) {
+                    matrix_to_quat(m)
+                } else {
+                    [f64::NAN; 4]
+                }
+            };
             let q = m
                 .quaternion
-                .or_else(|| m.rotation_matrix.map(matrix_to_quat))
-                .or_else(|| m.euler_deg.map(|e| matrix_to_quat(euler_deg_to_matrix(e))));
+                .or_else(|| m.rotation_matrix.map(rotation))
+                .or_else(|| m.euler_deg.map(|e| rotation(euler_deg_to_matrix(e))));
             // Bit 1 of the status is "filter valid": without it the device
             // itself says the orientation is not reliable, so the attitude
             // filter downstream estimates it instead.
@@ -235,10 +269,29 @@ impl Converter {
             out.baro = Some(BaroSample {
                 header,
                 pressure_pa: p,
-                temperature_c: m.temperature_c.unwrap_or(f64::NAN),
+                // an optional field: one that is not finite is not given
+                temperature_c: m
+                    .temperature_c
+                    .filter(|t| t.is_finite())
+                    .unwrap_or(f64::NAN),
                 source: BARO_MOBILE,
                 _reserved: 0,
             });
+        }
+        let bad = out
+            .imu
+            .map(Record::Imu)
+            .and_then(|r| r.non_finite_field())
+            .or_else(|| {
+                out.baro
+                    .map(Record::Baro)
+                    .and_then(|r| r.non_finite_field())
+            });
+        if let Some(field) = bad {
+            self.non_finite += 1;
+            out.imu = None;
+            out.baro = None;
+            out.dropped = Some(Dropped::NonFinite { field });
         }
         out
     }
@@ -314,6 +367,56 @@ mod tests {
             0,
         );
         assert!(r.imu.is_none() && c.untimed == 1);
+    }
+
+    #[test]
+    fn a_message_with_a_value_that_is_not_finite_is_dropped() {
+        let mut c = Converter::new(TickWrap::Day);
+        let good = Measurement {
+            packet_counter: Some(1),
+            sample_time_fine: Some(100),
+            acceleration: Some([0.0, 0.0, 9.8]),
+            rate_of_turn: Some([0.1, 0.0, 0.0]),
+            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
+            baro_pressure_pa: Some(101_325),
+            status_word: Some(0x3),
+            ..Default::default()
+        };
+        let mut n = 1;
+        let mut next = |f: &dyn Fn(&mut Measurement)| {
+            n += 1;
+            let mut m = good;
+            m.packet_counter = Some(n);
+            m.sample_time_fine = Some(100 * n as u32);
+            f(&mut m);
+            m
+        };
+        for (m, field) in [
+            (next(&|m| m.acceleration = Some([f64::NAN, 0.0, 9.8])), "ax"),
+            (
+                next(&|m| m.rate_of_turn = Some([0.0, 0.0, f64::INFINITY])),
+                "gz",
+            ),
+            (next(&|m| m.quaternion = Some([f64::NAN; 4])), "qw"),
+            (
+                next(&|m| {
+                    m.quaternion = None;
+                    m.euler_deg = Some([0.0, f64::NEG_INFINITY, 0.0]);
+                }),
+                "qw",
+            ),
+        ] {
+            let r = c.convert(&m, None, 0);
+            assert_eq!(r.dropped, Some(Dropped::NonFinite { field }), "{m:?}");
+            // the whole message: its barometer sample too
+            assert!(r.imu.is_none() && r.baro.is_none());
+            assert_eq!(r.lost_before, 0);
+        }
+        assert_eq!(c.non_finite, 4);
+        // a temperature that is not finite is an optional field not given
+        let r = c.convert(&next(&|m| m.temperature_c = Some(f64::INFINITY)), None, 0);
+        assert!(r.dropped.is_none() && r.imu.is_some());
+        assert!(r.baro.unwrap().temperature_c.is_nan());
     }
 
     #[test]

@@ -148,6 +148,9 @@ pub struct XsensStats {
     pub bad_messages: u64,
     /// Messages lost (PacketCounter gaps).
     pub dropped: u64,
+    /// Messages dropped for a value that is not finite (as the importer
+    /// drops them).
+    pub non_finite: u64,
     pub imu: u64,
     pub baro: u64,
 }
@@ -326,6 +329,7 @@ impl XsensSource {
             frames: self.decoder.frames(),
             skipped_bytes: self.decoder.skipped_bytes(),
             dropped: self.converter.counter.dropped,
+            non_finite: self.converter.non_finite,
             ..self.stats
         }
     }
