@@ -367,7 +367,8 @@ fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
 /// it as `altifuse replay --skip-bad-lines` does (the same estimates), and
 /// its log names the line when it is met and counts them at the end; a file
 /// with no sample at all (a config file given by mistake) is said to have
-/// given nothing.
+/// given nothing, and one with no worn barometer sample (a reference's
+/// only) to give heights that drift.
 #[test]
 fn the_daemon_refuses_a_bad_line_or_says_which_lines_it_skipped() {
     let ns = Namespace::new("badline", "");
@@ -428,4 +429,26 @@ fn the_daemon_refuses_a_bad_line_or_says_which_lines_it_skipped() {
         log.contains("not-a-recording.toml:1: unknown row type"),
         "{log}"
     );
+    assert!(!log.contains("no worn barometer sample"), "{log}");
+
+    // IMU rows and a reference barometer's, no worn one: estimates from the
+    // accelerometer alone, and said (the daemon said nothing)
+    let refonly = ns.path("refonly.csv");
+    let kept: Vec<&str> = text.lines().filter(|l| !l.starts_with("baro,")).collect();
+    assert!(kept.iter().any(|l| l.starts_with("refbaro,")));
+    std::fs::write(&refonly, kept.join("\n") + "\n").unwrap();
+    let mut d = ns.daemon(&[
+        "--replay",
+        refonly.to_str().unwrap(),
+        "--speed",
+        "1000000",
+        "--exit-at-end",
+    ]);
+    assert!(d.wait(Duration::from_secs(60)), "{}", d.log());
+    let log = d.log();
+    assert!(
+        log.contains("the source gave no worn barometer sample"),
+        "{log}"
+    );
+    assert!(!log.contains("no IMU sample"), "{log}");
 }

@@ -204,6 +204,48 @@ fn missing_and_empty_files() {
     assert!(!err.contains("no IMU sample"), "{err}");
 }
 
+/// A recording with only the reference barometer's rows: the reference
+/// corrects the weather, it does not hold the heights, so they drift as with
+/// no barometer, and that is said (the reference's samples were counted as
+/// barometer samples and nothing was said). The summary counts the two apart.
+#[test]
+fn a_reference_barometer_alone_is_said_to_be_no_barometer() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::new();
+    for i in 0..400 {
+        let t = i as f64 * 0.005;
+        text += &imu(t);
+        if i % 50 == 0 {
+            text += &format!("refbaro,{t},101000.0,20.5\n");
+        }
+    }
+    let rec = write(dir.path(), "refonly.csv", &text);
+    let est = dir.path().join("est.csv");
+    let json = dir.path().join("s.json");
+    let out = altifuse()
+        .args(["replay", rec.to_str().unwrap(), "--out"])
+        .arg(&est)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert_eq!(rows(&est), 400);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("warning: ")
+            && err.contains("refonly.csv holds no worn barometer sample, only the reference's 8"),
+        "{err}"
+    );
+    assert!(
+        err.contains("replayed 400 IMU and 0 barometer samples (and 8 of the reference barometer)"),
+        "{err}"
+    );
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(j["baro_samples"].as_u64(), Some(0), "{j}");
+    assert_eq!(j["reference_samples"].as_u64(), Some(8), "{j}");
+}
+
 #[test]
 fn eval_needs_truth_and_scores_it() {
     let dir = tempfile::tempdir().unwrap();

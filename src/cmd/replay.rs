@@ -15,7 +15,7 @@ use altifuse_pipeline::estimate::EstimateWriter;
 use altifuse_pipeline::events::EventWriter;
 use altifuse_pipeline::import::Format;
 use altifuse_pipeline::recording::{Gap, Record, RecordingReader};
-use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel};
+use altifuse_pipeline::wire::{HeightEstimate, VerticalAccel, BARO_REFERENCE};
 use altifuse_pipeline::Config;
 use altifuse_stages::estimator::Prepass;
 use altifuse_stages::steps::StepClassifier;
@@ -100,6 +100,7 @@ pub fn summary_json(
         "recording": recording.display().to_string(),
         "imu_samples": s.imu,
         "baro_samples": s.baro,
+        "reference_samples": s.reference,
         "estimates": s.estimates,
         "elapsed_s": secs,
         "imu_samples_per_s": if secs > 0.0 { s.imu as f64 / secs } else { 0.0 },
@@ -140,7 +141,10 @@ pub fn summary_json(
 #[derive(Debug, Clone, Default)]
 pub struct Summary {
     pub imu: u64,
+    /// The worn barometer's samples (the ones fused).
     pub baro: u64,
+    /// The reference barometer's (it corrects the weather, not the height).
+    pub reference: u64,
     pub estimates: u64,
     pub skipped: u64,
     pub first_skipped: Vec<String>,
@@ -681,6 +685,7 @@ pub fn replay_records<W: Write, V: Write>(
 fn count(s: &mut Summary, rec: &Record) {
     match rec {
         Record::Imu(_) => s.imu += 1,
+        Record::Baro(b) if b.source == BARO_REFERENCE => s.reference += 1,
         Record::Baro(_) => s.baro += 1,
         _ => {}
     }
@@ -819,9 +824,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.quiet {
         let secs = s.elapsed.as_secs_f64().max(1e-9);
         eprintln!(
-            "replayed {} IMU and {} barometer samples in {:.2} s ({:.2} M IMU samples/s); {} estimates -> {}",
+            "replayed {} IMU and {} barometer samples{} in {:.2} s ({:.2} M IMU samples/s); {} estimates -> {}",
             s.imu,
             s.baro,
+            if s.reference > 0 {
+                format!(" (and {} of the reference barometer)", s.reference)
+            } else {
+                String::new()
+            },
             secs,
             s.imu as f64 / secs / 1e6,
             s.estimates,
@@ -869,6 +879,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!(
                 "warning: {} holds no IMU sample, so there is nothing to estimate (a recording v1 has imu rows; another format needs --from)",
                 recording.display()
+            );
+        } else if s.baro == 0 && s.reference > 0 {
+            // the reference only takes the weather out of the worn
+            // barometer's heights: alone it says nothing of the wearer's
+            eprintln!(
+                "warning: {} holds no worn barometer sample, only the reference's {}: the heights are the accelerometer's alone and drift",
+                recording.display(),
+                s.reference
             );
         } else if s.baro == 0 {
             eprintln!(

@@ -50,7 +50,8 @@ pub fn warn_first_skip(source: &dyn SampleSource, warned: &mut bool) {
 
 /// At the end of the source: what was skipped, and a warning when there was
 /// nothing to estimate (a file of another format read as recording v1
-/// gives only bad lines).
+/// gives only bad lines) or no worn barometer to hold the heights (`baro`
+/// counts the worn one's samples: a reference's alone do not).
 pub fn report_end(source: &dyn SampleSource, imu: u64, baro: u64, warned: &mut bool) {
     *warned = true;
     if let Some((n, first)) = source.skipped() {
@@ -65,6 +66,12 @@ pub fn report_end(source: &dyn SampleSource, imu: u64, baro: u64, warned: &mut b
             source = %source.describe(),
             baro,
             "the source gave no IMU sample: nothing was estimated (a file of another format is replayed with source.format, e.g. \"ipin\"; or import it first with `altifuse import`)"
+        );
+    } else if baro == 0 {
+        tracing::warn!(
+            source = %source.describe(),
+            imu,
+            "the source gave no worn barometer sample (a reference's, if any, only corrects the weather): the heights are the accelerometer's alone and drift"
         );
     }
 }
