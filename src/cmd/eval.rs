@@ -78,6 +78,26 @@ pub struct Evaluation {
     pub std: Option<StdCheck>,
 }
 
+/// "3.0x lower" or "2.0x higher": the fused RMS against the baseline's
+/// (a ratio below 1 read "0.5x lower").
+fn rms_words(fused: f64, baro: f64) -> String {
+    if fused < baro {
+        if fused > 0.0 {
+            format!("{:.1}x lower", baro / fused)
+        } else {
+            "far lower".to_string()
+        }
+    } else if fused > baro {
+        if baro > 0.0 {
+            format!("{:.1}x higher", fused / baro)
+        } else {
+            "far higher".to_string()
+        }
+    } else {
+        "no lower".to_string()
+    }
+}
+
 /// Reads a whole recording, stopping at the first bad line with its location.
 /// A whole recording v1; `-` reads standard input.
 pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Record>> {
@@ -213,9 +233,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         println!(
-            "fused RMS is {:.1}x lower than barometer only with the causal average, {:.1}x with the centred one ({} samples scored, first {WARMUP_S} s skipped)",
-            ev.baro_only.rms_m / ev.fused.rms_m,
-            ev.baro_only_centred.rms_m / ev.fused.rms_m,
+            "fused RMS is {} than barometer only with the causal average, {} with the centred one ({} samples scored, first {WARMUP_S} s skipped)",
+            rms_words(ev.fused.rms_m, ev.baro_only.rms_m),
+            rms_words(ev.fused.rms_m, ev.baro_only_centred.rms_m),
             ev.fused.n
         );
         if let Some(c) = ev.std {
