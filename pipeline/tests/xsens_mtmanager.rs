@@ -481,6 +481,10 @@ fn a_wrong_sample_time_fine_costs_its_row() {
         imp.notes
             .iter()
             .any(|n| n.contains("1 rows skipped as bad")),
+        "{:?}",
+        imp.notes
+    );
+}
 
 #[test]
 fn a_reading_scaled_past_the_range_of_f64_is_a_bad_row() {
