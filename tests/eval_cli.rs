@@ -1,5 +1,5 @@
-//! `altifuse eval` on what a user may give it: estimates worse than the
-//! barometer alone.
+//! `altifuse eval` on what a user may give it: a recording without a worn
+//! barometer, estimates worse than the barometer alone.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -38,6 +38,15 @@ fn replayed(rec: &Path, name: &str) -> PathBuf {
     est
 }
 
+/// `rec` without the rows `drop` says to drop, as `name`.
+fn without(rec: &Path, name: &str, drop: impl Fn(&str) -> bool) -> PathBuf {
+    let text = std::fs::read_to_string(rec).unwrap();
+    let kept: Vec<&str> = text.lines().filter(|l| !drop(l)).collect();
+    let p = rec.with_file_name(name);
+    std::fs::write(&p, kept.join("\n") + "\n").unwrap();
+    p
+}
+
 fn eval_json(args: &[&str]) -> (serde_json::Value, String) {
     let mut a = vec!["eval"];
     a.extend(args);
@@ -57,6 +66,59 @@ fn eval_text(args: &[&str]) -> (String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// Without a worn barometer (the reference's rows only, or none at all)
+/// the fused estimate is still scored, and the barometer-only baseline is
+/// said to be unavailable, with why (eval refused to score anything: "no
+/// barometer samples overlap the truth"); in JSON the baseline is null.
+#[test]
+fn eval_scores_the_fused_estimate_without_a_worn_barometer() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = stairs(dir.path());
+    let refonly = without(&rec, "refonly.csv", |l| l.starts_with("baro,"));
+    let imuonly = without(&rec, "imuonly.csv", |l| {
+        l.starts_with("baro,") || l.starts_with("refbaro,")
+    });
+    for (rec, why) in [
+        (
+            &refonly,
+            "the recording holds no worn barometer sample, only the reference's 73",
+        ),
+        (&imuonly, "the recording holds no barometer sample"),
+    ] {
+        let est = replayed(rec, "x.est");
+        let (out, _) = eval_text(&[s(rec), s(&est)]);
+        assert!(
+            out.contains(&format!("barometer only is unavailable: {why};")),
+            "{out}"
+        );
+        let fused = out.lines().find(|l| l.starts_with("fused ")).unwrap();
+        let rms: f64 = fused.split_whitespace().nth(1).unwrap().parse().unwrap();
+        assert!(rms.is_finite() && rms > 0.0, "{out}");
+        assert!(!out.contains("x lower"), "{out}");
+
+        let (v, _) = eval_json(&[s(rec), s(&est)]);
+        assert_eq!(v["fused"]["rms_m"].as_f64(), Some(rms_of(&v)), "{v}");
+        assert!(v["fused"]["n"].as_u64().unwrap() > 10_000, "{v}");
+        for k in ["baro_only", "baro_only_centred", "rms_ratio"] {
+            assert!(v[k].is_null(), "{k}: {v}");
+        }
+        assert_eq!(v["baro_only_unavailable"], why, "{v}");
+        // the plot too, without the barometer's line
+        let png = dir.path().join("nobaro.png");
+        run_ok(&["eval", s(rec), s(&est), "--plot", s(&png)]);
+        assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+    }
+    // with a worn barometer: no reason given
+    let est = replayed(&rec, "st.est");
+    let (v, _) = eval_json(&[s(&rec), s(&est)]);
+    assert!(v["baro_only_unavailable"].is_null(), "{v}");
+    assert!(v["rms_ratio"].as_f64().unwrap() > 1.0, "{v}");
+}
+
+fn rms_of(v: &serde_json::Value) -> f64 {
+    v["fused"]["rms_m"].as_f64().unwrap()
 }
 
 /// A fused RMS above the barometer's is "…x higher" (it read "0.1x lower").

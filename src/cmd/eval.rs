@@ -6,6 +6,7 @@ use altifuse_pipeline::estimate::{
     read_scorable_estimates, read_scorable_estimates_from, EstimateRow,
 };
 use altifuse_pipeline::recording::{Record, RecordingReader};
+use altifuse_pipeline::wire::BARO_REFERENCE;
 use altifuse_pipeline::Config;
 use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
 use anyhow::{bail, Context};
@@ -67,15 +68,41 @@ fn compared(path: &Path, records: &[Record]) -> anyhow::Result<Compared> {
 }
 
 /// Scores of one evaluation.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Evaluation {
     pub fused: Score,
-    /// Barometer only, 1 s trailing (causal) moving average.
-    pub baro_only: Score,
-    /// Barometer only, 1 s centred (non-causal) moving average.
-    pub baro_only_centred: Score,
+    /// Barometer only, 1 s trailing (causal) moving average; `None` when
+    /// it cannot be scored, and [`Evaluation::baro_unavailable`] says why.
+    pub baro_only: Option<Score>,
+    /// Barometer only, 1 s centred (non-causal) moving average, likewise.
+    pub baro_only_centred: Option<Score>,
+    /// Why there is no barometer-only baseline (no worn barometer, say).
+    pub baro_unavailable: Option<String>,
     /// The fused height std against the fused error (`None` without stds).
     pub std: Option<StdCheck>,
+}
+
+/// Why the barometer-only baseline could not be scored.
+fn no_baseline_reason(records: &[Record], heights: usize) -> String {
+    let (mut worn, mut reference) = (0u64, 0u64);
+    for r in records {
+        if let Record::Baro(b) = r {
+            if b.source == BARO_REFERENCE {
+                reference += 1;
+            } else {
+                worn += 1;
+            }
+        }
+    }
+    if worn == 0 && reference > 0 {
+        format!("the recording holds no worn barometer sample, only the reference's {reference}")
+    } else if worn == 0 {
+        "the recording holds no barometer sample".to_string()
+    } else if heights == 0 {
+        format!("none of its {worn} barometer samples gives a corrected height (`altifuse check` tells more)")
+    } else {
+        format!("fewer than 2 of its {heights} barometer heights overlap the truth after the {WARMUP_S} s warm-up")
+    }
 }
 
 /// "3.0x lower" or "2.0x higher": the fused RMS against the baseline's
@@ -141,19 +168,25 @@ pub fn evaluate(
     let h: Vec<f64> = est.iter().map(|r| r.height_m).collect();
     let fused = eval::score(&truth, &t, &h, WARMUP_S)
         .context("no estimates overlap the truth after the 5 s warm-up")?;
-    let baro = |w| {
+    let mut heights = 0;
+    let mut baro = |w| {
         let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0, w);
+        heights = bt.len();
         eval::score(&truth, &bt, &bh, WARMUP_S)
-            .context("no barometer samples overlap the truth after the 5 s warm-up")
     };
-    let baro_only = baro(Window::Trailing)?;
-    let baro_only_centred = baro(Window::Centred)?;
+    let baro_only = baro(Window::Trailing);
+    let baro_only_centred = baro(Window::Centred);
+    // the fused score stands without the baseline (a recording with no
+    // worn barometer was refused unscored)
+    let baro_unavailable = (baro_only.is_none() || baro_only_centred.is_none())
+        .then(|| no_baseline_reason(records, heights));
     let sd: Vec<f64> = est.iter().map(|r| r.height_std_m).collect();
     let std = eval::std_check(&truth, &t, &h, &sd, WARMUP_S, fused.mean_offset_m);
     Ok(Evaluation {
         fused,
         baro_only,
         baro_only_centred,
+        baro_unavailable,
         std,
     })
 }
@@ -192,6 +225,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     if args.json {
         let j = |s: &Score| serde_json::json!({"rms_m": s.rms_m, "max_m": s.max_m, "drift_m_per_h": s.drift_m_per_h, "n": s.n});
+        let jo = |s: &Option<Score>| s.as_ref().map(j);
         let js = |c: &Option<StdCheck>| {
             c.map(|c| {
                 serde_json::json!({
@@ -199,9 +233,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "nees": c.nees, "n": c.n})
             })
         };
-        let mut v = serde_json::json!({"fused": j(&ev.fused), "baro_only": j(&ev.baro_only),
-            "baro_only_centred": j(&ev.baro_only_centred),
-            "rms_ratio": ev.baro_only.rms_m / ev.fused.rms_m,
+        let mut v = serde_json::json!({"fused": j(&ev.fused), "baro_only": jo(&ev.baro_only),
+            "baro_only_centred": jo(&ev.baro_only_centred),
+            "baro_only_unavailable": ev.baro_unavailable,
+            "rms_ratio": ev.baro_only.map(|b| b.rms_m / ev.fused.rms_m),
             "height_std": js(&ev.std)});
         if let Some(o) = &other {
             let mut c = j(&o.score);
@@ -216,28 +251,41 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "estimator", "RMS (m)", "max (m)", "drift (m/h)"
         );
         let mut rows = vec![
-            ("fused".to_string(), &ev.fused),
-            ("baro only, 1 s trailing MA".to_string(), &ev.baro_only),
+            ("fused".to_string(), Some(&ev.fused)),
+            (
+                "baro only, 1 s trailing MA".to_string(),
+                ev.baro_only.as_ref(),
+            ),
             (
                 "baro only, 1 s centred MA".to_string(),
-                &ev.baro_only_centred,
+                ev.baro_only_centred.as_ref(),
             ),
         ];
         if let Some(o) = &other {
-            rows.insert(1, (o.name.clone(), &o.score));
+            rows.insert(1, (o.name.clone(), Some(&o.score)));
         }
         for (name, s) in rows {
-            println!(
-                "{:<28} {:>9.3} {:>9.3} {:>12.3}",
-                name, s.rms_m, s.max_m, s.drift_m_per_h
-            );
+            match s {
+                Some(s) => println!(
+                    "{:<28} {:>9.3} {:>9.3} {:>12.3}",
+                    name, s.rms_m, s.max_m, s.drift_m_per_h
+                ),
+                None => println!("{name:<28} {:>9} {:>9} {:>12}", "-", "-", "-"),
+            }
         }
-        println!(
-            "fused RMS is {} than barometer only with the causal average, {} with the centred one ({} samples scored, first {WARMUP_S} s skipped)",
-            rms_words(ev.fused.rms_m, ev.baro_only.rms_m),
-            rms_words(ev.fused.rms_m, ev.baro_only_centred.rms_m),
-            ev.fused.n
-        );
+        match (&ev.baro_only, &ev.baro_only_centred, &ev.baro_unavailable) {
+            (Some(b), Some(c), _) => println!(
+                "fused RMS is {} than barometer only with the causal average, {} with the centred one ({} samples scored, first {WARMUP_S} s skipped)",
+                rms_words(ev.fused.rms_m, b.rms_m),
+                rms_words(ev.fused.rms_m, c.rms_m),
+                ev.fused.n
+            ),
+            (_, _, why) => println!(
+                "barometer only is unavailable: {}; the fused estimate alone is scored ({} samples, first {WARMUP_S} s skipped)",
+                why.as_deref().unwrap_or("it could not be scored"),
+                ev.fused.n
+            ),
+        }
         if let Some(c) = ev.std {
             println!(
                 "fused height std: the error is within 1σ / 2σ of it {:.0} % / {:.0} % of the time (68 / 95 % if honest), NEES {:.2} (1 if honest)",
@@ -280,8 +328,15 @@ fn plot_eval(
         .iter()
         .map(|r| r.height_m - ev.fused.mean_offset_m)
         .collect();
-    let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0, Window::Trailing);
-    let bh: Vec<f64> = bh.iter().map(|v| v - ev.baro_only.mean_offset_m).collect();
+    // with no baseline scored there is no offset to remove: not drawn
+    let (bt, bh) = match &ev.baro_only {
+        Some(b) => {
+            let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0, Window::Trailing);
+            let bh: Vec<f64> = bh.iter().map(|v| v - b.mean_offset_m).collect();
+            (bt, bh)
+        }
+        None => (Vec::new(), Vec::new()),
+    };
     let err = |ts: &[f64], hs: &[f64]| -> Vec<f64> {
         ts.iter()
             .zip(hs)
@@ -316,11 +371,14 @@ fn plot_eval(
         })
         .collect();
     let mut title = format!(
-        "{}: fused RMS {:.3} m, max {:.3} m; barometer only RMS {:.3} m",
+        "{}: fused RMS {:.3} m, max {:.3} m; barometer only {}",
         rec_path.file_name().unwrap_or_default().to_string_lossy(),
         ev.fused.rms_m,
         ev.fused.max_m,
-        ev.baro_only.rms_m
+        match &ev.baro_only {
+            Some(b) => format!("RMS {:.3} m", b.rms_m),
+            None => "unavailable".to_string(),
+        }
     );
     if let Some(o) = other {
         title += &format!(
