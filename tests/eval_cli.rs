@@ -1,5 +1,6 @@
 //! `altifuse eval` on what a user may give it: a recording without a worn
-//! barometer, estimates worse than the barometer alone.
+//! barometer, estimates of a part of the recording only, estimates worse
+//! than the barometer alone.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -44,6 +45,17 @@ fn without(rec: &Path, name: &str, drop: impl Fn(&str) -> bool) -> PathBuf {
     let kept: Vec<&str> = text.lines().filter(|l| !drop(l)).collect();
     let p = rec.with_file_name(name);
     std::fs::write(&p, kept.join("\n") + "\n").unwrap();
+    p
+}
+
+/// The estimate rows of `est` for which `keep(t)` holds, as `name`.
+fn estimates_where(est: &Path, name: &str, keep: impl Fn(f64) -> bool) -> PathBuf {
+    let text = std::fs::read_to_string(est).unwrap();
+    let mut lines = text.lines();
+    let mut out = vec![lines.next().unwrap()];
+    out.extend(lines.filter(|l| keep(l.split(',').next().unwrap().parse().unwrap())));
+    let p = est.with_file_name(name);
+    std::fs::write(&p, out.join("\n") + "\n").unwrap();
     p
 }
 
@@ -119,6 +131,59 @@ fn eval_scores_the_fused_estimate_without_a_worn_barometer() {
 
 fn rms_of(v: &serde_json::Value) -> f64 {
     v["fused"]["rms_m"].as_f64().unwrap()
+}
+
+/// Estimates of a part of the recording are scored beside a barometer-only
+/// baseline of the same part (it was scored over all of the recording, and
+/// the two RMS compared), and a note says they cover only part of the truth;
+/// `--compare` with a file of another span says so too.
+#[test]
+fn eval_scores_the_baseline_over_the_span_of_the_estimates() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = stairs(dir.path());
+    let est = replayed(&rec, "st.est");
+    let (full, err) = eval_json(&[s(&rec), s(&est)]);
+    assert!(!err.contains("note:"), "{err}");
+    let n_full = full["baro_only"]["n"].as_u64().unwrap();
+    // the first 25 s (0–24.995 s), and the last 30 s
+    let head = estimates_where(&est, "head.est", |t| t < 24.999);
+    let tail = estimates_where(&est, "tail.est", |t| t >= 43.0);
+    for (part, from, to) in [(&head, 0.0, 25.0), (&tail, 43.0, 73.1)] {
+        let (v, err) = eval_json(&[s(&rec), s(part)]);
+        let f = |k: &str, x: &str| v[k][x].as_f64().unwrap();
+        for b in ["baro_only", "baro_only_centred"] {
+            // 25 Hz over the 20 or 25 s scored, not the 68 s of all of it
+            let n = v[b]["n"].as_u64().unwrap();
+            assert!(n < n_full / 2, "{b}: {n} of {n_full}: {v}");
+        }
+        assert!((f("fused", "from_s") - (from + 5.0)).abs() < 0.01, "{v}");
+        assert!((f("fused", "to_s") - to).abs() < 0.01, "{v}");
+        for b in ["baro_only", "baro_only_centred"] {
+            assert!(f(b, "from_s") >= f("fused", "from_s"), "{b}: {v}");
+            assert!(f(b, "to_s") <= f("fused", "to_s"), "{b}: {v}");
+            assert!(f(b, "to_s") > f("fused", "to_s") - 0.1, "{b}: {v}");
+        }
+        let note = format!(
+            "note: the estimates cover {from:.1}–{to:.1} s of the truth's 0.0–73.1 s: scored over {:.1}–{to:.1} s only",
+            from + 5.0
+        );
+        assert!(err.contains(&note), "{err}");
+        // the table says so too, under it
+        let (out, _) = eval_text(&[s(&rec), s(part)]);
+        assert!(out.trim_end().ends_with(&note), "{out}");
+    }
+    // --compare: the second file's span is not the first's
+    let (v, err) = eval_json(&[s(&rec), s(&est), "--compare", s(&head)]);
+    assert!(
+        err.contains("note: the estimates of head.est cover 0.0–25.0 s of the truth's 0.0–73.1 s"),
+        "{err}"
+    );
+    assert!(
+        err.contains("note: head.est is scored over 5.0–25.0 s, the estimates (and barometer only) over 5.0–73.1 s"),
+        "{err}"
+    );
+    assert_eq!(v["baro_only"]["n"].as_u64(), Some(n_full), "{v}");
+    assert_eq!(v["notes"].as_array().unwrap().len(), 2, "{v}");
 }
 
 /// A fused RMS above the barometer's is "…x higher" (it read "0.1x lower").

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use altifuse_pipeline::estimate::{
     read_scorable_estimates, read_scorable_estimates_from, EstimateRow,
 };
-use altifuse_pipeline::recording::{Record, RecordingReader};
+use altifuse_pipeline::recording::{Record, RecordingReader, TruthSample};
 use altifuse_pipeline::wire::BARO_REFERENCE;
 use altifuse_pipeline::Config;
 use altifuse_stages::eval::{self, Score, StdCheck, Window, WARMUP_S};
@@ -71,8 +71,9 @@ fn compared(path: &Path, records: &[Record]) -> anyhow::Result<Compared> {
 #[derive(Debug, Clone)]
 pub struct Evaluation {
     pub fused: Score,
-    /// Barometer only, 1 s trailing (causal) moving average; `None` when
-    /// it cannot be scored, and [`Evaluation::baro_unavailable`] says why.
+    /// Barometer only, 1 s trailing (causal) moving average, over the
+    /// fused score's span; `None` when it cannot be scored there, and
+    /// [`Evaluation::baro_unavailable`] says why.
     pub baro_only: Option<Score>,
     /// Barometer only, 1 s centred (non-causal) moving average, likewise.
     pub baro_only_centred: Option<Score>,
@@ -80,10 +81,31 @@ pub struct Evaluation {
     pub baro_unavailable: Option<String>,
     /// The fused height std against the fused error (`None` without stds).
     pub std: Option<StdCheck>,
+    /// The times of the first and last truth row and estimate, s.
+    pub truth_span_s: (f64, f64),
+    pub estimates_span_s: (f64, f64),
 }
 
-/// Why the barometer-only baseline could not be scored.
-fn no_baseline_reason(records: &[Record], heights: usize) -> String {
+/// An estimate starting or ending this much inside the truth covers only
+/// part of it (less is a sample or two of a different rate).
+const COVER_TOLERANCE_S: f64 = 1.0;
+
+/// `(t, h)` (barometer-only heights, all of the recording's) scored over
+/// `span` only (the fused score's), after their own warm-up: the two
+/// figures are then of the same stretch of truth (a baseline over all of
+/// it beside estimates of a part was no comparison).
+fn score_within(truth: &[TruthSample], t: &[f64], h: &[f64], span: (f64, f64)) -> Option<Score> {
+    let from = span.0.max(t.first()? + WARMUP_S);
+    let (t, h): (Vec<f64>, Vec<f64>) = t
+        .iter()
+        .zip(h)
+        .filter(|(&x, _)| x >= from && x <= span.1)
+        .unzip();
+    eval::score(truth, &t, &h, 0.0)
+}
+
+/// Why the barometer-only baseline could not be scored over `span`.
+fn no_baseline_reason(records: &[Record], heights: usize, span: (f64, f64)) -> String {
     let (mut worn, mut reference) = (0u64, 0u64);
     for r in records {
         if let Record::Baro(b) = r {
@@ -101,7 +123,10 @@ fn no_baseline_reason(records: &[Record], heights: usize) -> String {
     } else if heights == 0 {
         format!("none of its {worn} barometer samples gives a corrected height (`altifuse check` tells more)")
     } else {
-        format!("fewer than 2 of its {heights} barometer heights overlap the truth after the {WARMUP_S} s warm-up")
+        format!(
+            "fewer than 2 barometer samples within the span scored, {:.1}–{:.1} s (after the barometer's own {WARMUP_S} s warm-up)",
+            span.0, span.1
+        )
     }
 }
 
@@ -122,6 +147,26 @@ fn rms_words(fused: f64, baro: f64) -> String {
         }
     } else {
         "no lower".to_string()
+    }
+}
+
+/// A note when `est` (named `name`) starts or ends well inside the truth:
+/// its figures are of a part of it only.
+fn coverage_note(name: &str, est: (f64, f64), truth: (f64, f64), scored: &Score) -> Option<String> {
+    if est.0 <= truth.0 + COVER_TOLERANCE_S && est.1 >= truth.1 - COVER_TOLERANCE_S {
+        return None;
+    }
+    Some(format!(
+        "note: {name} cover {:.1}–{:.1} s of the truth's {:.1}–{:.1} s: scored over {:.1}–{:.1} s only",
+        est.0, est.1, truth.0, truth.1, scored.first_s, scored.last_s
+    ))
+}
+
+/// The first and last time of `rows`, s.
+fn span_of(rows: &[EstimateRow]) -> (f64, f64) {
+    match (rows.first(), rows.last()) {
+        (Some(a), Some(b)) => (a.t_s, b.t_s),
+        _ => (f64::NAN, f64::NAN),
     }
 }
 
@@ -168,18 +213,20 @@ pub fn evaluate(
     let h: Vec<f64> = est.iter().map(|r| r.height_m).collect();
     let fused = eval::score(&truth, &t, &h, WARMUP_S)
         .context("no estimates overlap the truth after the 5 s warm-up")?;
+    // averaged over all of the recording, scored over the fused span
+    let span = (fused.first_s, fused.last_s);
     let mut heights = 0;
     let mut baro = |w| {
         let (bt, bh) = eval::baro_only(records, &cfg.barometer, 1.0, w);
         heights = bt.len();
-        eval::score(&truth, &bt, &bh, WARMUP_S)
+        score_within(&truth, &bt, &bh, span)
     };
     let baro_only = baro(Window::Trailing);
     let baro_only_centred = baro(Window::Centred);
     // the fused score stands without the baseline (a recording with no
     // worn barometer was refused unscored)
     let baro_unavailable = (baro_only.is_none() || baro_only_centred.is_none())
-        .then(|| no_baseline_reason(records, heights));
+        .then(|| no_baseline_reason(records, heights, span));
     let sd: Vec<f64> = est.iter().map(|r| r.height_std_m).collect();
     let std = eval::std_check(&truth, &t, &h, &sd, WARMUP_S, fused.mean_offset_m);
     Ok(Evaluation {
@@ -188,6 +235,8 @@ pub fn evaluate(
         baro_only_centred,
         baro_unavailable,
         std,
+        truth_span_s: (truth[0].t_s, truth[truth.len() - 1].t_s),
+        estimates_span_s: span_of(est),
     })
 }
 
@@ -223,8 +272,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Some(compared(p, &records)?),
         None => None,
     };
+    let mut notes: Vec<String> = coverage_note(
+        "the estimates",
+        ev.estimates_span_s,
+        ev.truth_span_s,
+        &ev.fused,
+    )
+    .into_iter()
+    .collect();
+    if let Some(o) = &other {
+        let name = format!("the estimates of {}", o.name);
+        notes.extend(coverage_note(
+            &name,
+            span_of(&o.est),
+            ev.truth_span_s,
+            &o.score,
+        ));
+        let (a, b) = (&o.score, &ev.fused);
+        if (a.first_s - b.first_s).abs() > COVER_TOLERANCE_S
+            || (a.last_s - b.last_s).abs() > COVER_TOLERANCE_S
+        {
+            notes.push(format!(
+                "note: {} is scored over {:.1}–{:.1} s, the estimates (and barometer only) over {:.1}–{:.1} s: its figures are of another stretch",
+                o.name, a.first_s, a.last_s, b.first_s, b.last_s
+            ));
+        }
+    }
     if args.json {
-        let j = |s: &Score| serde_json::json!({"rms_m": s.rms_m, "max_m": s.max_m, "drift_m_per_h": s.drift_m_per_h, "n": s.n});
+        let j = |s: &Score| {
+            serde_json::json!({"rms_m": s.rms_m, "max_m": s.max_m, "drift_m_per_h": s.drift_m_per_h, "n": s.n,
+            "from_s": s.first_s, "to_s": s.last_s})
+        };
         let jo = |s: &Option<Score>| s.as_ref().map(j);
         let js = |c: &Option<StdCheck>| {
             c.map(|c| {
@@ -237,7 +315,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "baro_only_centred": jo(&ev.baro_only_centred),
             "baro_only_unavailable": ev.baro_unavailable,
             "rms_ratio": ev.baro_only.map(|b| b.rms_m / ev.fused.rms_m),
-            "height_std": js(&ev.std)});
+            "height_std": js(&ev.std),
+            "truth_span_s": [ev.truth_span_s.0, ev.truth_span_s.1],
+            "estimates_span_s": [ev.estimates_span_s.0, ev.estimates_span_s.1],
+            "notes": notes});
         if let Some(o) = &other {
             let mut c = j(&o.score);
             c["file"] = o.name.clone().into();
@@ -245,6 +326,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             v["compare"] = c;
         }
         println!("{v}");
+        // said to a reader too (the JSON has them under "notes")
+        for n in &notes {
+            eprintln!("{n}");
+        }
     } else {
         println!(
             "{:<28} {:>9} {:>9} {:>12}",
@@ -293,6 +378,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 100.0 * c.within_2,
                 c.nees
             );
+        }
+        for n in &notes {
+            println!("{n}");
         }
     }
     if let Some(p) = &args.plot {

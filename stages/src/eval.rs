@@ -30,6 +30,10 @@ pub struct Score {
     pub mean_offset_m: f64,
     /// Samples scored.
     pub n: usize,
+    /// Times of the first and last sample scored, s: the stretch of truth
+    /// the figures are of (another estimate is compared over the same).
+    pub first_s: f64,
+    pub last_s: f64,
 }
 
 /// Linear interpolation of `(t, v)` (sorted by `t`) at `x`; clamps at the ends.
@@ -89,6 +93,8 @@ pub fn score(truth: &[TruthSample], t: &[f64], h: &[f64], warmup_s: f64) -> Opti
         drift_m_per_h: slope * 3600.0,
         mean_offset_m: mean,
         n: errs.len(),
+        first_s: errs[0].0,
+        last_s: errs[errs.len() - 1].0,
     })
 }
 
@@ -296,6 +302,8 @@ mod tests {
         let s = score(&tr, &t, &h, WARMUP_S).unwrap();
         assert!(s.rms_m < 1e-9 && s.max_m < 1e-9, "{s:?}");
         assert!((s.mean_offset_m - 3.0).abs() < 1e-9);
+        // the span scored: after the warm-up, to the end of the truth
+        assert!((s.first_s - 5.0).abs() < 1e-9 && s.last_s == 20.0, "{s:?}");
     }
 
     #[test]
