@@ -6,6 +6,7 @@ use std::path::Path;
 use anyhow::{anyhow, Context};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// One series in a panel.
 pub struct Line<'a> {
@@ -75,6 +76,103 @@ fn decimate(t: &[f64], v: &[f64], max: usize) -> Vec<(f64, f64)> {
         }
     }
     out
+}
+
+/// The title's font size, px, and the least it is shrunk to before it is
+/// put on more lines.
+const TITLE_PX: u32 = 26;
+const TITLE_MIN_PX: u32 = 20;
+/// Kept clear at each side of the title, px.
+const TITLE_SIDE_PX: u32 = 20;
+
+/// Width of `text` in the title's font at `px`, px (a missing font: an
+/// estimate, so the title is still fitted).
+fn title_width(text: &str, px: u32) -> u32 {
+    register_fonts();
+    ("sans-serif", px)
+        .into_font()
+        .box_size(text)
+        .map(|(w, _)| w)
+        .unwrap_or(text.chars().count() as u32 * px * 6 / 10)
+}
+
+/// `title` fitted to `width` px: on one line at the largest size from
+/// [`TITLE_PX`] down to [`TITLE_MIN_PX`] that fits, else broken after its
+/// "; " (then its spaces) into the fewest lines that fit at [`TITLE_PX`]
+/// or less. Drawn at 26 px on one line, a title of two estimates ran off
+/// both ends of the 1400 px plot, the recording's name with it.
+fn fit_title(title: &str, width: u32) -> (Vec<String>, u32) {
+    for px in (TITLE_MIN_PX..=TITLE_PX).rev() {
+        if title_width(title, px) <= width {
+            return (vec![title.to_string()], px);
+        }
+    }
+    let mut px = TITLE_PX;
+    loop {
+        let lines = wrap(title, px, width);
+        let fits = lines.iter().all(|l| title_width(l, px) <= width);
+        if fits || px <= 10 {
+            return (lines, px);
+        }
+        px -= 2;
+    }
+}
+
+/// `text` in lines of at most `width` px at `px`: broken after a "; "
+/// where it can be, after a space where a part is too long alone.
+fn wrap(text: &str, px: u32, width: u32) -> Vec<String> {
+    fn add(lines: &mut Vec<String>, piece: &str, px: u32, width: u32) {
+        match lines.last_mut() {
+            Some(last) if title_width(&format!("{last} {piece}"), px) <= width => {
+                last.push(' ');
+                last.push_str(piece);
+            }
+            _ => lines.push(piece.to_string()),
+        }
+    }
+    let mut lines = Vec::new();
+    let parts: Vec<&str> = text.split("; ").collect();
+    for (i, part) in parts.iter().enumerate() {
+        // the ";" stays with the part before the break
+        let part = if i + 1 < parts.len() {
+            format!("{part};")
+        } else {
+            part.to_string()
+        };
+        if title_width(&part, px) <= width {
+            add(&mut lines, &part, px, width);
+        } else {
+            // too long alone: it starts a line, filled word by word
+            let mut words = part.split(' ');
+            lines.push(words.next().unwrap_or_default().to_string());
+            for w in words {
+                add(&mut lines, w, px, width);
+            }
+        }
+    }
+    lines
+}
+
+/// Draws `title` (fitted, [`fit_title`]) across the top of `root`: the
+/// area below it.
+fn titled<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+) -> anyhow::Result<DrawingArea<DB, Shift>>
+where
+    DB::ErrorType: 'static,
+{
+    let (w, _) = root.dim_in_pixel();
+    let (lines, px) = fit_title(title, w.saturating_sub(2 * TITLE_SIDE_PX));
+    let style =
+        TextStyle::from(("sans-serif", px).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+    let line_h = (px * 5 / 4) as i32;
+    let pad = 5;
+    for (i, l) in lines.iter().enumerate() {
+        root.draw_text(l, &style, (w as i32 / 2, pad + i as i32 * line_h))?;
+    }
+    let top = 2 * pad + lines.len() as i32 * line_h;
+    Ok(root.margin(top, 0, 0, 0))
 }
 
 /// What a plot file is written as.
@@ -150,7 +248,7 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 26))?;
+    let root = titled(root, title)?;
     let areas = root.split_evenly((panels.len(), 1));
     for (area, panel) in areas.iter().zip(panels) {
         let series: Vec<(Vec<(f64, f64)>, &Line)> = panel
@@ -239,6 +337,44 @@ mod tests {
             assert!(e.to_string().contains(".png, .jpg or .svg"), "{e}");
             assert!(!p.exists());
         }
+    }
+
+    /// The title of `eval --compare --plot` (26 px on one line) ran off both
+    /// ends of the plot; fitted, every line is within the width at the size
+    /// drawn, and nothing of it is lost.
+    #[test]
+    fn the_title_fits_the_width() {
+        let width = 1400 - 2 * TITLE_SIDE_PX;
+        let short = "stairs.csv: fused RMS 0.031 m, max 0.104 m; barometer only RMS 0.092 m";
+        // the tester's: ran off both ends at 26 px
+        let both = "stairs.csv: fused RMS 0.031 m, max 0.104 m; barometer only RMS 0.092 m; stairs_smoothed.est RMS 0.008 m, max 0.021 m";
+        assert!(
+            title_width(both, TITLE_PX) > width,
+            "the case: it did not fit"
+        );
+        let long = "stairs_phone_seed_1_recorded_at_home.csv: fused RMS 0.031 m, max 0.104 m; barometer only RMS 0.092 m; stairs_phone_seed_1_smoothed_lag_10.est RMS 0.008 m, max 0.021 m";
+        assert!(
+            title_width(long, TITLE_MIN_PX) > width,
+            "too long for one line"
+        );
+        for (title, lines) in [(short, 1), (both, 1), (long, 2)] {
+            let (fitted, px) = fit_title(title, width);
+            assert_eq!(fitted.len(), lines, "{fitted:?}");
+            assert!(px >= TITLE_MIN_PX, "{px} px");
+            for l in &fitted {
+                assert!(title_width(l, px) <= width, "{l:?} at {px} px");
+            }
+            assert_eq!(fitted.join(" "), title);
+        }
+        assert_eq!(fit_title(short, width).1, TITLE_PX);
+        // one word wider than the plot: the rest still on lines that fit
+        let word = "x".repeat(200);
+        let (fitted, px) = fit_title(&format!("{word}: fused RMS 0.031 m"), 600);
+        assert!(fitted.len() >= 2 && px >= 10, "{fitted:?}");
+        assert!(
+            fitted[1..].iter().all(|l| title_width(l, px) <= 600),
+            "{fitted:?}"
+        );
     }
 
     #[test]
