@@ -27,9 +27,25 @@ pub fn error_line(e: &anyhow::Error) -> String {
     line
 }
 
+/// `n` with its noun, `one` or `many` as `n` asks: "1 gap", "3 gaps" (a
+/// message of a count read "1 gaps").
+pub fn counted(n: impl Into<u64>, one: &str, many: &str) -> String {
+    match n.into() {
+        1 => format!("1 {one}"),
+        n => format!("{n} {many}"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::error_line;
+    use super::{counted, error_line};
+
+    #[test]
+    fn one_is_singular() {
+        assert_eq!(counted(1u64, "gap", "gaps"), "1 gap");
+        assert_eq!(counted(0u64, "gap", "gaps"), "0 gaps");
+        assert_eq!(counted(2u32, "bad line", "bad lines"), "2 bad lines");
+    }
 
     #[derive(Debug, thiserror::Error)]
     #[error("cannot read {path}: {source}")]

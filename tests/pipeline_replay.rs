@@ -410,7 +410,7 @@ fn the_daemon_refuses_a_bad_line_or_says_which_lines_it_skipped() {
         log.contains("skipping a bad line") && log.contains("bad.csv:501:"),
         "{log}"
     );
-    assert!(log.contains("1 bad lines were skipped"), "{log}");
+    assert!(log.contains("1 bad line was skipped: "), "{log}");
     let offline = offline_estimates(&rec, &altifuse_pipeline::Config::default());
     assert!(std::fs::read(out.join("estimates.csv")).unwrap() == offline);
 

@@ -122,7 +122,7 @@ fn a_bad_line_stops_with_its_line_number_and_keeps_what_was_good() {
         .unwrap();
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("skipped 1 bad lines"), "{err}");
+    assert!(err.contains("skipped 1 bad line:"), "{err}");
     assert_eq!(rows(&est), 199);
 }
 
@@ -244,6 +244,51 @@ fn a_reference_barometer_alone_is_said_to_be_no_barometer() {
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(j["baro_samples"].as_u64(), Some(0), "{j}");
     assert_eq!(j["reference_samples"].as_u64(), Some(8), "{j}");
+}
+
+/// One gap and one skipped line are said in the singular (it read
+/// "1 gaps in the input; the first:").
+#[test]
+fn one_gap_and_one_bad_line_are_singular() {
+    let dir = tempfile::tempdir().unwrap();
+    // the barometer silent from 4 to 6 s: one gap, in its stream alone
+    let mut text: String = at_rest()
+        .lines()
+        .filter(|l| {
+            let mut f = l.split(',');
+            let (kind, t) = (
+                f.next().unwrap(),
+                f.next().and_then(|t| t.parse::<f64>().ok()),
+            );
+            !(kind == "baro" && t.is_some_and(|t| t > 4.0 && t < 6.0))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    text += "imu,not a number\n";
+    let rec = write(dir.path(), "gap.csv", &text);
+    let est = dir.path().join("est.csv");
+    let out = altifuse()
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+            "--skip-bad-lines",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("warning: 1 gap in the input:\n  "), "{err}");
+    assert!(
+        err.contains("baro stream silent from t = 4 to t = 6"),
+        "{err}"
+    );
+    assert!(err.contains("skipped 1 bad line:\n  "), "{err}");
+    assert!(
+        !err.contains("1 gaps") && !err.contains("1 bad lines"),
+        "{err}"
+    );
 }
 
 #[test]

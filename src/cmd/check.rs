@@ -212,14 +212,18 @@ pub fn report(k: &Checked) -> String {
         }
     };
     let mut s = format!(
-        "{}: {} IMU samples{}, {} barometer samples{}, {}, {:.0} s\n{}\n",
+        "{}: {}{}, {}{}, {}, {:.0} s\n{}\n",
         k.recording,
-        k.imu_samples,
+        crate::counted(k.imu_samples, "IMU sample", "IMU samples"),
         rate(k.imu_rate_hz),
-        k.baro_samples,
+        crate::counted(k.baro_samples, "barometer sample", "barometer samples"),
         rate(c.baro_rate_hz),
         if k.reference_samples > 0 {
-            format!("{} reference barometer samples", k.reference_samples)
+            crate::counted(
+                k.reference_samples,
+                "reference barometer sample",
+                "reference barometer samples",
+            )
         } else {
             "no reference barometer".to_string()
         },

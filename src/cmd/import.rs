@@ -156,9 +156,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut e = std::io::stderr().lock();
         let _ = writeln!(
             e,
-            "wrote {} ({} rows) from {} ({})",
+            "wrote {} ({}) from {} ({})",
             args.out.display(),
-            imported.records.len(),
+            crate::counted(imported.records.len() as u64, "row", "rows"),
             input.display(),
             args.from.name()
         );
@@ -207,7 +207,8 @@ fn summary(records: &[Record]) -> Vec<String> {
                 String::new()
             };
             format!(
-                "{name}: {n} rows, t {t0:.3} … {t1:.3} s ({:.1} s{rate})",
+                "{name}: {}, t {t0:.3} … {t1:.3} s ({:.1} s{rate})",
+                crate::counted(n as u64, "row", "rows"),
                 t1 - t0
             )
         })

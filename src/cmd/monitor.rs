@@ -244,10 +244,10 @@ impl Screen {
                 };
                 let _ = writeln!(
                     s,
-                    "{} {mode} {:+.2} m, {} steps{floor}, ended {:.0} s ago",
+                    "{} {mode} {:+.2} m, {}{floor}, ended {:.0} s ago",
                     if i == 0 { "transits " } else { "         " },
                     ev.rise_m,
-                    ev.steps,
+                    crate::counted(ev.steps, "step", "steps"),
                     (e.header.sensor_time_s - ev.t_end_s).max(0.0)
                 );
             }
@@ -259,8 +259,9 @@ impl Screen {
         }
         let _ = writeln!(
             s,
-            "received  {} estimates, {} lost by this monitor",
-            self.estimates, self.lost
+            "received  {}, {} lost by this monitor",
+            crate::counted(self.estimates, "estimate", "estimates"),
+            self.lost
         );
         self.render_stages(&mut s);
         s

@@ -24,13 +24,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (stop, ready) = (AtomicBool::new(false), AtomicBool::new(false));
     let s = record_ipc(&cfg, &args.out, &stop, &ready, false)?;
     eprintln!(
-        "altifuse record: {} raw rows, {} estimates into {} ({} raw and {} estimates lost by the recorder{})",
-        s.raw_rows,
-        s.estimates,
+        "altifuse record: {}, {} into {} ({} raw and {} estimates lost by the recorder{})",
+        crate::counted(s.raw_rows, "raw row", "raw rows"),
+        crate::counted(s.estimates, "estimate", "estimates"),
         args.out.display(),
         s.raw_lost,
         s.estimates_lost,
-        if s.end_of_stream { "; end of stream" } else { "" }
+        if s.end_of_stream {
+            "; end of stream"
+        } else {
+            ""
+        }
     );
     if s.runs > 1 {
         let d = args.out.display();

@@ -824,7 +824,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.quiet {
         let secs = s.elapsed.as_secs_f64().max(1e-9);
         eprintln!(
-            "replayed {} IMU and {} barometer samples{} in {:.2} s ({:.2} M IMU samples/s); {} estimates -> {}",
+            "replayed {} IMU and {} barometer samples{} in {:.2} s ({:.2} M IMU samples/s); {} -> {}",
             s.imu,
             s.baro,
             if s.reference > 0 {
@@ -834,7 +834,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             },
             secs,
             s.imu as f64 / secs / 1e6,
-            s.estimates,
+            crate::counted(s.estimates, "estimate", "estimates"),
             crate::paths::output_name(&args.out)
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
@@ -862,15 +862,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         match s.unbridged {
             Some(0) => eprintln!("smoothed offline (each height from the barometer before and after it)"),
             Some(n) => eprintln!(
-                "smoothed offline; at {n} samples the smoother could not bridge the filter's chain and kept its estimate"
+                "smoothed offline; at {} the smoother could not bridge the filter's chain and kept its estimate",
+                crate::counted(n, "sample", "samples")
             ),
             None => {}
         }
         if let Some(p) = &args.events {
-            eprintln!("{} step and transit events -> {}", s.events, p.display());
+            eprintln!(
+                "{} -> {}",
+                crate::counted(s.events, "step or transit event", "step and transit events"),
+                p.display()
+            );
         }
         if s.skipped > 0 {
-            eprintln!("skipped {} bad lines; the first:", s.skipped);
+            match s.skipped {
+                1 => eprintln!("skipped 1 bad line:"),
+                n => eprintln!("skipped {n} bad lines; the first:"),
+            }
             for l in &s.first_skipped {
                 eprintln!("  {l}");
             }
@@ -895,7 +903,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         if s.gap_count > 0 {
-            eprintln!("warning: {} gaps in the input; the first:", s.gap_count);
+            match s.gap_count {
+                1 => eprintln!("warning: 1 gap in the input:"),
+                n => eprintln!("warning: {n} gaps in the input; the first:"),
+            }
             for g in s.gaps.iter().take(5) {
                 eprintln!(
                     "  {}:{}: {} stream silent from t = {} to t = {}",

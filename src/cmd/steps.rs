@@ -181,15 +181,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &mut |ev| printer.print(ev),
         )?;
         eprintln!(
-            "altifuse steps: {} samples classified, {} events; lost by this consumer: {} estimates, {} verticals, {} unpaired; {} ends, {} restarts, {} publish failures",
-            st.classified,
-            st.events,
-            st.lost_estimates,
-            st.lost_verticals,
+            "altifuse steps: {} classified, {}; lost by this consumer: {}, {}, {} unpaired; {}, {}, {}",
+            crate::counted(st.classified, "sample", "samples"),
+            crate::counted(st.events, "event", "events"),
+            crate::counted(st.lost_estimates, "estimate", "estimates"),
+            crate::counted(st.lost_verticals, "vertical", "verticals"),
             st.unpaired,
-            st.ends,
-            st.restarts,
-            st.publish_failed
+            crate::counted(st.ends, "end", "ends"),
+            crate::counted(st.restarts, "restart", "restarts"),
+            crate::counted(st.publish_failed, "publish failure", "publish failures")
         );
     } else {
         let input = t.subscriber(&EVENTS)?;
@@ -217,7 +217,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
             }
         }
-        eprintln!("altifuse steps: {received} events received");
+        eprintln!(
+            "altifuse steps: {} received",
+            crate::counted(received, "event", "events")
+        );
     }
     printer.flush();
     Ok(())

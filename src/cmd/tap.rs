@@ -355,6 +355,9 @@ fn tap<T: Row>(input: Inlet<T>, args: &Args, prefix: &str, suffix: &str) -> anyh
         }
     }
     let _ = out.flush();
-    eprintln!("altifuse tap: {received} samples, {lost} lost by this tap");
+    eprintln!(
+        "altifuse tap: {}, {lost} lost by this tap",
+        crate::counted(received, "sample", "samples")
+    );
     Ok(())
 }

@@ -58,7 +58,11 @@ pub fn report_end(source: &dyn SampleSource, imu: u64, baro: u64, warned: &mut b
         tracing::warn!(
             source = %source.describe(),
             skipped = n,
-            "{n} bad lines were skipped; the first: {first}"
+            "{}",
+            match n {
+                1 => format!("1 bad line was skipped: {first}"),
+                n => format!("{n} bad lines were skipped; the first: {first}"),
+            }
         );
     }
     if imu == 0 {

@@ -174,8 +174,9 @@ pub fn log_report(name: &str, s: &StageStats) {
 /// the innovation gate, re-openings, zero-velocity updates, rest, resets.
 pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
     let mut line = format!(
-        "filter: {} barometer samples fused, {} rejected by the gate",
-        c.baro_fused, c.baro_rejected
+        "filter: {} fused, {} rejected by the gate",
+        crate::counted(c.baro_fused, "barometer sample", "barometer samples"),
+        c.baro_rejected
     );
     match c.gate_reopens {
         0 => {}
@@ -198,20 +199,32 @@ pub fn filter_line(c: &FuseCounters, nis: &Consistency) -> String {
         0.0
     };
     line += &format!(
-        "; {} zero-velocity updates, at rest {rest:.0} % of IMU samples",
-        c.zupts
+        "; {}, at rest {rest:.0} % of IMU samples",
+        crate::counted(c.zupts, "zero-velocity update", "zero-velocity updates")
     );
     if c.accel_invalid > 0 {
-        line += &format!("; {} IMU samples not integrated", c.accel_invalid);
+        line += &format!(
+            "; {} not integrated",
+            crate::counted(c.accel_invalid, "IMU sample", "IMU samples")
+        );
     }
     if c.time_gaps > 0 {
-        line += &format!("; {} IMU time gaps", c.time_gaps);
+        line += &format!(
+            "; {}",
+            crate::counted(c.time_gaps, "IMU time gap", "IMU time gaps")
+        );
     }
     if c.time_backwards > 0 {
-        line += &format!("; {} IMU timestamps not increasing", c.time_backwards);
+        line += &format!(
+            "; {} not increasing",
+            crate::counted(c.time_backwards, "IMU timestamp", "IMU timestamps")
+        );
     }
     if c.filter_resets > 0 {
-        line += &format!("; {} filter resets", c.filter_resets);
+        line += &format!(
+            "; {}",
+            crate::counted(c.filter_resets, "filter reset", "filter resets")
+        );
     }
     if let Some(mean) = nis.mean_nis() {
         line += &format!("; barometer innovations: mean NIS {mean:.2}");
@@ -316,6 +329,22 @@ mod tests {
             "filter: 10 barometer samples fused, 2 rejected by the gate (re-opened once), \
              4 invalid; 3 zero-velocity updates, at rest 25 % of IMU samples; 5 IMU samples \
              not integrated; 6 IMU time gaps; 7 IMU timestamps not increasing; 8 filter resets"
+        );
+        // one of each: singular (it read "1 zero-velocity updates")
+        let ones = FuseCounters {
+            baro_fused: 1,
+            zupts: 1,
+            accel_invalid: 1,
+            time_gaps: 1,
+            time_backwards: 1,
+            filter_resets: 1,
+            ..quiet
+        };
+        assert_eq!(
+            filter_line(&ones, &Consistency::default()),
+            "filter: 1 barometer sample fused, 0 rejected by the gate; \
+             1 zero-velocity update, at rest 25 % of IMU samples; 1 IMU sample \
+             not integrated; 1 IMU time gap; 1 IMU timestamp not increasing; 1 filter reset"
         );
         // no IMU sample: no division by zero
         assert!(
