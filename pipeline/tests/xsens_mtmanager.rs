@@ -501,3 +501,27 @@ fn a_reading_scaled_past_the_range_of_f64_is_a_bad_row() {
         imp.notes
     );
 }
+
+/// A row with too few fields is named (it was only counted), and a line of
+/// delimiters only is counted (it was passed over unsaid).
+#[test]
+fn short_and_empty_rows_are_named_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = "// Update Rate: 100.0Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n\
+             1\t0\t0\t9.8\t0\t0\t0\n\
+             2\t0\t0\n\
+             \t\t\t\t\t\t\n\
+             4\t0\t0\t9.8\t0\t0\t0\n";
+    let imp = mtmanager::import(&write(&dir, "short.txt", t)).unwrap();
+    assert_eq!(imu(&imp.records).len(), 2);
+    let n = imp.notes.join("\n");
+    assert!(
+        n.contains("1 rows with neither a complete Acc/Gyr set nor a Pressure value were not used (first: line 4, which has 3 of the header's 7 fields)"),
+        "{n}"
+    );
+    assert!(
+        n.contains("1 rows without a timestamp were not used"),
+        "{n}"
+    );
+    assert!(n.contains("4 data rows"), "{n}");
+}

@@ -274,6 +274,7 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     let mut untimed = 0usize;
     let mut first_untimed: Option<usize> = None;
     let mut incomplete = 0usize;
+    let mut first_incomplete: Option<(usize, usize)> = None;
     let (mut by_fine, mut by_counter) = (0usize, 0usize);
     let mut note = |line: usize, what: String, line_notes: &mut Vec<String>| {
         bad_rows += 1;
@@ -287,7 +288,10 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
     for (i, raw) in lines {
         let n = i + 1;
         let line = raw.trim_end_matches('\r');
-        if line.trim().is_empty() || line.starts_with("//") {
+        // A line of delimiters only (`\t\t\t`) is a row with every field
+        // empty: counted as one without a time, not passed over.
+        let only_delims = matches!(delim, Delim::Char(c) if line.contains(c));
+        if (line.trim().is_empty() && !only_delims) || line.starts_with("//") {
             continue;
         }
         rows += 1;
@@ -404,7 +408,10 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
             Ok(Some((imu, baro)))
         })();
         match row {
-            Ok(Some((None, None))) => incomplete += 1,
+            Ok(Some((None, None))) => {
+                incomplete += 1;
+                first_incomplete.get_or_insert((n, f.len()));
+            }
             Ok(Some((imu, baro))) => {
                 for r in [imu.map(Record::Imu), baro.map(Record::Baro)]
                     .into_iter()
@@ -528,8 +535,15 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         notes.push(format!("orientation converted from {frame:?} to ENU"));
     }
     if incomplete > 0 {
+        let (line, got) = first_incomplete.unwrap_or_default();
+        let short = if got < names.len() {
+            format!(", which has {got} of the header's {} fields", names.len())
+        } else {
+            String::new()
+        };
         notes.push(format!(
-            "{incomplete} rows with neither a complete Acc/Gyr set nor a Pressure value were not used"
+            "{incomplete} rows with neither a complete Acc/Gyr set nor a Pressure value were not used \
+             (first: line {line}{short})"
         ));
     }
     if untimed > 0 {
