@@ -492,3 +492,19 @@ fn readings_scaled_past_the_range_of_f64_are_skipped_and_named() {
     assert_eq!(i.records.len(), 3);
     replayable(&i);
 }
+
+/// A floor number that is an integer but out of range is said to be out of
+/// range (it was "not an integer floor number").
+#[test]
+fn ipin_floor_out_of_range_is_named_as_such() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "floor.txt",
+        &format!("{IPIN_GOOD}POSI;0.095;2;49.1;11.1;99999;100\n"),
+    );
+    let i = import::import(Format::Ipin, &p).unwrap();
+    let n = notes(&i);
+    let want = format!("{}:13: POSI: floor 99999 is out of range", p.display());
+    assert!(n.contains(&want), "{n}");
+}

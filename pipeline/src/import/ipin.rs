@@ -36,6 +36,9 @@ use crate::recording::{Landmark, Record};
 /// Longest gap in the gyro / rotation-vector streams interpolated across, s.
 pub const MAX_GAP_S: f64 = 0.25;
 
+/// Largest floor number a POSI line may give, in either direction.
+const MAX_FLOOR: f64 = 1000.0;
+
 /// Separate-clock threshold for the per-stream offset, s.
 const SAME_CLOCK_S: f64 = 1.0;
 
@@ -324,8 +327,13 @@ fn parse_line(tag: &str, f: &[&str]) -> Result<Parsed, String> {
     let app = number(f[1], "AppTimestamp")?;
     if tag == "POSI" {
         let floor = number(f[5], "floor")?;
-        if floor.fract() != 0.0 || floor.abs() > 1000.0 {
+        if floor.fract() != 0.0 {
             return Err(format!("floor {floor} is not an integer floor number"));
+        }
+        if floor.abs() > MAX_FLOOR {
+            return Err(format!(
+                "floor {floor} is out of range (a floor number is within ±{MAX_FLOOR})"
+            ));
         }
         return Ok(Parsed::Posi(app, floor as i32));
     }
