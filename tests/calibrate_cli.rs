@@ -217,3 +217,40 @@ fn bad_input_names_the_file_and_line() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--min-static-s"));
 }
+
+/// `calibrate -` reads the recording from standard input, as replay, eval
+/// and check read `-` (it failed: "cannot open recording -").
+#[test]
+fn standard_input_is_read_as_the_recording() {
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("six.csv");
+    write_recording(&rec, &session(8));
+    let from_file = calibrate(&[rec.to_str().unwrap(), "--min-static-s", "5"]);
+    assert!(from_file.status.success());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .args(["calibrate", "-", "--min-static-s", "5"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(&std::fs::read(&rec).unwrap()).unwrap();
+    drop(stdin);
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (
+        String::from_utf8_lossy(&from_file.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+    );
+    assert_eq!(
+        b.lines().next(),
+        Some("# altifuse calibrate <stdin>"),
+        "{b}"
+    );
+    assert_eq!(
+        a.lines().skip(1).collect::<Vec<_>>(),
+        b.lines().skip(1).collect::<Vec<_>>()
+    );
+}

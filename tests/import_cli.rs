@@ -417,3 +417,45 @@ fn cmaltimeter_comments_read_back() {
         .to_string();
     assert!(e.contains("bad.csv: line 2"), "{e}");
 }
+
+/// `import --from FORMAT -` reads a one-file format from standard input, as
+/// replay, eval and check read `-` (it failed: "cannot read -: No such
+/// file"); a folder format says it needs a path.
+#[test]
+fn standard_input_is_read_as_the_one_file() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let d = tempfile::tempdir().unwrap();
+    let input = data("ipin2023/T21r1_flat_S7.txt");
+    let (a, b) = (d.path().join("file.csv"), d.path().join("stdin.csv"));
+    let o = altifuse(&["import", "--from", "ipin", s(&input), "--out", s(&a)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_altifuse"))
+        .args(["import", "--from", "ipin", "-", "--out", s(&b)])
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let bytes = std::fs::read(&input).unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(&bytes).unwrap();
+    drop(stdin);
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("from <stdin> (ipin)"), "{err}");
+    same(&records(&b), &records(&a));
+    let text = std::fs::read_to_string(&b).unwrap();
+    assert!(
+        text.contains("# imported from IPIN logfile <stdin>"),
+        "{text:.400}"
+    );
+
+    let o = altifuse(&["import", "--from", "phyphox", "-", "--out", s(&b)]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--from phyphox reads a folder") && err.contains("not -"),
+        "{err}"
+    );
+}

@@ -14,7 +14,7 @@ use anyhow::Context;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Recording (v1) of the sensor held still in ≥ 6 orientations.
+    /// Recording (v1) of the sensor held still in ≥ 6 orientations; - reads standard input.
     pub recording: PathBuf,
     /// A static segment lasts at least this long, s.
     #[arg(long, default_value_t = 4.0)]
@@ -105,7 +105,22 @@ pub fn calibrate(args: &Args) -> anyhow::Result<String> {
         ..Default::default()
     };
 
-    let mut reader = RecordingReader::open(&args.recording)?;
+    let name = crate::paths::input_name(&args.recording);
+    let mut reader: RecordingReader<Box<dyn std::io::BufRead>> =
+        if crate::paths::is_std(&args.recording) {
+            RecordingReader::new(Box::new(std::io::stdin().lock()), name)
+        } else {
+            let f = std::fs::File::open(&args.recording).map_err(|source| {
+                altifuse_pipeline::recording::OpenError::Io {
+                    path: args.recording.clone(),
+                    source,
+                }
+            })?;
+            RecordingReader::new(
+                Box::new(std::io::BufReader::with_capacity(1 << 16, f)),
+                name,
+            )
+        };
     let mut cal = Calibrator::new(opts);
     let mut skipped = 0u64;
     let mut first_skipped = None;
@@ -123,7 +138,7 @@ pub fn calibrate(args: &Args) -> anyhow::Result<String> {
     }
     let result = cal
         .finish()
-        .with_context(|| format!("calibrating from {}", args.recording.display()))?;
+        .with_context(|| format!("calibrating from {}", name.display()))?;
     Ok(render(
         args,
         &result,
@@ -138,7 +153,11 @@ const LARGE_RESIDUAL_MPS2: f64 = 0.05;
 
 fn render(args: &Args, c: &Calibration, skipped: u64, first_skipped: Option<String>) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "# altifuse calibrate {}", args.recording.display());
+    let _ = writeln!(
+        s,
+        "# altifuse calibrate {}",
+        crate::paths::input_name(&args.recording).display()
+    );
     if skipped > 0 {
         let _ = writeln!(
             s,

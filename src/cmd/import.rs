@@ -29,7 +29,8 @@ pub struct Args {
     /// Input format: ipin | phyphox | coremotion | xbus | mtmanager.
     #[arg(long = "from", value_name = "FORMAT", value_parser = parse_format)]
     pub from: Format,
-    /// The file, folder or episode prefix to import (see below).
+    /// The file, folder or episode prefix to import (see below); - reads
+    /// standard input (one-file formats: ipin, xbus, mtmanager).
     #[arg(value_name = "INPUT")]
     pub input: PathBuf,
     /// Recording v1 to write; - writes standard output.
@@ -107,12 +108,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.baro_delay
         );
     }
-    let mut imported = import_checked(
-        args.from,
-        &input,
-        &[("the input", &input)],
-        &[("--out", &args.out)],
-    )?;
+    let stdin = crate::paths::is_std(&input);
+    let name = crate::paths::input_name(&input);
+    let mut imported = if stdin {
+        if matches!(args.from, Format::Phyphox | Format::Coremotion) {
+            bail!(
+                "--from {} reads a folder or an episode's files: give its path, not - \
+                 (standard input holds one file: ipin, xbus or mtmanager)",
+                args.from.name()
+            );
+        }
+        crate::paths::distinct(&[("the input", &input)], &[("--out", &args.out)])?;
+        if std::io::IsTerminal::is_terminal(&std::io::stdin()) && !args.quiet {
+            eprintln!("reading the input from standard input (a terminal): end it with Ctrl-D");
+        }
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::stdin().lock(), &mut bytes)
+            .context("cannot read the input from standard input")?;
+        import::import_bytes(args.from, bytes, name)
+            .with_context(|| format!("importing {} as {}", name.display(), args.from.name()))?
+    } else {
+        import_checked(
+            args.from,
+            &input,
+            &[("the input", &input)],
+            &[("--out", &args.out)],
+        )?
+    };
     if args.baro_delay != 0.0 {
         let moved = import::baro_earlier(&mut imported.records, args.baro_delay);
         imported.notes.push(format!(
@@ -128,7 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     w.comment(&format!(
         "imported by altifuse {} from {} ({})",
         env!("CARGO_PKG_VERSION"),
-        input.display(),
+        name.display(),
         args.from.name()
     ))
     .map_err(werr)?;
@@ -159,7 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "wrote {} ({}) from {} ({})",
             args.out.display(),
             crate::counted(imported.records.len() as u64, "row", "rows"),
-            input.display(),
+            name.display(),
             args.from.name()
         );
         for line in s {

@@ -95,7 +95,11 @@ impl<const N: usize> Stream<N> {
 }
 
 pub fn import(input: &Path) -> Result<Imported, ImportError> {
-    let text = read_text(input)?;
+    import_text(&read_text(input)?, input)
+}
+
+/// Imports a logfile already read; `input` names it in messages.
+pub fn import_text(text: &str, input: &Path) -> Result<Imported, ImportError> {
     let mut skipped = Skipped::default();
     let mut notes = vec![format!("imported from IPIN logfile {}", input.display())];
     let mut acce = Stream::<3>::default();

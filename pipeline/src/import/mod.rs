@@ -86,6 +86,27 @@ pub fn import(format: Format, input: &Path) -> Result<Imported, ImportError> {
     }
 }
 
+/// Imports a one-file format from bytes already read (standard input);
+/// `name` names them in messages. `files` is empty: no file was read.
+/// A folder format (phyphox, coremotion) cannot come as one stream of bytes.
+pub fn import_bytes(format: Format, bytes: Vec<u8>, name: &Path) -> Result<Imported, ImportError> {
+    let mut imported = match format {
+        Format::Ipin => ipin::import_text(&text_of(bytes), name),
+        Format::Xbus => xbus::import_bytes(&bytes, name),
+        Format::Mtmanager => mtmanager::import_bytes(&bytes, name),
+        Format::Phyphox | Format::Coremotion => Err(ImportError::Bad {
+            path: name.to_path_buf(),
+            at: "input".into(),
+            what: format!(
+                "a {} import reads several files: give the folder or episode, not one stream",
+                format.name()
+            ),
+        }),
+    }?;
+    imported.files.clear();
+    Ok(imported)
+}
+
 // ---------------------------------------------------------------------------
 // Helpers shared by the importers.
 
@@ -102,10 +123,15 @@ pub const MAX_LISTED_PROBLEMS: usize = 20;
 /// byte order mark at the start (Excel's "CSV UTF-8", Notepad) is dropped,
 /// and lines may end in LF, CRLF or CR alone.
 pub fn read_text(path: &Path) -> Result<String, ImportError> {
-    let mut bytes = std::fs::read(path).map_err(|source| ImportError::Io {
+    let bytes = std::fs::read(path).map_err(|source| ImportError::Io {
         path: path.to_path_buf(),
         source,
     })?;
+    Ok(text_of(bytes))
+}
+
+/// [`read_text`] of bytes already read.
+pub fn text_of(mut bytes: Vec<u8>) -> String {
     if bytes.starts_with(crate::recording::UTF8_BOM) {
         bytes.drain(..crate::recording::UTF8_BOM.len());
     }
@@ -119,7 +145,7 @@ pub fn read_text(path: &Path) -> Result<String, ImportError> {
     if text.contains('\r') && text.replace("\r\n", "").contains('\r') {
         text = text.replace("\r\n", "\n").replace('\r', "\n");
     }
-    Ok(text)
+    text
 }
 
 /// Lines that were skipped, with where they are, for the notes.

@@ -151,9 +151,14 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         path: input.to_path_buf(),
         source,
     })?;
-    let text = match std::str::from_utf8(&bytes) {
+    import_bytes(&bytes, input)
+}
+
+/// Imports an export already read; `input` names it in messages.
+pub fn import_bytes(bytes: &[u8], input: &Path) -> Result<Imported, ImportError> {
+    let text = match std::str::from_utf8(bytes) {
         Ok(t) => std::borrow::Cow::Borrowed(t),
-        Err(e) if looks_binary(&bytes) => {
+        Err(e) if looks_binary(bytes) => {
             let line = bytes[..e.valid_up_to()]
                 .iter()
                 .filter(|b| **b == b'\n')
@@ -168,7 +173,7 @@ pub fn import(input: &Path) -> Result<Imported, ImportError> {
         // A text file with a stray byte (a Latin-1 `// Operator: Müller`, a
         // flipped bit): it becomes U+FFFD and only its row fails, as with
         // `read_text`.
-        Err(_) => String::from_utf8_lossy(&bytes),
+        Err(_) => String::from_utf8_lossy(bytes),
     };
     let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
 
