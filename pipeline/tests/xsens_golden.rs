@@ -728,3 +728,70 @@ fn xbus_importer_drops_a_message_with_a_value_that_is_not_finite() {
     let back = written_and_read_back(&imp.records);
     assert_eq!(back.len(), imp.records.len());
 }
+
+fn times(records: &[Record]) -> Vec<f64> {
+    records
+        .iter()
+        .filter(|r| matches!(r, Record::Imu(_)))
+        .map(Record::t_s)
+        .collect()
+}
+
+#[test]
+fn one_wild_sample_time_costs_one_message_and_real_wraps_are_kept() {
+    let good = |_| ([0.1, 0.2, 9.8], [0.0, 0.0, 0.01], [1.0, 0.0, 0.0, 0.0]);
+    // one message 80 000 s ahead: it used to be taken for time, the next
+    // one for a wrap, and the 99 after it came out a day late
+    let (bin, offsets) = synthetic_capture(
+        200,
+        |k| 1000 + 50 * k as u32 + if k == 100 { 800_000_000 } else { 0 },
+        good,
+    );
+    let imp = xbus::import_bytes(&bin, Path::new("glitch.bin")).unwrap();
+    let t = times(&imp.records);
+    let want: Vec<f64> = (0..200u32)
+        .filter(|k| *k != 100)
+        .map(|k| (1000 + 50 * k) as f64 / 10_000.0)
+        .collect();
+    assert_eq!(t, want, "{:?}", imp.notes);
+    let note = format!(
+        "byte {}: SampleTimeFine 800006000 does not follow the messages before it",
+        offsets[100]
+    );
+    assert!(
+        imp.notes.iter().any(|n| n.starts_with(&note)),
+        "{note}: {:?}",
+        imp.notes
+    );
+    assert_eq!(written_and_read_back(&imp.records).len(), imp.records.len());
+
+    // real wraps: one day (10/100-series), and 2^32 (1- and 600-series,
+    // found from the first tick beyond one day), each with a wild tick
+    // just before the wrap
+    for start in [863_995_000u32, u32::MAX - 4_999] {
+        let (bin, _) = synthetic_capture(
+            200,
+            |k| {
+                let t = start.wrapping_add(50 * k as u32);
+                if k == 90 {
+                    t.wrapping_add(400_000_000)
+                } else {
+                    t
+                }
+            },
+            good,
+        );
+        let imp = xbus::import_bytes(&bin, Path::new("wrap.bin")).unwrap();
+        let t = times(&imp.records);
+        assert_eq!(t.len(), 199, "{:?}", imp.notes);
+        let steps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(
+            steps.iter().enumerate().all(|(i, s)| {
+                let want = if i == 89 { 0.01 } else { 0.005 };
+                (s - want).abs() < 1e-6
+            }),
+            "start {start}: {steps:?}"
+        );
+        assert!(t[0] == start as f64 / 10_000.0 && t[198] > t[0]);
+    }
+}

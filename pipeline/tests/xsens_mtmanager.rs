@@ -525,3 +525,31 @@ fn short_and_empty_rows_are_named_and_counted() {
     );
     assert!(n.contains("4 data rows"), "{n}");
 }
+
+#[test]
+fn one_wild_sample_time_is_a_bad_row_not_a_day_shift() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = String::from(
+        "// Update Rate: 100.0Hz\nPacketCounter\tSampleTimeFine\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n",
+    );
+    for k in 0..20u32 {
+        let tick = 1000 + 100 * k + if k == 10 { 800_000_000 } else { 0 };
+        t.push_str(&format!("{k}\t{tick}\t0\t0\t9.8\t0\t0\t0\n"));
+    }
+    let imp = mtmanager::import(&write(&dir, "glitch.txt", &t)).unwrap();
+    let got: Vec<f64> = imu(&imp.records)
+        .iter()
+        .map(|s| s.header.sensor_time_s)
+        .collect();
+    let want: Vec<f64> = (0..20u32)
+        .filter(|k| *k != 10)
+        .map(|k| (1000 + 100 * k) as f64 / 10_000.0)
+        .collect();
+    assert_eq!(got, want, "{:?}", imp.notes);
+    assert!(
+        imp.notes.iter().any(|n| n.starts_with("line 13:")
+            && n.contains("SampleTimeFine 800002000 does not follow the rows before it")),
+        "{:?}",
+        imp.notes
+    );
+}

@@ -432,6 +432,36 @@ fn a_sample_that_is_not_finite_is_dropped_live_as_on_import() {
 }
 
 #[test]
+fn a_wild_sample_time_costs_one_message_live_as_on_import() {
+    let (bytes, _) = synthetic_capture(
+        200,
+        |k| 1000 + 50 * k as u32 + if k == 100 { 800_000_000 } else { 0 },
+        |_| ([0.1, 0.2, 9.8], [0.0, 0.0, 0.01], [1.0, 0.0, 0.0, 0.0]),
+    );
+    let want: Vec<Record> = xbus::import_bytes(&bytes, std::path::Path::new("glitch.bin"))
+        .unwrap()
+        .records
+        .iter()
+        .map(strip)
+        .collect();
+    let (got, stats) = live(&bytes, want.len());
+    let imu = |r: &[Record]| -> Vec<Record> {
+        r.iter()
+            .filter(|r| matches!(r, Record::Imu(_)))
+            .copied()
+            .collect()
+    };
+    assert!(imu(&got) == imu(&want), "the live IMU records differ");
+    assert_eq!((stats.imu, stats.wild_times), (199, 1), "{stats:?}");
+    // in time order, as they come: none a day late
+    let t: Vec<f64> = imu(&got).iter().map(Record::t_s).collect();
+    assert!(
+        t.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] < 0.011),
+        "{t:?}"
+    );
+}
+
+#[test]
 fn default_output_configuration_is_200hz_imu_50hz_baro() {
     let cfg = XsensConfig::default();
     let e = output_configuration(&cfg);

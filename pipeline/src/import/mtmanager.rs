@@ -16,7 +16,7 @@ use std::path::Path;
 use super::{ImportError, Imported};
 use crate::recording::Record;
 use crate::wire::{BaroSample, Header, ImuSample, BARO_MOBILE};
-use crate::xsens::convert::{SampleClock, TickWrap, TICKS_PER_S};
+use crate::xsens::convert::{SampleClock, Tick, TickWrap, TICKS_PER_S};
 use crate::xsens::mtdata2::{euler_deg_to_matrix, matrix_to_quat, CoordFrame};
 
 const MAX_LINE_NOTES: usize = 20;
@@ -317,8 +317,24 @@ pub fn import_bytes(bytes: &[u8], input: &Path) -> Result<Imported, ImportError>
                 .flatten()
             {
                 Some(tick) if tick >= 0.0 && tick <= u32::MAX as f64 && tick.fract() == 0.0 => {
+                    // PacketCounter, if it reads as one, tells how far the
+                    // time may have moved since the row before (16-bit on
+                    // the device: an export's wider count is cut to it)
+                    let counter = field(&f, cols.counter, "PacketCounter")
+                        .ok()
+                        .flatten()
+                        .filter(|c| *c >= 0.0 && c.fract() == 0.0 && *c <= u32::MAX as f64)
+                        .map(|c| c as u64 as u16);
+                    let t = match clock.time(tick as u32, counter) {
+                        Tick::At(t) | Tick::Jumped(t) => t,
+                        Tick::Wild => {
+                            return Err(format!(
+                                "SampleTimeFine {tick} does not follow the rows before it"
+                            ))
+                        }
+                    };
                     by_fine += 1;
-                    clock.unwrap(tick as u32) as f64 / TICKS_PER_S
+                    t as f64 / TICKS_PER_S
                 }
                 Some(tick) => return Err(format!("SampleTimeFine {tick} is not a tick count")),
                 None => {

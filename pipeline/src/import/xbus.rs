@@ -96,6 +96,15 @@ pub fn import_bytes(bytes: &[u8], path: &Path) -> Result<Imported, ImportError> 
                         if let Some(why) = c.dropped {
                             note_damage(format!("byte {offset}: {why}"), &mut damage);
                         }
+                        if c.time_jumped {
+                            note_damage(
+                                format!(
+                                    "byte {offset}: SampleTimeFine goes on from the jump of the \
+                                     message before it (dropped): time jumps here"
+                                ),
+                                &mut damage,
+                            );
+                        }
                         if c.lost_before > 0 {
                             note_damage(
                                 format!(
@@ -156,10 +165,19 @@ pub fn import_bytes(bytes: &[u8], path: &Path) -> Result<Imported, ImportError> 
             conv.untimed
         ));
     }
-    if conv.non_finite > 0 {
+    if conv.wild_times + conv.non_finite > 0 {
         notes.push(format!(
-            "{} messages dropped: a value that is not finite",
+            "{} messages dropped: {} with a SampleTimeFine that does not follow the messages \
+             before it, {} with a value that is not finite",
+            conv.wild_times + conv.non_finite,
+            conv.wild_times,
             conv.non_finite
+        ));
+    }
+    if conv.time_jumps > 0 {
+        notes.push(format!(
+            "SampleTimeFine jumped {} times (each confirmed by the next message)",
+            conv.time_jumps
         ));
     }
     if conv.orientation_not_valid > 0 {

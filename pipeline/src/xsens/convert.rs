@@ -31,17 +31,65 @@ impl TickWrap {
     }
 }
 
+/// How far SampleTimeFine may move on per PacketCounter step: the slowest
+/// output a device can be set to is 1 Hz (OutputFrequency is whole Hz), so
+/// consecutive messages are at most 1 s apart; twice that for margin.
+const MAX_TICKS_PER_MESSAGE: u64 = 20_000;
+/// How far a message may lag the latest time seen: GNSS messages carry the
+/// time of their fix (about 50 ms older in the captures), at 1 Hz at worst.
+const MAX_TICKS_BEHIND: u64 = 20_000;
+
+/// What [`SampleClock::time`] made of a message's SampleTimeFine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tick {
+    /// The unwrapped tick.
+    At(u64),
+    /// The unwrapped tick, after a jump the message before it (dropped as
+    /// [`Wild`](Tick::Wild)) made first: the clock goes on from there.
+    Jumped(u64),
+    /// Further from the messages before it than their PacketCounter
+    /// steps allow: the message is dropped, the clock not moved.
+    Wild,
+}
+
 /// Unwraps SampleTimeFine into a monotonic tick count. Messages may go
 /// slightly backwards (GNSS messages carry the GNSS sample time, 1.7), so
 /// the reference is the latest tick seen, and a jump of more than half the
 /// modulus is read as a wrap (forwards) or as a late message from before
 /// the wrap (backwards).
+///
+/// [`time`](Self::time) first checks a tick against PacketCounter, which
+/// is monotonic: a tick further from the latest than the messages between
+/// them can span is [`Tick::Wild`]. Read as time, one such tick used to be
+/// taken for a wrap on the next message and shift every later one by a day.
+/// Only when the next message goes on from the wild one is it a real jump.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SampleClock {
     wrap: TickWrap,
     modulus: u64,
     latest: Option<u64>,
     base: u64,
+    /// PacketCounter of the last message taken.
+    counter: Option<u16>,
+    /// The last message's tick and counter, when it was wild.
+    doubt: Option<(u32, Option<u16>)>,
+}
+
+/// Messages from counter `from` to `to`: 1 when either is unknown or the
+/// counter repeated or went back.
+fn steps(from: Option<u16>, to: Option<u16>) -> u64 {
+    match (from, to) {
+        (Some(a), Some(b)) => match b.wrapping_sub(a) {
+            0 | 0x8000.. => 1,
+            d => d as u64,
+        },
+        _ => 1,
+    }
+}
+
+/// Whether time may move by `ticks` over `steps` messages.
+fn fits(ticks: i64, steps: u64) -> bool {
+    (-(MAX_TICKS_BEHIND as i64)..=(steps * MAX_TICKS_PER_MESSAGE) as i64).contains(&ticks)
 }
 
 impl SampleClock {
@@ -49,13 +97,52 @@ impl SampleClock {
         Self {
             wrap,
             modulus: wrap.modulus(),
-            latest: None,
-            base: 0,
+            ..Self::default()
         }
     }
 
-    /// The unwrapped tick of `tick`.
-    pub fn unwrap(&mut self, tick: u32) -> u64 {
+    /// The unwrapped tick of the message with SampleTimeFine `tick` and
+    /// PacketCounter `counter`, or [`Tick::Wild`].
+    pub fn time(&mut self, tick: u32, counter: Option<u16>) -> Tick {
+        let Some(latest) = self.latest else {
+            self.counter = counter;
+            return Tick::At(self.unwrap(tick));
+        };
+        // unwrapped on a copy: a wild tick changes nothing (not even the
+        // modulus, which a tick beyond one day would switch)
+        let mut next = *self;
+        let t = next.unwrap(tick);
+        if fits(
+            t as i64 - (self.base + latest) as i64,
+            steps(self.counter, counter),
+        ) {
+            *self = next;
+            self.doubt = None;
+            self.counter = counter;
+            return Tick::At(t);
+        }
+        if let Some((d, dc)) = self.doubt.take() {
+            let m = if tick.max(d) as u64 >= self.modulus {
+                TickWrap::U32.modulus()
+            } else {
+                self.modulus
+            } as i64;
+            let ahead = (tick as i64 - d as i64).rem_euclid(m);
+            let ahead = if ahead > m / 2 { ahead - m } else { ahead };
+            if fits(ahead, steps(dc, counter)) {
+                // Two messages agree: the time did jump. Taken as before
+                // this check was made, the wild one first.
+                self.unwrap(d);
+                self.counter = counter;
+                return Tick::Jumped(self.unwrap(tick));
+            }
+        }
+        self.doubt = Some((tick, counter));
+        Tick::Wild
+    }
+
+    /// The unwrapped tick of `tick`, unchecked.
+    fn unwrap(&mut self, tick: u32) -> u64 {
         let t = tick as u64;
         if t >= self.modulus {
             // A tick beyond one day: this device wraps at 2^32 after all.
@@ -135,6 +222,11 @@ pub struct Converter {
     legacy_last_age: Option<u8>,
     /// Messages without any usable timestamp (skipped).
     pub untimed: u64,
+    /// Messages dropped for a SampleTimeFine that does not follow the
+    /// messages before it ([`Tick::Wild`]).
+    pub wild_times: u64,
+    /// Jumps of SampleTimeFine that the next message confirmed.
+    pub time_jumps: u64,
     /// Messages dropped for a value that is not finite.
     pub non_finite: u64,
     /// IMU samples whose orientation was dropped because the device flagged
@@ -151,11 +243,15 @@ pub struct Converted {
     pub lost_before: u64,
     /// Why the message gave no record, when it had one to give.
     pub dropped: Option<Dropped>,
+    /// SampleTimeFine jumped to this message's (see [`Tick::Jumped`]).
+    pub time_jumped: bool,
 }
 
 /// Why a message was dropped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dropped {
+    /// Its SampleTimeFine does not follow the messages before it.
+    WildTime { tick: u32 },
     /// This output (named as in the recording: ax, gx, qw, …) is NaN or
     /// infinite; recording v1 has no way to write it, and the filters
     /// downstream must not see it.
@@ -165,6 +261,10 @@ pub enum Dropped {
 impl std::fmt::Display for Dropped {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
+            Dropped::WildTime { tick } => write!(
+                f,
+                "SampleTimeFine {tick} does not follow the messages before it (message dropped)"
+            ),
             Dropped::NonFinite { field } => {
                 write!(f, "field {field} is not finite (message dropped)")
             }
@@ -201,7 +301,22 @@ impl Converter {
     ) -> Converted {
         let mut out = Converted::default();
         let t_s = match (m.sample_time_fine, m.packet_counter) {
-            (Some(tick), _) => Some(self.clock.unwrap(tick) as f64 / TICKS_PER_S),
+            (Some(tick), c) => match self.clock.time(tick, c) {
+                Tick::At(t) => Some(t as f64 / TICKS_PER_S),
+                Tick::Jumped(t) => {
+                    self.time_jumps += 1;
+                    out.time_jumped = true;
+                    Some(t as f64 / TICKS_PER_S)
+                }
+                Tick::Wild => {
+                    if let Some(c) = m.packet_counter {
+                        out.lost_before = self.counter.observe(c);
+                    }
+                    self.wild_times += 1;
+                    out.dropped = Some(Dropped::WildTime { tick });
+                    return out;
+                }
+            },
             (None, Some(c)) => self.legacy_time(c),
             (None, None) => None,
         };
@@ -326,6 +441,92 @@ mod tests {
         c.unwrap(900_000_000);
         c.unwrap(u32::MAX);
         assert_eq!(c.unwrap(5), (1u64 << 32) + 5);
+    }
+
+    /// Ticks of messages with consecutive PacketCounters from 0, through `time`.
+    fn timed(c: &mut SampleClock, ticks: &[u32]) -> Vec<Tick> {
+        ticks
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| c.time(t, Some(k as u16)))
+            .collect()
+    }
+
+    #[test]
+    fn a_wild_tick_costs_one_message_not_a_day() {
+        let mut c = SampleClock::new(TickWrap::Day);
+        let mut ticks: Vec<u32> = (0..200).map(|k| 1_000_000 + 50 * k).collect();
+        ticks[100] += 800_000_000;
+        // beyond one day: must not switch the clock to 2^32 either
+        ticks[150] = 3_000_000_000;
+        // backwards, by more than a GNSS fix lags
+        ticks[170] -= 60_000;
+        let got = timed(&mut c, &ticks);
+        for (k, t) in got.iter().enumerate() {
+            let want = match k {
+                100 | 150 | 170 => Tick::Wild,
+                _ => Tick::At(1_000_000 + 50 * k as u64),
+            };
+            assert_eq!(*t, want, "message {k}");
+        }
+        assert_eq!(c.modulus, DAY_TICKS);
+    }
+
+    #[test]
+    fn real_wraps_and_late_gnss_ticks_pass_the_check() {
+        // one day, with a wild tick just before it
+        let mut c = SampleClock::new(TickWrap::Day);
+        let got = timed(&mut c, &[863_999_900, 863_999_950, 5_000_000, 0, 50]);
+        assert_eq!(
+            got,
+            [
+                Tick::At(863_999_900),
+                Tick::At(863_999_950),
+                Tick::Wild,
+                Tick::At(864_000_000),
+                Tick::At(864_000_050)
+            ]
+        );
+        // 2^32
+        let mut c = SampleClock::new(TickWrap::U32);
+        let got = timed(&mut c, &[u32::MAX - 60, u32::MAX - 10, 39]);
+        assert_eq!(got[2], Tick::At((1 << 32) + 39));
+        // a device taken for a one-day one that wraps at 2^32
+        let mut c = SampleClock::new(TickWrap::Day);
+        let got = timed(&mut c, &[863_999_990, 864_000_040, u32::MAX - 10, 39]);
+        assert_eq!(got[1], Tick::At(864_000_040));
+        assert_eq!(got[2], Tick::Wild, "a jump of 3.4e9 ticks in one message");
+        // GNSS messages carry the older time of their fix (SENSORS.md 1.7)
+        let mut c = SampleClock::new(TickWrap::Day);
+        let got = timed(&mut c, &[51_749_918, 51_749_404, 51_750_018]);
+        assert!(got.iter().all(|t| matches!(t, Tick::At(_))), "{got:?}");
+        // lost messages: the counter gap allows for the time they took
+        let mut c = SampleClock::new(TickWrap::Day);
+        assert_eq!(c.time(1000, Some(7)), Tick::At(1000));
+        assert_eq!(c.time(1000 + 11 * 50, Some(18)), Tick::At(1550));
+        assert_eq!(c.time(1600 + 40_000, Some(19)), Tick::Wild);
+    }
+
+    #[test]
+    fn a_jump_the_next_message_confirms_costs_one_message() {
+        // an hour's gap the counter does not show (it went round)
+        let mut c = SampleClock::new(TickWrap::Day);
+        let hour = 36_000_000;
+        let got = timed(&mut c, &[1000, 1050, 1100 + hour, 1150 + hour, 1200 + hour]);
+        assert_eq!(
+            got,
+            [
+                Tick::At(1000),
+                Tick::At(1050),
+                Tick::Wild,
+                Tick::Jumped(1150 + hour as u64),
+                Tick::At(1200 + hour as u64)
+            ]
+        );
+        // two wild ticks that do not agree: both dropped, the clock unmoved
+        let got = timed(&mut c, &[1250 + hour, 9, 700_000_000, 1400 + hour]);
+        assert_eq!(got[1..3], [Tick::Wild, Tick::Wild]);
+        assert_eq!(got[3], Tick::At(1400 + hour as u64));
     }
 
     #[test]

@@ -148,8 +148,10 @@ pub struct XsensStats {
     pub bad_messages: u64,
     /// Messages lost (PacketCounter gaps).
     pub dropped: u64,
-    /// Messages dropped for a value that is not finite (as the importer
-    /// drops them).
+    /// Messages dropped for a SampleTimeFine that does not follow the
+    /// messages before it, and for a value that is not finite (as the
+    /// importer drops them).
+    pub wild_times: u64,
     pub non_finite: u64,
     pub imu: u64,
     pub baro: u64,
@@ -329,6 +331,7 @@ impl XsensSource {
             frames: self.decoder.frames(),
             skipped_bytes: self.decoder.skipped_bytes(),
             dropped: self.converter.counter.dropped,
+            wild_times: self.converter.wild_times,
             non_finite: self.converter.non_finite,
             ..self.stats
         }

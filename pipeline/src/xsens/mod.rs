@@ -8,7 +8,7 @@ pub mod frame;
 pub mod legacy;
 pub mod mtdata2;
 
-pub use convert::{Converter, CounterTracker, Dropped, SampleClock, TickWrap};
+pub use convert::{Converter, CounterTracker, Dropped, SampleClock, Tick, TickWrap};
 pub use device::XsensSource;
 pub use frame::{Frame, FrameDecoder, Scanned, Scanner};
 pub use legacy::LegacyLayout;
