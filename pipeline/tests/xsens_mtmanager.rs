@@ -469,11 +469,12 @@ fn a_wrong_sample_time_fine_costs_its_row() {
     let b = baro(&imp.records);
     assert_eq!(b.len(), 1);
     assert!((b[0].header.sensor_time_s - 5.995).abs() < 1e-9);
-    // row #200 is line 203
+    // row #200 is line 203: named (by the clock's check against
+    // PacketCounter, which comes first, or else as not advancing)
     assert!(
-        imp.notes
-            .iter()
-            .any(|n| n.starts_with("line 203:") && n.contains("does not advance")),
+        imp.notes.iter().any(|n| n.starts_with("line 203:")
+            && (n.contains("does not follow the rows before it")
+                || n.contains("does not advance"))),
         "{:?}",
         imp.notes
     );
