@@ -153,6 +153,98 @@ fn kill_9_of_each_stage_is_restarted_and_flow_resumes_within_1_s() {
     assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
 }
 
+/// fuse's filter report: (imu_samples, pid), polled until there is one.
+fn fuse_filter(ns: &Namespace) -> (u64, u64) {
+    let start = Instant::now();
+    loop {
+        if let Some(f) = ns.filter_status() {
+            return (
+                f["imu_samples"].as_u64().unwrap(),
+                f["pid"].as_u64().unwrap(),
+            );
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "no filter report"
+        );
+    }
+}
+
+/// A stage stopped (SIGSTOP) for 2.5 s on a live daemon, then continued:
+/// its backlog reaches fuse after the merge skipped it, seq and clock 2.5 s
+/// behind. fuse took that for a new run of the source: it threw its filter
+/// away (height back to zero, counters reset) and logged "a new run" though
+/// no stage had died. Now a late sample is told from a new run by when it
+/// was acquired, and no stage starts afresh; the late heights are dropped
+/// (the filter would take each as the height now).
+#[test]
+fn a_stage_stalled_for_seconds_is_not_a_new_run() {
+    let ns = Namespace::new("stall", "");
+    let mut d = ns.daemon(&[]);
+    let st = ns.wait_for_stages(Duration::from_secs(20));
+    let mut tap = ns.tap("estimate");
+    tap.wait_rows(100, Duration::from_secs(10));
+    // enough IMU samples in the filter that a reset shows: more than the
+    // ~3 s (600 samples) that follow a stall
+    let start = Instant::now();
+    let mut before = fuse_filter(&ns);
+    while before.0 < 1500 {
+        assert!(start.elapsed() < Duration::from_secs(30), "{before:?}");
+        std::thread::sleep(Duration::from_millis(500));
+        before = fuse_filter(&ns);
+    }
+    for (stage, stall) in [
+        ("barocorr", 2.5),
+        ("project", 2.5),
+        ("fuse", 2.5),
+        ("acquire", 4.0),
+    ] {
+        let pid = st.iter().find(|s| s.0 == stage).unwrap().1 as i32;
+        unsafe { libc::kill(pid, libc::SIGSTOP) };
+        std::thread::sleep(Duration::from_secs_f64(stall));
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+        std::thread::sleep(Duration::from_secs(3));
+        let after = fuse_filter(&ns);
+        eprintln!(
+            "{stage} stopped {stall} s: fuse's filter took {before:?} → {after:?} IMU samples"
+        );
+        assert_eq!(after.1, before.1, "fuse restarted\n{}", d.log());
+        assert!(
+            after.0 > before.0,
+            "fuse's filter started afresh after {stage} stopped {stall} s: {before:?} → {after:?}\n{}",
+            d.log()
+        );
+        before = after;
+        let log = d.log();
+        assert!(
+            !log.contains("new run"),
+            "{stage} stopped {stall} s:\n{log}"
+        );
+        if stage == "barocorr" {
+            // its backlog came after the IMU samples fused meanwhile: dropped
+            assert!(log.contains("were dropped"), "{log}");
+        }
+    }
+    // no stage died, and estimates still flow
+    let n = tap.rows().len();
+    tap.wait_rows(n + 100, Duration::from_secs(5));
+    let (ok, err) = tap.detach();
+    assert!(ok, "{err}");
+    let now = ns.status();
+    for (name, pid, _, _) in &st {
+        assert!(
+            now.iter().any(|s| &s.0 == name && s.1 == *pid),
+            "{name} restarted: {now:?}"
+        );
+    }
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
+
 fn d_log_mentions_restarts(ns: &Namespace) -> bool {
     let log = std::fs::read_to_string(ns.path("daemon.log")).unwrap_or_default();
     ["acquire", "project", "barocorr", "fuse"]

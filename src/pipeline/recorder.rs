@@ -255,7 +255,7 @@ fn raw(sink: &mut RecordSink, run: &mut NewRun, r: &Record) -> anyhow::Result<()
         Record::Baro(s) => &s.header,
         _ => return sink.raw(r),
     };
-    if run.observe(h.seq, h.sensor_time_s) {
+    if run.observe(h) {
         sink.new_raw_run()?;
     }
     sink.raw(r)
@@ -349,7 +349,7 @@ pub fn record_ipc(
                     eos = true;
                     continue;
                 }
-                if est_run.observe(e.header.seq, e.header.sensor_time_s) {
+                if est_run.observe(&e.header) {
                     sink.new_estimate_run()?;
                 }
                 let c = e.header.imu_count;

@@ -177,7 +177,7 @@ fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     continue;
                 }
                 rep.counters.dropped += gaps.observe(s.header.imu_count).0;
-                if run.observe(s.header.seq, s.header.sensor_time_s) {
+                if run.observe(&s.header) {
                     stage = Project::new(&cfg.calibration, &cfg.orientation);
                     log_new_run("project", s.header.sensor_time_s);
                 }
@@ -224,7 +224,7 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                 if s.source == BARO_MOBILE {
                     rep.counters.dropped += gaps.observe(s.header.baro_count).0;
                 }
-                if run.observe(s.header.seq, s.header.sensor_time_s) {
+                if run.observe(&s.header) {
                     stage = BaroCorrect::new(&cfg.barometer);
                     log_new_run("barocorr", s.header.sensor_time_s);
                 }
@@ -359,6 +359,10 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
     let mut last_release_ns = monotonic_ns();
     let mut released_seq = 0u64;
     let mut acked_seq = 0u64;
+    // the seq of the last vertical the filter took (this run), and the
+    // heights dropped for coming after it
+    let mut vertical_seq = 0u64;
+    let mut late_heights = 0u64;
     tracing::info!(pid = std::process::id(), replay, "fuse running");
     if cfg.filter.baro_delay_s > 0.0 {
         tracing::info!(
@@ -426,10 +430,11 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                             continue;
                         }
                         released_seq = v.header.seq;
-                        if run.observe(v.header.seq, v.header.sensor_time_s) {
+                        if run.observe(&v.header) {
                             stage = Fuse::new(&cfg.filter);
                             log_new_run("fuse", v.header.sensor_time_s);
                         }
+                        vertical_seq = v.header.seq;
                         if stage.process(&FuseInput::Vertical(v), &mut est) {
                             let now = monotonic_ns();
                             est.header.hop_ns[HOP_FUSE] = now;
@@ -440,9 +445,23 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     }
                     Merged::B(b) => {
                         released_seq = b.header.seq;
-                        if run.observe(b.header.seq, b.header.sensor_time_s) {
+                        if run.observe(&b.header) {
                             stage = Fuse::new(&cfg.filter);
                             log_new_run("fuse", b.header.sensor_time_s);
+                            vertical_seq = 0;
+                        }
+                        // acquired before the IMU sample the filter took
+                        // last: a stalled barocorr's backlog, released after
+                        // the merge skipped it. The filter would take that
+                        // old height as the height now; it is dropped, and
+                        // the spell logged once it ends (rare: not per sample)
+                        if b.header.seq < vertical_seq {
+                            late_heights += 1;
+                            continue;
+                        }
+                        if late_heights > 0 {
+                            log_late_heights(late_heights);
+                            late_heights = 0;
                         }
                         // the Estimator gives fuse the same output buffer; a
                         // barometer input never yields an estimate of its own
@@ -477,6 +496,16 @@ fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
         super::stats::filter_line(&stage.counters(), &stage.consistency())
     );
     Ok(())
+}
+
+#[cold]
+#[inline(never)]
+fn log_late_heights(n: u64) {
+    tracing::info!(
+        stage = "fuse",
+        heights = n,
+        "barometer heights acquired before the IMU samples already fused (a stalled input's backlog, after the merge skipped it) were dropped"
+    );
 }
 
 /// acquire's replay flow control: the in-flight window against the

@@ -3,7 +3,7 @@
 //! stage's [`FilterHealth`] and its one-line summary.
 
 use altifuse_pipeline::transport::{FilterHealth, StageStats};
-use altifuse_pipeline::wire::monotonic_ns;
+use altifuse_pipeline::wire::{monotonic_ns, Header};
 use altifuse_stages::{Consistency, Fuse, FuseCounters};
 
 pub const REPORT_PERIOD_NS: u64 = 1_000_000_000;
@@ -131,19 +131,33 @@ pub const NEW_RUN_BACK_S: f64 = 1.0;
 /// time) is not a new run, and the filter carries on across the restart.
 /// The clock must go back by more than [`NEW_RUN_BACK_S`], so that samples
 /// a lossy merge releases slightly out of order are never taken for one.
+///
+/// A sample released late (a stalled stage's backlog, after fuse's merge
+/// skipped that input) has its `seq` and its clock behind too, by as long
+/// as the stall; what tells it from a new run is `acquired_ns`, acquire's
+/// CLOCK_MONOTONIC stamp, which goes on across processes: a late sample
+/// was acquired before the one seen last, a new run's first sample after
+/// every sample of the run before (the new acquire starts once the old
+/// one is gone).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NewRun {
     last_seq: u64,
     last_t: f64,
+    /// The latest acquisition seen: a late sample does not move it back.
+    last_acquired_ns: u64,
 }
 
 impl NewRun {
-    /// Does the sample (`seq`, sensor time `t_s`) begin a new run?
+    /// Does the sample with header `h` begin a new run?
     #[inline]
-    pub fn observe(&mut self, seq: u64, t_s: f64) -> bool {
-        let new = self.last_seq != 0 && seq <= self.last_seq && t_s < self.last_t - NEW_RUN_BACK_S;
-        self.last_seq = seq;
-        self.last_t = t_s;
+    pub fn observe(&mut self, h: &Header) -> bool {
+        let new = self.last_seq != 0
+            && h.seq <= self.last_seq
+            && h.acquired_ns > self.last_acquired_ns
+            && h.sensor_time_s < self.last_t - NEW_RUN_BACK_S;
+        self.last_seq = h.seq;
+        self.last_t = h.sensor_time_s;
+        self.last_acquired_ns = self.last_acquired_ns.max(h.acquired_ns);
         new
     }
 }
@@ -299,6 +313,37 @@ pub fn from_health(h: &FilterHealth) -> (FuseCounters, Consistency) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn h(seq: u64, t: f64, acquired_ms: u64) -> Header {
+        Header {
+            seq,
+            sensor_time_s: t,
+            acquired_ns: acquired_ms * 1_000_000,
+            ..Header::default()
+        }
+    }
+
+    #[test]
+    fn a_late_sample_is_not_a_new_run_and_a_restart_is() {
+        let mut r = NewRun::default();
+        // 20 s of a run, acquired in real time
+        for k in 1..=4000u64 {
+            assert!(!r.observe(&h(k, k as f64 * 0.005, 5 * k)));
+        }
+        // a stalled stage's backlog of 2 s ago, released after the rest:
+        // seq and clock back by 2 s, acquired before what came last
+        for k in 3600..3700u64 {
+            assert!(!r.observe(&h(k, k as f64 * 0.005, 5 * k)));
+        }
+        assert!(!r.observe(&h(4001, 20.005, 20_005)));
+        // acquire restarted with its clock: seq and time start again, acquired after
+        assert!(r.observe(&h(1, 0.005, 20_300)));
+        assert!(!r.observe(&h(2, 0.010, 20_305)));
+        // a device whose clock goes on across a restart is not a new run
+        let mut r = NewRun::default();
+        assert!(!r.observe(&h(500, 100.0, 1000)));
+        assert!(!r.observe(&h(1, 100.3, 1300)));
+    }
 
     #[test]
     fn the_filter_line_names_what_happened_and_only_that() {
