@@ -315,6 +315,64 @@ fn record_and_tap_attach_to_a_running_daemon() {
     );
 }
 
+/// A record folder holds one session: a second recorder on the daemon's
+/// own `--record` folder used to be accepted (their lines interleaved in
+/// one recording.csv, which then failed to replay), and a folder holding an
+/// older session was written over (`record --out` with no daemon running
+/// truncated its recording.csv at once; a `run2/` of the old session stayed,
+/// claiming to continue the new one). Both are refused now, the old files
+/// untouched.
+#[test]
+fn a_record_folder_in_use_or_holding_a_session_is_refused() {
+    let ns = Namespace::new("recdir", "");
+    let out = ns.path("session");
+    let mut d = ns.daemon(&["--record", out.to_str().unwrap()]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let mut record = ns.cmd("record");
+    record.arg("--out").arg(&out);
+    let o = output_within(record, Duration::from_secs(10));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "a second recorder ran: {err}");
+    assert!(err.contains("another recorder is writing into"), "{err}");
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    // the daemon's session replays: nothing else wrote into it
+    let recorded = std::fs::read(out.join("recording.csv")).unwrap();
+    let o = std::process::Command::new(EXE)
+        .arg("replay")
+        .arg(out.join("recording.csv"))
+        .args(["--out", "-"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // an older session's folder (with a later run's folder) is refused by
+    // `record` (no daemon runs) and by `daemon --record`, before anything
+    // starts, naming the file
+    std::fs::create_dir_all(out.join("run2")).unwrap();
+    let mut record = ns.cmd("record");
+    record.arg("--out").arg(&out);
+    let mut daemon = ns.cmd("daemon");
+    daemon.arg("--record").arg(&out);
+    for (what, cmd) in [("record", record), ("daemon --record", daemon)] {
+        let o = output_within(cmd, Duration::from_secs(20));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{what} ran: {err}");
+        assert!(
+            err.contains("holds a recording already") && err.contains("recording.csv"),
+            "{what}: {err}"
+        );
+        assert_eq!(
+            std::fs::read(out.join("recording.csv")).unwrap(),
+            recorded,
+            "{what}"
+        );
+    }
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
+
 #[test]
 fn a_tap_started_before_the_daemon_says_it_waits_then_prints() {
     let ns = Namespace::new("early", "");

@@ -26,6 +26,9 @@ use super::stats::NewRun;
 /// that every file the recorder writes replays on its own (one file with
 /// its time starting again would not).
 pub struct RecordSink {
+    /// The record folder, opened and `flock`ed for as long as the session
+    /// writes into it (see [`RecordSink::create`]).
+    _lock: File,
     dir: PathBuf,
     provenance: String,
     replayed: Option<PathBuf>,
@@ -50,10 +53,32 @@ pub fn run_dir(dir: &Path, run: u32) -> PathBuf {
 impl RecordSink {
     /// `replayed`: the recording the source replays, if it does; the record
     /// folder's files must not be it.
+    ///
+    /// Nothing recorded before is lost: a folder that holds a session
+    /// already (its `recording.csv`, `estimates.csv` or a `runN/` of a later
+    /// run) is refused, naming what is there, as is a folder another
+    /// recorder is writing into (a daemon's `--record`, an `altifuse
+    /// record`): each holds an exclusive `flock` on the folder itself, which
+    /// the kernel drops however the process ends. The two used to overwrite
+    /// the old session (its `runN/` left behind, claiming to continue the
+    /// new one) or interleave their lines in one file.
     pub fn create(dir: &Path, provenance: &str, replayed: Option<&Path>) -> anyhow::Result<Self> {
+        let inputs: Vec<crate::paths::Named> = replayed
+            .map(|r| ("the recording replayed", r))
+            .into_iter()
+            .collect();
+        for (what, name) in [
+            ("the record's recording", "recording.csv"),
+            ("the record's estimates", "estimates.csv"),
+        ] {
+            crate::paths::distinct(&inputs, &[(what, &dir.join(name))])?;
+        }
+        let lock = lock_folder(dir)?;
+        refuse_a_session_in(dir)?;
         let rec = Self::open_recording(dir, 1, provenance, replayed)?;
         let est = Self::open_estimates(dir, 1, replayed)?;
         Ok(Self {
+            _lock: lock,
             dir: dir.to_path_buf(),
             provenance: provenance.to_string(),
             replayed: replayed.map(Path::to_path_buf),
@@ -82,9 +107,13 @@ impl RecordSink {
         crate::paths::distinct(&inputs, &[(what, &p)])?;
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create record folder {}", dir.display()))?;
-        Ok(BufWriter::new(File::create(&p).with_context(|| {
-            format!("cannot create {}", p.display())
-        })?))
+        // never over a file: the folder held no session when it was locked
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&p)
+            .with_context(|| format!("cannot create {}", p.display()))?;
+        Ok(BufWriter::new(f))
     }
 
     fn open_recording(
@@ -178,6 +207,57 @@ impl RecordSink {
         self.rec.flush()?;
         self.est.flush()?;
         Ok(())
+    }
+}
+
+/// Creates the record folder and takes its exclusive `flock` (held by the
+/// returned descriptor), or says that another recorder writes into it.
+fn lock_folder(dir: &Path) -> anyhow::Result<File> {
+    use std::os::fd::AsRawFd;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create record folder {}", dir.display()))?;
+    let f =
+        File::open(dir).with_context(|| format!("cannot open record folder {}", dir.display()))?;
+    // SAFETY: flock on a descriptor this process owns.
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        anyhow::bail!(
+            "another recorder is writing into {} (a daemon's --record or an `altifuse record`): give this one a folder of its own",
+            dir.display()
+        );
+    }
+    Ok(f)
+}
+
+/// Refuses a folder that holds a recorded session: its two files, or the
+/// folder of a later run.
+fn refuse_a_session_in(dir: &Path) -> anyhow::Result<()> {
+    let mut found: Option<PathBuf> = ["recording.csv", "estimates.csv"]
+        .iter()
+        .map(|n| dir.join(n))
+        .find(|p| p.symlink_metadata().is_ok());
+    if found.is_none() {
+        let entries = std::fs::read_dir(dir)
+            .with_context(|| format!("cannot read record folder {}", dir.display()))?;
+        let mut runs: Vec<PathBuf> = entries
+            .flatten()
+            .filter(|e| {
+                e.file_name()
+                    .to_str()
+                    .and_then(|n| n.strip_prefix("run"))
+                    .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+            })
+            .map(|e| e.path())
+            .collect();
+        runs.sort();
+        found = runs.into_iter().next();
+    }
+    match found {
+        None => Ok(()),
+        Some(p) => anyhow::bail!(
+            "{} holds a recording already ({} is there): record into a new folder, or move that session away first (its recording.csv, estimates.csv and run2/, run3/, … go together)",
+            dir.display(),
+            p.display()
+        ),
     }
 }
 
@@ -284,6 +364,22 @@ pub fn record_ipc(
     ready: &AtomicBool,
     progress: bool,
 ) -> anyhow::Result<RecordSummary> {
+    // `altifuse record` is not told what the daemon replays: the daemon's
+    // lock file says it
+    let daemon_replays = if progress {
+        None
+    } else {
+        super::lock::running(&cfg.ipc).and_then(|r| r.replay)
+    };
+    // the folder first: a refused one is said before anything attaches
+    let mut sink = RecordSink::create(
+        dir,
+        &format!(
+            "recorded by altifuse from the daemon at ipc.prefix = {}",
+            cfg.ipc.prefix
+        ),
+        daemon_replays.as_deref().or(super::replayed(cfg)),
+    )?;
     let t = Transport::new("altifuse.recorder", &cfg.ipc)?;
     let imu: Inlet<ImuSample> = t.subscriber(&IMU)?;
     let baro: Inlet<BaroSample> = t.subscriber(&BARO)?;
@@ -303,21 +399,6 @@ pub fn record_ipc(
         None
     };
     let waiter = Waiter::new(&[imu.fd(), baro.fd(), est.fd()])?;
-    // `altifuse record` is not told what the daemon replays: the daemon's
-    // lock file says it
-    let daemon_replays = if progress {
-        None
-    } else {
-        super::lock::running(&cfg.ipc).and_then(|r| r.replay)
-    };
-    let mut sink = RecordSink::create(
-        dir,
-        &format!(
-            "recorded by altifuse from the daemon at ipc.prefix = {}",
-            cfg.ipc.prefix
-        ),
-        daemon_replays.as_deref().or(super::replayed(cfg)),
-    )?;
     ready.store(true, Ordering::SeqCst);
     let mut merge = RawMerge::default();
     let mut sum = RecordSummary::default();
@@ -428,6 +509,48 @@ mod tests {
             Record::Baro(s) => s.header.seq,
             _ => 0,
         }
+    }
+
+    #[test]
+    fn a_folder_with_a_session_or_another_recorder_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path().join("rec");
+        let sink = RecordSink::create(&dir, "first", None).unwrap();
+        // a second recorder while the first writes: refused, the first's
+        // files untouched
+        let e = RecordSink::create(&dir, "second", None)
+            .err()
+            .expect("a second recorder refused")
+            .to_string();
+        assert!(e.contains("another recorder") && e.contains("rec"), "{e}");
+        drop(sink);
+        let held = std::fs::read(dir.join("recording.csv")).unwrap();
+        assert!(String::from_utf8_lossy(&held).contains("# first"));
+        // once it is done, the folder holds a session: refused, naming the file
+        let e = RecordSink::create(&dir, "again", None)
+            .err()
+            .expect("a recorded session refused")
+            .to_string();
+        assert!(
+            e.contains("holds a recording") && e.contains("recording.csv"),
+            "{e}"
+        );
+        assert_eq!(std::fs::read(dir.join("recording.csv")).unwrap(), held);
+        // a later run's folder alone is a session too
+        let only_run = d.path().join("only_run");
+        std::fs::create_dir_all(only_run.join("run2")).unwrap();
+        let e = RecordSink::create(&only_run, "x", None)
+            .err()
+            .expect("a run2/ refused")
+            .to_string();
+        assert!(e.contains("run2"), "{e}");
+        assert!(!only_run.join("recording.csv").exists());
+        // an existing folder without a session is fine
+        let empty = d.path().join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        std::fs::write(empty.join("notes.txt"), "mine").unwrap();
+        drop(RecordSink::create(&empty, "x", None).unwrap());
+        assert_eq!(std::fs::read(empty.join("notes.txt")).unwrap(), b"mine");
     }
 
     #[test]
