@@ -17,12 +17,31 @@ use std::path::{Path, PathBuf};
 use altifuse_pipeline::config::IpcConfig;
 use anyhow::Context;
 
-/// The lock file of a namespace (in the temporary folder).
+/// The lock file of a namespace (in the temporary folder):
+/// `altifuse-daemon-<iceoryx2_prefix>+<prefix>.lock`, each prefix with every
+/// byte but a letter, digit, `.`, `_` or `-` percent-encoded. Run together
+/// the two names were ambiguous (`xb_x` + `b` and `xb_` + `xb` shared a
+/// lock, and one daemon refused the other); the `+` cannot occur in an
+/// encoded prefix, and a `/` in `ipc.prefix` does not make a path.
 pub fn lock_path(ipc: &IpcConfig) -> PathBuf {
     std::env::temp_dir().join(format!(
-        "altifuse-daemon-{}{}.lock",
-        ipc.iceoryx2_prefix, ipc.prefix
+        "altifuse-daemon-{}+{}.lock",
+        encode(&ipc.iceoryx2_prefix),
+        encode(&ipc.prefix)
     ))
+}
+
+/// `s` with every byte outside `[A-Za-z0-9._-]` as `%XX`.
+fn encode(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for b in s.bytes() {
+        if b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-') {
+            out.push(b as char);
+        } else {
+            out += &format!("%{b:02X}");
+        }
+    }
+    out
 }
 
 /// Held while the daemon runs; the lock goes with the process.
@@ -191,6 +210,29 @@ mod tests {
         std::fs::write(lock_path(&ipc), "pid=1\n").unwrap();
         assert_eq!(running(&ipc), None);
         drop(lock(&ipc, None).unwrap());
+    }
+
+    #[test]
+    fn namespaces_whose_prefixes_run_together_alike_have_their_own_locks() {
+        let id = std::process::id();
+        let ns = |iox: &str, prefix: &str| IpcConfig {
+            prefix: format!("{prefix}{id}"),
+            iceoryx2_prefix: iox.to_string(),
+            ..IpcConfig::default()
+        };
+        // "xb_" + "xb…" and "xb_x" + "b…" used to be one lock file
+        let (a, b) = (ns("lkxb_", "xb"), ns("lkxb_x", "b"));
+        assert_ne!(lock_path(&a), lock_path(&b));
+        let first = lock(&a, None).unwrap();
+        let second = lock(&b, None).expect("another namespace is free");
+        drop((first, second));
+        // a '/' in ipc.prefix is a character of the name, not a folder
+        let c = ns("lk", "a/b");
+        assert_eq!(lock_path(&c).parent(), Some(std::env::temp_dir().as_path()));
+        drop(lock(&c, None).unwrap());
+        // encoding keeps the characters that cannot collide, and '+' is not one of them
+        assert_eq!(encode("aft_x-1.2"), "aft_x-1.2");
+        assert_eq!(encode("a+b%/ ü"), "a%2Bb%25%2F%20%C3%BC");
     }
 
     #[test]
