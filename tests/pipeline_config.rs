@@ -80,6 +80,29 @@ fn zero_speed_is_named() {
     );
 }
 
+/// `status --wait` below a report period, negative or not a number was
+/// taken as 0.1 s (running stages shown as `-`), and 1e12 overflowed the
+/// deadline: each is refused, naming the option and the range.
+#[test]
+fn a_status_wait_out_of_range_is_refused() {
+    for w in ["0.5", "-1", "nan", "inf", "1e12"] {
+        let start = std::time::Instant::now();
+        let o = std::process::Command::new(EXE)
+            .args(["status", &format!("--wait={w}")])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "--wait {w}: {err}");
+        assert!(
+            err.contains(&format!("--wait {}", w.parse::<f64>().unwrap()))
+                && err.contains("out of range")
+                && err.contains("once every 1 s"),
+            "--wait {w}: {err}"
+        );
+        assert!(start.elapsed() < std::time::Duration::from_secs(5));
+    }
+}
+
 /// A buffer of 10^8 samples used to pass: its stages never came up, and
 /// ignored SIGTERM while they tried.
 #[test]

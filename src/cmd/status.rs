@@ -9,11 +9,16 @@ use altifuse_pipeline::transport::{
 };
 use altifuse_pipeline::wire::monotonic_ns;
 
+use crate::pipeline::stats::REPORT_PERIOD_NS;
+
+/// The longest `--wait`, s (a day).
+const MAX_WAIT_S: f64 = 86_400.0;
+
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// How long to listen for reports, seconds.
+    /// How long to listen for reports, seconds (1, one report period, to 86400).
     #[arg(long, default_value_t = 1.5)]
     pub wait: f64,
     /// One JSON object per stage instead of the table.
@@ -22,6 +27,15 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // shorter than a report period misses stages that run (shown as `-`);
+    // the bound keeps the deadline's nanoseconds within range
+    let min = REPORT_PERIOD_NS as f64 * 1e-9;
+    if !(args.wait >= min && args.wait <= MAX_WAIT_S) {
+        anyhow::bail!(
+            "--wait {} is out of range: give seconds from {min} (the stages report once every {min} s) to {MAX_WAIT_S}",
+            args.wait
+        );
+    }
     install_stop_handlers();
     let cfg = crate::pipeline::load_config(args.config.as_deref())?;
     let t = Transport::new("altifuse.status", &cfg.ipc)?;
@@ -30,7 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let waiter = Waiter::new(&[input.fd(), filter.fd()])?;
     let mut latest = [None; STAGE_NAMES.len()];
     let mut health = None;
-    let end = monotonic_ns() + (args.wait.max(0.1) * 1e9) as u64;
+    let end = monotonic_ns() + (args.wait * 1e9) as u64;
     while !stop_requested() && monotonic_ns() < end {
         waiter.wait(100);
         input.clear_events();
