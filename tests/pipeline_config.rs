@@ -78,6 +78,70 @@ fn zero_speed_is_named() {
         Some(""),
         "source.speed",
     );
+    // the option that gave it is named too
+    fails_naming(
+        &["--replay", rec.to_str().unwrap(), "--speed=-2"],
+        Some(""),
+        "--speed (`source.speed`) must be a positive number, got -2",
+    );
+}
+
+/// The output of a command that must fail by itself within 20 s (it is
+/// killed if not: the old code ran the simulator with the option ignored).
+fn refused_within(mut cmd: std::process::Command) -> String {
+    use std::process::Stdio;
+    let mut c = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while c.try_wait().unwrap().is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(20) {
+            // SAFETY: a signal to our own child.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let o = c.wait_with_output().unwrap();
+            panic!(
+                "{cmd:?} still running after 20 s: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = c.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(!o.status.success(), "{cmd:?} succeeded: {err}");
+    err
+}
+
+/// `--speed` and `--skip-bad-lines` on the simulator were ignored without a
+/// word, while `--exit-at-end` was refused: all three need a replay.
+#[test]
+fn replay_options_without_a_replay_are_refused() {
+    let ns = Namespace::new("replopt", "");
+    for args in [&["--speed", "5"][..], &["--skip-bad-lines"]] {
+        for sub in ["daemon", "run"] {
+            let mut c = ns.cmd(sub);
+            c.args(args);
+            let err = refused_within(c);
+            let needle = format!("{} needs a recording to replay", args[0]);
+            assert!(err.contains(&needle), "{sub} {args:?}: {err}");
+        }
+    }
+    // a config whose source replays takes them (and names the option)
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.csv");
+    write_recording(&rec, 0.1);
+    let extra = format!(
+        "[source]\nkind = \"replay\"\nfile = {:?}\n",
+        rec.to_str().unwrap()
+    );
+    let ns = Namespace::new("replcfg", &extra);
+    let mut c = ns.cmd("daemon");
+    c.args(["--speed", "0"]);
+    let err = refused_within(c);
+    assert!(err.contains("--speed (`source.speed`)"), "{err}");
+    assert!(ns.shm_files().is_empty(), "{:?}", ns.shm_files());
 }
 
 /// `status --wait` below a report period, negative or not a number was

@@ -90,11 +90,31 @@ pub fn with_replay(
         cfg.source.kind = SourceKind::Replay;
         cfg.source.file = f.to_string_lossy().into_owned();
     }
+    // options of a replay say so on any other source, as --exit-at-end
+    // does: the simulator runs at real time and has no lines
+    if cfg.source.kind != SourceKind::Replay {
+        for (flag, given) in [
+            ("--speed", speed.is_some()),
+            ("--skip-bad-lines", skip_bad_lines),
+        ] {
+            if given {
+                anyhow::bail!(
+                    "{flag} needs a recording to replay (--replay FILE or source.kind = \"replay\")"
+                );
+            }
+        }
+    }
     if let Some(s) = speed {
         cfg.source.speed = s;
     }
     cfg.validate()
-        .map_err(|i| anyhow::anyhow!("`{}` {}", i.key, i.problem))
+        .map_err(|i| match speed {
+            // the value came from the command line: name the flag too
+            Some(_) if i.key == "source.speed" => {
+                anyhow::anyhow!("--speed (`{}`) {}", i.key, i.problem)
+            }
+            _ => anyhow::anyhow!("`{}` {}", i.key, i.problem),
+        })
         .context("invalid options")?;
     if cfg.source.kind == SourceKind::Replay && !Path::new(&cfg.source.file).exists() {
         anyhow::bail!("recording to replay not found: {}", cfg.source.file);
