@@ -499,6 +499,58 @@ fn a_smoothed_tap_prints_the_estimates_a_lag_later() {
     );
 }
 
+/// `kill -9` of acquire: the simulator starts again, a new run. The smoothed
+/// tap kept the old run's seq as the one to start after, so it dropped every
+/// input of the new run and printed nothing until the new run's seq passed
+/// that one (as long as the tap had been attached after the daemon's start,
+/// tens of seconds), and then fed the new run into the old run's filter. It
+/// now starts afresh on the new run, as fuse does, and says so.
+#[test]
+fn a_smoothed_tap_follows_a_new_run() {
+    let ns = Namespace::new("smrun", "");
+    let mut d = ns.daemon(&[]);
+    let st = ns.wait_for_stages(Duration::from_secs(20));
+    // attached 12 s in: the old run's seq is then ~2700, which the new run
+    // passes only ~12 s after the restart
+    std::thread::sleep(Duration::from_secs(12));
+    let mut tap = ns.tap_with(&["--what", "smoothed", "--lag", "1"]);
+    let rows = tap.wait_rows(50, Duration::from_secs(30));
+    let (n, last) = (rows.len(), rows.last().unwrap().1);
+    let acquire = st.iter().find(|s| s.0 == "acquire").unwrap().1;
+    unsafe { libc::kill(acquire as i32, libc::SIGKILL) };
+    // rows of the new run (its seq starts again), and they go on
+    let start = Instant::now();
+    let new_run = loop {
+        let rows = tap.rows();
+        if let Some(i) = rows[n..].iter().position(|r| r.1 < last) {
+            if rows.len() - (n + i) >= 100 {
+                break rows[n + i..].to_vec();
+            }
+        }
+        // ~3 s here (restart, lag + 1 s of samples, 100 rows): 8 s is ample
+        assert!(
+            start.elapsed() < Duration::from_secs(8),
+            "no smoothed rows of the new run within 8 s: {} rows, the last seq {:?} (before the kill {last})\n{}",
+            rows.len(),
+            rows.last().map(|r| r.1),
+            d.log()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(new_run
+        .windows(2)
+        .all(|w| w[1].1 > w[0].1 && w[1].2 > w[0].2));
+    let (ok, err) = tap.detach();
+    assert!(ok, "{err}");
+    assert!(err.contains("a new run"), "{err}");
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}
+
 /// The output of a child that must end by itself within `limit` (killed if not).
 fn output_within(mut cmd: std::process::Command, limit: Duration) -> std::process::Output {
     let mut c = cmd

@@ -13,7 +13,7 @@ use altifuse_pipeline::transport::{
 };
 use altifuse_pipeline::wire::{monotonic_ns, BaroHeight, Header, HeightEstimate, VerticalAccel};
 
-use crate::pipeline::stats::GapCounter;
+use crate::pipeline::stats::{GapCounter, NewRun};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum What {
@@ -242,6 +242,7 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
     let mut est = HeightEstimate::default();
     let mut held: Vec<HeightEstimate> = Vec::new();
     let (mut gap_a, mut gap_b) = (GapCounter::default(), GapCounter::default());
+    let mut run = NewRun::default();
     let (mut printed, mut lost) = (0u64, 0u64);
     'outer: while !stop_requested() {
         waiter.wait(200);
@@ -249,24 +250,47 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
         hin.clear_events();
         ein.clear_events();
         while let Some(e) = ein.receive() {
-            if start.is_none() && !is_eos(&e.header) && fuse.start_from(e.height_m, e.velocity_mps)
-            {
+            if is_eos(&e.header) {
+                continue;
+            }
+            // acquire restarted with its clock: the daemon's fuse starts
+            // afresh, and so does this filter, from the new run's estimate
+            // (the old run's seq would hold back every input of the new one)
+            if run.observe(&e.header) {
+                eprintln!(
+                    "altifuse tap: acquire restarted and its source's clock with it (a new run): \
+                     the smoothing starts afresh from the daemon's estimate; the old run's last \
+                     {} estimates, less than the lag before its end, are not printed",
+                    held.len()
+                );
+                fuse = Fuse::new(&cfg.filter);
+                fuse.record_trace();
+                m = FuseMerge::new(2 * cfg.ipc.subscriber_buffer);
+                held.clear();
+                (gap_a, gap_b) = (GapCounter::default(), GapCounter::default());
+                start = None;
+            }
+            if start.is_none() && fuse.start_from(e.height_m, e.velocity_mps) {
                 start = Some(e);
             }
         }
-        let from_seq = start.map(|e| e.header.seq);
+        // the inputs after the start: later in its run (an input of an
+        // older run may have a higher seq, but was acquired before it)
+        let after = |h: &Header| {
+            start.is_some_and(|e| h.seq > e.header.seq && h.acquired_ns >= e.header.acquired_ns)
+        };
         loop {
             let mut got = false;
             if let Some(v) = vin.receive() {
                 got = true;
-                if !is_eos(&v.header) && from_seq.is_some_and(|s| v.header.seq > s) {
+                if !is_eos(&v.header) && after(&v.header) {
                     lost += gap_a.observe(v.header.imu_count).0;
                     m.push_a(v);
                 }
             }
             if let Some(b) = hin.receive() {
                 got = true;
-                if from_seq.is_some_and(|s| b.header.seq > s) {
+                if after(&b.header) {
                     lost += gap_b.observe(b.header.baro_count).0;
                     m.push_b(b);
                 }

@@ -189,9 +189,15 @@ impl Namespace {
 
     /// Starts a tap (csv) whose rows are collected with their arrival time.
     pub fn tap(&self, what: &str) -> Tap {
+        self.tap_with(&["--what", what])
+    }
+
+    /// Starts a tap (csv) with `args` (`--what …`, `--lag …`).
+    pub fn tap_with(&self, args: &[&str]) -> Tap {
         let mut child = self
             .cmd("tap")
-            .args(["--what", what, "--format", "csv"])
+            .args(args)
+            .args(["--format", "csv"])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
