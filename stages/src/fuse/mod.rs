@@ -644,12 +644,12 @@ impl Fuse {
 
     #[cold]
     #[inline(never)]
-    fn trace_open(&mut self, dt: f64, phi: f64, decay: f64) {
-        let linked = self.counters.filter_resets == self.trace_resets;
+    fn trace_open(&mut self, dt: f64, phi: f64, predicted: bool) {
+        let linked = predicted && self.counters.filter_resets == self.trace_resets;
         if let Some(tr) = self.trace.as_deref_mut() {
             let (up, left) = (self.up, self.weather_left_var);
             each_core!(&self.core, k => tr.open(
-                k.x.as_slice(), k.p.as_slice(), dt, &up, phi, decay, left, linked));
+                k.x.as_slice(), k.p.as_slice(), dt, &up, phi, left, linked));
         }
     }
 
@@ -782,7 +782,7 @@ impl Fuse {
                 UNKNOWN_ACCEL_STD_MPS2 * UNKNOWN_ACCEL_STD_MPS2,
             )
         };
-        let (mut phi, mut decay) = (1.0, 1.0);
+        let (mut phi, mut held) = (1.0, false);
         if dt > 0.0 {
             // the bias and its variance before the prediction (which keeps the bias)
             let b = self.core.bias(&self.up);
@@ -818,12 +818,19 @@ impl Fuse {
                 self.imu_still.interrupt();
             }
             if stale {
-                decay = (-dt / STALE_VELOCITY_DECAY_S).exp();
-                self.core.scale_velocity(decay);
+                self.core
+                    .scale_velocity((-dt / STALE_VELOCITY_DECAY_S).exp());
+                held = true;
             }
         }
         if TRACE {
-            self.trace_open(dt, phi, decay);
+            // The hold is no Kalman prediction: the velocity's mean decays
+            // while its covariance is the prediction's, so that the height's
+            // std keeps growing. No transition gives both (taken as one, the
+            // smoother went metres off, with negative variances), so the
+            // smoother keeps the filter's estimate over the held span and
+            // starts again on the far side of it.
+            self.trace_open(dt, phi, !held);
         }
 
         let mut flags = core::mem::take(&mut self.pending_flags);

@@ -20,7 +20,9 @@
 //!   P̂_k = P_k + C_k (P̂_{k+1} − P⁻_{k+1}) C_kᵀ
 //!
 //! A covariance reset of the forward filter (a numerical failure) breaks
-//! the chain there: the smoother starts again from the filter's state.
+//! the chain there: the smoother starts again from the filter's state. So
+//! do the steps that are no Kalman prediction, the hold while the barometer
+//! is stale (the span keeps the filter's estimate).
 //! Memory: the trace holds two states with their covariances per IMU
 //! sample, ~0.5 KB for the 6-state filter (~370 MB per hour at 200 Hz);
 //! this is an offline tool, the daemon never records one.
@@ -55,13 +57,12 @@ impl Smoothed {
 }
 
 /// The transition parameters stored with each prior, and bookkeeping.
-const LINK: usize = 9;
+const LINK: usize = 8;
 const L_DT: usize = 0;
 const L_U: usize = 1; // four values
 const L_PHI: usize = 5;
-const L_DECAY: usize = 6;
-const L_LEFT_VAR: usize = 7;
-const L_LINKED: usize = 8;
+const L_LEFT_VAR: usize = 6;
+const L_LINKED: usize = 7;
 
 /// The forward filter's states per IMU sample (see the module's text).
 #[derive(Debug, Clone)]
@@ -132,7 +133,6 @@ impl Trace {
         dt: f64,
         u: &[f64; 4],
         phi: f64,
-        decay: f64,
         left_var: f64,
         linked: bool,
     ) {
@@ -149,7 +149,6 @@ impl Trace {
             u[2],
             u[3],
             phi,
-            decay,
             left_var,
             if linked { 1.0 } else { 0.0 },
         ]);
@@ -227,11 +226,6 @@ impl Trace {
                 f[(k, k)] = link[L_PHI];
             }
         }
-        // a velocity decayed after the prediction (a stale barometer)
-        let decay = link[L_DECAY];
-        for j in 0..N {
-            f[(1, j)] *= decay;
-        }
         f
     }
 
@@ -250,7 +244,7 @@ impl Trace {
         Smoothed {
             height_m: x[0],
             velocity_mps: x[1],
-            height_std_m: (p[(0, 0)].max(0.0) + link[L_LEFT_VAR]).sqrt(),
+            height_std_m: (p[(0, 0)] + link[L_LEFT_VAR]).sqrt(),
             accel_bias_mps2: bias,
         }
     }
@@ -278,7 +272,10 @@ impl Trace {
                         let x = xf + c * (xs - xp);
                         let p = pf + c * (ps - pp) * ct;
                         let p = (p + p.transpose()) * 0.5;
-                        if x.iter().chain(p.iter()).all(|v| v.is_finite()) {
+                        // a variance that is not positive is a link the
+                        // model does not describe, never a known height
+                        let positive = (0..N).all(|i| p[(i, i)] > 0.0);
+                        if positive && x.iter().chain(p.iter()).all(|v| v.is_finite()) {
                             xs = x;
                             ps = p;
                             true
@@ -347,6 +344,12 @@ impl Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::estimator::{smooth_records, Estimator};
+    use crate::eval::{score, truth_of, Score};
+    use crate::sim::{Scenario, SensorKind, SimSpec, Simulator};
+    use altifuse_pipeline::recording::Record;
+    use altifuse_pipeline::wire::BARO_REFERENCE;
+    use altifuse_pipeline::Config;
     use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -417,7 +420,6 @@ mod tests {
                 p.as_slice(),
                 dt,
                 &u,
-                1.0,
                 1.0,
                 0.0,
                 !breaks.contains(&k),
@@ -560,7 +562,6 @@ mod tests {
             0.0,
             &[1.0, 0.0, 0.0, 1.0],
             1.0,
-            1.0,
             0.0,
             true,
         );
@@ -584,6 +585,138 @@ mod tests {
         let joined = whole.smooth();
         assert_ne!(sm[20].height_m, joined[20].height_m);
         assert_eq!(sm[60].height_m, joined[60].height_m);
+    }
+
+    #[test]
+    fn a_variance_the_link_cannot_give_is_no_smoothed_height() {
+        // a prior narrower than the propagated posterior (an inconsistent
+        // record): the backward step makes the height's variance negative
+        let mut tr = Trace::new(2);
+        let u = [1.0, 0.0, 0.0, 1.0];
+        tr.open(&[0.0; 2], &[1.0, 0.0, 0.0, 1.0], 0.0, &u, 1.0, 0.0, true);
+        tr.close(&[0.0; 2], &[1.0, 0.0, 0.0, 1.0]);
+        tr.open(&[0.0; 2], &[0.01, 0.0, 0.0, 1.0], DT, &u, 1.0, 0.0, true);
+        tr.close(&[0.5, 0.0], &[0.001, 0.0, 0.0, 1.0]);
+        let sm = tr.smooth();
+        // counted, and the filter's own estimate kept (was: a std of 0)
+        assert_eq!(tr.unbridged(), 1);
+        assert_eq!((sm[0].height_m, sm[0].height_std_m), (0.0, 1.0));
+    }
+
+    /// The simulated stairs run (phone, seed 1: `altifuse simulate
+    /// --scenario stairs`) without the worn barometer's samples in `from..to` s.
+    fn stairs_without_baro(from: f64, to: f64) -> Vec<Record> {
+        Simulator::new(&SimSpec::new(Scenario::Stairs, SensorKind::Phone, 1))
+            .unwrap()
+            .filter(|r| match r {
+                Record::Baro(b) => {
+                    let t = b.header.sensor_time_s;
+                    b.source == BARO_REFERENCE || !(from < t && t < to)
+                }
+                _ => true,
+            })
+            .collect()
+    }
+
+    fn scored(rec: &[Record], est: &[HeightEstimate]) -> Score {
+        let t: Vec<f64> = est.iter().map(|e| e.header.sensor_time_s).collect();
+        let h: Vec<f64> = est.iter().map(|e| e.height_m).collect();
+        score(&truth_of(rec), &t, &h, 5.0).unwrap()
+    }
+
+    /// No barometer for more than `BARO_STALE_S`: the filter holds the
+    /// height, which is no Kalman prediction. Taken as one, the smoother
+    /// went 22 m off with a std of exactly 0 (the barometer 10 s late) and
+    /// 3.4 m off where the filter was 0.8 m (a 10 s gap). Now it keeps the
+    /// filter's estimate over the hold (and so before a barometer more than
+    /// 5 s late), and smooths the rest.
+    #[test]
+    fn a_silent_barometer_leaves_the_filter_s_estimate_where_it_held_the_height() {
+        let cfg = Config::default();
+        for (from, to) in [(-1.0, 10.0), (30.0, 40.0), (30.0, 35.0)] {
+            let rec = stairs_without_baro(from, to);
+            // the same forward filter, before and after the backward pass
+            let mut est = Estimator::new(&cfg);
+            est.record_trace();
+            let mut e = HeightEstimate::default();
+            let mut filtered = Vec::new();
+            for r in &rec {
+                if est.push(r, &mut e) {
+                    filtered.push(e);
+                }
+            }
+            let mut sm = filtered.clone();
+            assert_eq!(est.smooth(&mut sm), Some(0), "{from}..{to}");
+            // the IMU sample the first barometer sample follows: its
+            // estimate is from before it, its smoothed state (the posterior)
+            // from after the origin widened the height
+            let first_baro = rec
+                .iter()
+                .find_map(|r| match r {
+                    Record::Baro(b) if b.source != BARO_REFERENCE => Some(b.header.sensor_time_s),
+                    _ => None,
+                })
+                .unwrap();
+            for (f, s) in filtered.iter().zip(&sm) {
+                let t = f.header.sensor_time_s;
+                assert!(
+                    s.height_std_m > 0.0,
+                    "{from}..{to}: std {} at {t}",
+                    s.height_std_m
+                );
+                if t < first_baro && t + 0.005 >= first_baro {
+                    continue;
+                }
+                // the barometer 10 s late: the height integrated before its
+                // first sample is the filter's, none made up from the
+                // barometer after it
+                if from < 0.0 && t < first_baro {
+                    assert!(
+                        (s.height_m - f.height_m).abs() < 1e-12
+                            && (s.height_std_m - f.height_std_m).abs() < 1e-12,
+                        "{from}..{to}: {} ± {} where the filter has {} ± {} at {t}",
+                        s.height_m,
+                        s.height_std_m,
+                        f.height_m,
+                        f.height_std_m
+                    );
+                }
+                // knowing the future can only narrow it
+                assert!(
+                    s.height_std_m <= f.height_std_m * (1.0 + 1e-9) + 1e-12,
+                    "{from}..{to}: std {} > the filter's {} at {t}",
+                    s.height_std_m,
+                    f.height_std_m
+                );
+            }
+            // `replay --smooth` against `replay`
+            let (f, s) = (
+                scored(&rec, &filtered_of(&rec, &cfg)),
+                scored(&rec, &smooth_records(&rec, &cfg)),
+            );
+            // measured: 10 s late 0.060 / 0.210 m, smoothed 0.047 / 0.207;
+            // a 10 s gap 0.169 / 0.825, smoothed 0.165 / 0.822
+            assert!(
+                s.max_m <= f.max_m + 0.01 && s.rms_m <= f.rms_m,
+                "{from}..{to}: filter {:.3} / {:.3} m, smoothed {:.3} / {:.3} m",
+                f.rms_m,
+                f.max_m,
+                s.rms_m,
+                s.max_m
+            );
+        }
+    }
+
+    fn filtered_of(rec: &[Record], cfg: &Config) -> Vec<HeightEstimate> {
+        let mut est = Estimator::new(cfg);
+        let mut e = HeightEstimate::default();
+        let mut out = Vec::new();
+        for r in rec {
+            if est.push(r, &mut e) {
+                out.push(e);
+            }
+        }
+        out
     }
 
     #[test]
