@@ -777,3 +777,83 @@ fn a_flag_without_the_one_it_qualifies_is_refused() {
     }
     assert!(!out.exists());
 }
+
+/// A pressure change faster than weather, seen by both barometers (+200 Pa,
+/// ≈ 17 m, over 60 s: a building's ventilation, a door): the reference's
+/// weather filter followed it only at its slow rate, and the replay was
+/// metres off for minutes (simulated elevator, phone, seed 2: RMS / max
+/// 1.73 / 4.38 m, against 0.024 / 0.064 m without the change). The
+/// reference now finds the change and its correction follows it; the
+/// replay says so.
+#[test]
+fn a_fast_pressure_change_seen_by_both_barometers_is_taken_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let plain = dir.path().join("elevator.csv");
+    run_ok(&[
+        "simulate",
+        "--scenario",
+        "elevator",
+        "--sensor",
+        "phone",
+        "--seed",
+        "2",
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    let text = std::fs::read_to_string(&plain).unwrap();
+    let mut changed = String::new();
+    let mut t0 = None;
+    for line in text.lines() {
+        let f: Vec<&str> = line.split(',').collect();
+        let t = f.get(1).and_then(|t| t.parse::<f64>().ok());
+        if t0.is_none() && !line.starts_with('#') {
+            t0 = t;
+        }
+        if let (["baro" | "refbaro", _, p, rest @ ..], Some(t), Some(t0)) = (&f[..], t, t0) {
+            let dp = 200.0 * ((t - t0 - 30.0) / 60.0).clamp(0.0, 1.0);
+            let p: f64 = p.parse().unwrap();
+            changed += &format!("{},{},{}", f[0], f[1], p + dp);
+            for r in rest {
+                changed += &format!(",{r}");
+            }
+        } else {
+            changed += line;
+        }
+        changed.push('\n');
+    }
+    let rec = write(dir.path(), "changed.csv", &changed);
+    let mut scores = Vec::new();
+    for r in [&plain, &rec] {
+        let est = r.with_extension("est.csv");
+        let json = r.with_extension("json");
+        let out = run_ok(&[
+            "replay",
+            r.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        scores.push((
+            fused_score(r, &est),
+            v["reference_changes"].as_u64(),
+            stderr,
+        ));
+    }
+    let ((plain_rms, _), plain_changes, plain_err) = &scores[0];
+    assert_eq!(*plain_changes, Some(0), "no change in the plain run");
+    assert!(!plain_err.contains("faster than weather"), "{plain_err}");
+    let ((rms, max), changes, stderr) = &scores[1];
+    assert!(
+        *rms < 0.2 && *max < 1.0,
+        "with the change: RMS {rms:.3} / max {max:.3} m (plain RMS {plain_rms:.3})"
+    );
+    assert!(changes.is_some_and(|c| c >= 1), "{changes:?}");
+    assert!(
+        stderr.contains("the reference barometer saw") && stderr.contains("faster than weather"),
+        "{stderr}"
+    );
+}

@@ -101,6 +101,7 @@ pub fn summary_json(
         "imu_samples": s.imu,
         "baro_samples": s.baro,
         "reference_samples": s.reference,
+        "reference_changes": s.reference_changes,
         "estimates": s.estimates,
         "elapsed_s": secs,
         "imu_samples_per_s": if secs > 0.0 { s.imu as f64 / secs } else { 0.0 },
@@ -145,6 +146,9 @@ pub struct Summary {
     pub baro: u64,
     /// The reference barometer's (it corrects the weather, not the height).
     pub reference: u64,
+    /// Pressure changes faster than weather that the reference saw and its
+    /// correction followed (a ventilation, a door, a front).
+    pub reference_changes: u64,
     pub estimates: u64,
     pub skipped: u64,
     pub first_skipped: Vec<String>,
@@ -645,6 +649,7 @@ fn replay_from<R: std::io::BufRead, W: Write, V: Write>(
     s.gaps = gaps.to_vec();
     s.gap_count = gap_count;
     s.filter = est.fuse.counters();
+    s.reference_changes = est.barocorr.reference_changes();
     s.consistency = est.fuse.consistency();
     s.elapsed = start.elapsed();
     Ok(s)
@@ -677,6 +682,7 @@ pub fn replay_records<W: Write, V: Write>(
     }
     sink.finish(&mut est, &mut s)?;
     s.filter = est.fuse.counters();
+    s.reference_changes = est.barocorr.reference_changes();
     s.consistency = est.fuse.consistency();
     s.elapsed = start.elapsed();
     Ok(s)
@@ -838,6 +844,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             crate::paths::output_name(&args.out)
         );
         eprintln!("{}", filter_line(&s.filter, &s.consistency));
+        if s.reference_changes > 0 {
+            eprintln!(
+                "the reference barometer saw {} faster than weather (a ventilation, a door, a front); the correction followed {}",
+                crate::counted(s.reference_changes, "pressure change", "pressure changes"),
+                if s.reference_changes == 1 { "it" } else { "them" }
+            );
+        }
         if s.consistency.mean_nis().is_some_and(|n| n > 2.0) {
             // the same input as this replay's: its format, episode, config
             let mut cmd = format!("altifuse check {}", args.recording.display());

@@ -228,7 +228,17 @@ fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
                     stage = BaroCorrect::new(&cfg.barometer);
                     log_new_run("barocorr", s.header.sensor_time_s);
                 }
-                if stage.process(&s, &mut h) {
+                let changes = stage.reference_changes();
+                let produced = stage.process(&s, &mut h);
+                if stage.reference_changes() > changes {
+                    // rare: a few times an hour at most (two reference
+                    // samples at least between two)
+                    tracing::info!(
+                        t = s.header.sensor_time_s,
+                        "barocorr: the reference barometer saw a pressure change faster than weather; the correction follows it"
+                    );
+                }
+                if produced {
                     let now = monotonic_ns();
                     h.header.hop_ns[HOP_BAROCORR] = now;
                     out.send(&h);

@@ -22,6 +22,16 @@
 //! time — between slow reference samples and past the last one. Past
 //! `reference_extrapolate_s` without a reference sample the drift is held,
 //! not extrapolated further, and `referenced` is 0.
+//!
+//! A pressure change faster than weather (a building's ventilation, a door,
+//! a squall: tens to hundreds of Pa in a minute) is seen by both barometers
+//! and must be taken out too, but the weather model follows it only at the
+//! pace of its slow rate: +200 Pa in 60 s left 3–7 m in the corrected
+//! height for minutes. Such a change shows in the reference's innovations
+//! as a run of one sign; a CUSUM finds it (two reference samples at least,
+//! no false alarm in a day of white noise at 1 Hz), and the change and the
+//! rate are then reopened by what the run missed and learnt again
+//! (`reference_changes` counts them).
 
 use altifuse_pipeline::config::BarometerConfig;
 use altifuse_pipeline::wire::{BaroHeight, BaroSample, BARO_REFERENCE};
@@ -42,6 +52,57 @@ struct Reference {
     x: [f64; 3],
     p: [[f64; 3]; 3],
     noise: BaroNoiseEstimator,
+    change: ChangeDetector,
+}
+
+/// A change of the weather faster than the reference's model lets its
+/// rate follow (a front, a building's ventilation, a door: tens to hundreds
+/// of Pa in a minute) shows in the reference's own innovations as a run of
+/// one sign. A two-sided CUSUM over the normalised innovations, each
+/// clipped so that one spike alone never decides, finds it; the filter then
+/// reopens the change and the rate by what the run says (see
+/// [`BaroCorrect::update_reference`]) and learns them again from the next
+/// samples. With white innovations a false alarm comes once in ~10⁵
+/// samples (more than a day at 1 Hz).
+#[derive(Debug, Clone, Copy, Default)]
+struct ChangeDetector {
+    up: f64,
+    down: f64,
+    /// When each sum last left 0 (the run's start).
+    up_since_s: f64,
+    down_since_s: f64,
+}
+
+/// CUSUM slack per sample (σ): runs of innovations beyond ~2σ add up.
+const CHANGE_SLACK: f64 = 1.0;
+/// CUSUM threshold (σ).
+const CHANGE_THRESHOLD: f64 = 6.0;
+/// One innovation counts at most this much (σ): two in a row are needed.
+const CHANGE_CLIP: f64 = 4.5;
+
+impl ChangeDetector {
+    /// Takes one normalised innovation at time `t`; on an alarm returns the
+    /// time the run began and clears both sums.
+    fn push(&mut self, t: f64, nu: f64) -> Option<f64> {
+        let nu = nu.clamp(-CHANGE_CLIP, CHANGE_CLIP);
+        if self.up == 0.0 {
+            self.up_since_s = t;
+        }
+        if self.down == 0.0 {
+            self.down_since_s = t;
+        }
+        self.up = (self.up + nu - CHANGE_SLACK).max(0.0);
+        self.down = (self.down - nu - CHANGE_SLACK).max(0.0);
+        let since = if self.up > CHANGE_THRESHOLD {
+            self.up_since_s
+        } else if self.down > CHANGE_THRESHOLD {
+            self.down_since_s
+        } else {
+            return None;
+        };
+        *self = Self::default();
+        Some(since)
+    }
 }
 
 /// Before the reference's noise can be estimated (three samples): a guess, m².
@@ -75,6 +136,7 @@ pub struct BaroCorrect {
     invalid_mobile: u64,
     invalid_reference: u64,
     late_reference: u64,
+    reference_changes: u64,
 }
 
 impl BaroCorrect {
@@ -89,6 +151,7 @@ impl BaroCorrect {
             invalid_mobile: 0,
             invalid_reference: 0,
             late_reference: 0,
+            reference_changes: 0,
         }
     }
 
@@ -105,6 +168,12 @@ impl BaroCorrect {
     /// Reference samples not newer than the previous one (ignored).
     pub fn late_reference(&self) -> u64 {
         self.late_reference
+    }
+
+    /// Fast weather changes found in the reference's innovations, after
+    /// which its filter learnt the change and the rate again.
+    pub fn reference_changes(&self) -> u64 {
+        self.reference_changes
     }
 
     fn usable(&self, p: f64) -> bool {
@@ -135,6 +204,7 @@ impl BaroCorrect {
                 x: [h, 0.0, 0.0],
                 p: [[var, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, s0 * s0]],
                 noise,
+                change: ChangeDetector::default(),
             };
             if let Some(log) = &mut self.reference_log {
                 log.push(ReferenceStep {
@@ -164,15 +234,39 @@ impl BaroCorrect {
         p[1][1] = p11 + 2.0 * dt * p12 + dt * dt * p22 + q * dt * dt * dt / 3.0;
         p[1][2] = p12 + dt * p22 + q * dt * dt / 2.0;
         p[2][2] = p22 + q * dt;
-        let prior = (r.x, *p);
         // Update with z = level + change + noise.
-        let ph = [p[0][0] + p[0][1], p[0][1] + p[1][1], p[0][2] + p[1][2]];
-        let s = ph[0] + ph[1] + var;
         let y = h - (r.x[0] + r.x[1]);
+        let gain_of = |p: &[[f64; 3]; 3]| {
+            let ph = [p[0][0] + p[0][1], p[0][1] + p[1][1], p[0][2] + p[1][2]];
+            (ph, ph[0] + ph[1] + var)
+        };
+        let (mut ph, mut s) = gain_of(p);
         if !(s > 0.0 && s.is_finite() && y.is_finite()) {
             self.late_reference += 1;
             return;
         }
+        // Innovations are normalised by the reference's noise, so they say
+        // nothing before that is known (a 1 m class reference taken for the
+        // 0.1 m guess would look like a change in its first seconds).
+        let known = self.cfg.reference_noise_m > 0.0 || r.noise.count() >= REFERENCE_NOISE_SETTLE;
+        let alarm = if known {
+            r.change.push(t, y / s.sqrt())
+        } else {
+            None
+        };
+        if let Some(since) = alarm {
+            // The weather changed faster than the model's rate can follow:
+            // the change is uncertain by what the prediction missed, and
+            // the rate by that over the run's length (a ramp that began
+            // `since` leaves y ≈ rate · span). The prior is widened, so
+            // the smoother sees the same model.
+            let span = (t - since).max(dt);
+            p[1][1] += y * y;
+            p[2][2] += (2.0 * y / span).powi(2);
+            (ph, s) = gain_of(p);
+            self.reference_changes += 1;
+        }
+        let prior = (r.x, *p);
         for (xi, phi) in r.x.iter_mut().zip(ph) {
             *xi += phi / s * y;
         }
@@ -554,6 +648,142 @@ mod tests {
         );
         assert!(r.rms_m < 0.1, "rms {} m", r.rms_m);
         assert!(r.worst_m < 0.3, "worst {} m", r.worst_m);
+    }
+
+    /// A stationary mobile barometer (25 Hz, 1.2 Pa ≈ 0.1 m noise) beside a
+    /// reference at `ref_period_s` with `ref_noise_pa`, both seeing the
+    /// common-mode pressure `change(t)` (Pa) for `seconds`.
+    struct CommonMode {
+        /// 1 s means of (t, corrected height, raw height), each minus its
+        /// mean over 30–60 s (before any change).
+        means: Vec<(f64, f64, f64)>,
+        changes: u64,
+    }
+
+    impl CommonMode {
+        fn run(
+            ref_noise_pa: f64,
+            ref_period_s: f64,
+            seconds: f64,
+            change: impl Fn(f64) -> f64,
+            seed: u64,
+        ) -> Self {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mobile_noise = Normal::new(0.0, 1.2).unwrap();
+            let ref_noise = Normal::new(0.0, ref_noise_pa).unwrap();
+            let mut stage = BaroCorrect::new(&BarometerConfig::default());
+            let mut out = BaroHeight::default();
+            let (mut tm, mut tr) = (0.0, 0.3);
+            let mut means = Vec::new();
+            let (mut sum_c, mut sum_r, mut n) = (0.0, 0.0, 0);
+            while tm < seconds {
+                if tr <= tm {
+                    let p = 100_540.0 + change(tr) + ref_noise.sample(&mut rng);
+                    stage.process(&baro(tr, p, BARO_REFERENCE), &mut out);
+                    tr += ref_period_s;
+                } else {
+                    let p = 100_500.0 + change(tm) + mobile_noise.sample(&mut rng);
+                    assert!(stage.process(&baro(tm, p, BARO_MOBILE), &mut out));
+                    (sum_c, sum_r, n) = (sum_c + out.height_m, sum_r + out.raw_height_m, n + 1);
+                    if n == 25 {
+                        means.push((tm, sum_c / 25.0, sum_r / 25.0));
+                        (sum_c, sum_r, n) = (0.0, 0.0, 0);
+                    }
+                    tm += 1.0 / 25.0;
+                }
+            }
+            let calm: Vec<_> = means.iter().filter(|m| m.0 >= 30.0 && m.0 < 60.0).collect();
+            let level = |pick: fn(&(f64, f64, f64)) -> f64| {
+                calm.iter().map(|m| pick(m)).sum::<f64>() / calm.len() as f64
+            };
+            let (lc, lr) = (level(|m| m.1), level(|m| m.2));
+            let means = means
+                .iter()
+                .filter(|m| m.0 >= 30.0)
+                .map(|m| (m.0, m.1 - lc, m.2 - lr))
+                .collect();
+            Self {
+                means,
+                changes: stage.reference_changes(),
+            }
+        }
+
+        /// Worst |corrected| and |raw| 1 s mean; `settled`: not within 10 s
+        /// after any of `onsets` (the times the change begins or ends).
+        fn worst(&self, onsets: &[f64], settled: bool) -> (f64, f64) {
+            let near = |t: f64| onsets.iter().any(|&o| t >= o && t < o + 10.0);
+            self.means
+                .iter()
+                .filter(|m| !settled || !near(m.0))
+                .fold((0.0, 0.0), |(c, r), m| {
+                    (f64::max(c, m.1.abs()), f64::max(r, m.2.abs()))
+                })
+        }
+    }
+
+    /// +200 Pa (≈ 17 m) over 60 s, seen by both barometers: a ventilation
+    /// or a door, far faster than weather. The reference's filter, built
+    /// for weather, followed it with its slow rate and left metres in the
+    /// corrected height for minutes (2.9 m with a phone-class reference,
+    /// 6.9 m with a 1 m class one averaged to 1 Hz; a 20 Pa step: 1.1 m
+    /// still 10 s later); it now finds the change in its innovations and
+    /// follows it. What is left is the few seconds it takes to see it.
+    #[test]
+    fn a_fast_common_mode_change_is_followed_by_the_reference() {
+        let ramp = |t: f64| 200.0 * ((t - 120.0) / 60.0).clamp(0.0, 1.0);
+        // (reference noise, settled worst allowed, worst allowed in the 10 s after)
+        for (noise_pa, settled_max, transient_max) in [(0.6, 0.15, 0.7), (4.5, 0.6, 2.0)] {
+            let run = CommonMode::run(noise_pa, 1.0, 400.0, ramp, 3);
+            let (settled, raw) = run.worst(&[120.0, 180.0], true);
+            let (transient, _) = run.worst(&[], false);
+            assert!(raw > 15.0, "the change is in the raw height: {raw}");
+            assert!(
+                settled < settled_max && transient < transient_max,
+                "reference noise {noise_pa} Pa: corrected height {settled:.3} m off \
+                 ({transient:.3} m while the change is being found), {} changes",
+                run.changes
+            );
+            assert!(
+                run.changes >= 1,
+                "reference noise {noise_pa} Pa: no change found"
+            );
+        }
+        // a step of 20 Pa (1.7 m) at once, and a pulse of 60 Pa up and back down
+        let step = |t: f64| if t >= 200.0 { 20.0 } else { 0.0 };
+        let pulse = |t: f64| 60.0 * (1.0 - ((t - 220.0) / 20.0).abs()).max(0.0);
+        for (name, run, onsets) in [
+            (
+                "step",
+                CommonMode::run(0.6, 1.0, 400.0, step, 4),
+                &[200.0][..],
+            ),
+            (
+                "pulse",
+                CommonMode::run(0.6, 1.0, 400.0, pulse, 5),
+                &[200.0, 220.0, 240.0][..],
+            ),
+        ] {
+            let (settled, _) = run.worst(onsets, true);
+            assert!(
+                run.changes >= 1 && settled < 0.15,
+                "{name}: {settled:.3} m, {} changes",
+                run.changes
+            );
+        }
+    }
+
+    /// The change detector stays quiet on weather: an hour of +190 Pa/h and
+    /// white noise, at 1 Hz and at 10 Hz, finds no change (so such runs are
+    /// corrected exactly as before it).
+    #[test]
+    fn weather_alone_is_no_fast_change() {
+        let weather = |t: f64| 190.0 / 3600.0 * t;
+        for (period, seed) in [(1.0, 6), (0.1, 7)] {
+            let run = CommonMode::run(0.6, period, 3600.0, weather, seed);
+            let (worst, _) = run.worst(&[], false);
+            assert_eq!(run.changes, 0, "reference every {period} s: false alarms");
+            assert!(worst < 0.15, "reference every {period} s: {worst:.3} m");
+        }
     }
 
     #[test]
