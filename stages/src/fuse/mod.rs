@@ -407,6 +407,8 @@ pub struct Fuse {
     baro_still_t: f64,
     /// How old the barometer's rest verdict may be (see `BARO_STILL_MAX_AGE_S`).
     baro_still_max_age_s: f64,
+    /// The barometer's rate has been judged at least once.
+    baro_judged: bool,
     rest_since: Option<f64>,
     last_zupt_t: f64,
     last_t: Option<f64>,
@@ -418,6 +420,11 @@ pub struct Fuse {
     /// Time of the first IMU sample (the barometer is stale this long after it).
     first_t: Option<f64>,
     origin_m: Option<f64>,
+    /// Nothing has moved since the start (see [`Fuse::follow_start_rest`]).
+    start_rest: bool,
+    /// Subtracted from the filter's height in every estimate: its height
+    /// at the end of the rest the run began with (0 without one).
+    start_shift_m: f64,
     pending_flags: u32,
     counters: FuseCounters,
     consistency: Consistency,
@@ -528,6 +535,9 @@ impl Fuse {
             before_imu: None,
             first_t: None,
             origin_m: None,
+            start_rest: cfg.mode != FilterMode::Paper,
+            baro_judged: false,
+            start_shift_m: 0.0,
             pending_flags: 0,
             counters: FuseCounters::default(),
             consistency: Consistency::default(),
@@ -577,6 +587,8 @@ impl Fuse {
             k.x[H] = height_m;
             k.x[V] = velocity_mps;
         });
+        // the other filter's origin is the one to keep
+        self.start_rest = false;
         true
     }
 
@@ -857,10 +869,13 @@ impl Fuse {
             }
         }
 
+        if self.start_rest {
+            self.follow_start_rest(t);
+        }
         let b = self.core.bias(&self.up);
         *out = HeightEstimate {
             header: v.header,
-            height_m: self.core.height(),
+            height_m: self.core.height() - self.start_shift_m,
             velocity_mps: self.core.velocity(),
             height_std_m: (self.core.var(H).max(0.0) + self.weather_left_var).sqrt(),
             accel_bias_mps2: b,
@@ -919,6 +934,33 @@ impl Fuse {
             return false;
         }
         t - *self.rest_since.get_or_insert(t) >= REST_HOLD_S
+    }
+
+    /// "Height relative to the start" while the run begins at rest. The
+    /// filter's heights are relative to its first barometer sample, one
+    /// noisy reading (1 m for an MTi-G class barometer), and while it lies
+    /// still the filter averages the barometer and its height wanders from
+    /// that reading to the mean (simulated MTi-G, seeds 3/6/8: +1.0–1.7 m
+    /// at 5 s on a table). As long as nothing has moved, the height now is
+    /// the height at the start, so it is the origin: the estimate stays 0
+    /// and, once the wearer moves, continues from the filter's height then
+    /// (the whole rest's average), not from the first reading. Nothing has
+    /// moved while every IMU sample was quiet and the barometer, once it
+    /// can tell, says flat as often as rest needs. When the barometer says
+    /// the height changes while the IMU never moved (a lift cruising from
+    /// the start), there was no rest to take the origin from, nor a moment
+    /// the motion began: the first barometer sample is the origin again.
+    #[inline]
+    fn follow_start_rest(&mut self, t: f64) {
+        let baro_moving = self.baro_judged && !(t - self.baro_still_t <= self.baro_still_max_age_s);
+        if baro_moving {
+            self.start_shift_m = 0.0;
+            self.start_rest = false;
+        } else if self.imu_still.never_moved() {
+            self.start_shift_m = self.core.height();
+        } else {
+            self.start_rest = false;
+        }
     }
 
     fn on_baro(&mut self, b: &BaroHeight) {
@@ -1028,6 +1070,7 @@ impl Fuse {
         let r = self.baro_noise_var();
         self.baro_rate.push(t, z);
         if let Some(rate) = self.baro_rate.rate(r) {
+            self.baro_judged = true;
             if rate.mps.abs() < self.rest_baro_rate + 2.0 * rate.std_mps {
                 self.baro_still_t = t;
             }
@@ -1273,7 +1316,7 @@ impl Fuse {
         }
         *out = HeightEstimate {
             header: v.header,
-            height_m: height,
+            height_m: height - self.start_shift_m,
             velocity_mps: velocity,
             height_std_m: (var.max(0.0) + self.weather_left_var).sqrt(),
             accel_bias_mps2: bias,

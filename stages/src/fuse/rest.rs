@@ -23,6 +23,8 @@ pub struct ImuStillness {
     raw_var: f64,
     quiet_s: f64,
     started: bool,
+    /// A sample since the start was not quiet, or the stream was broken.
+    moved: bool,
 }
 
 /// Time constant of the raw variance, s.
@@ -56,6 +58,7 @@ impl ImuStillness {
             raw_var: 1.0,
             quiet_s: 0.0,
             started: false,
+            moved: false,
         }
     }
 
@@ -102,11 +105,20 @@ impl ImuStillness {
         self.raw_var = (1.0 - alpha) * (self.raw_var + alpha * d * d);
         let quiet = accel_quiet(self.lp - bias, bias_var, accel_limit) && self.gyro < gyro_limit;
         self.quiet_s = if quiet { self.quiet_s + dt } else { 0.0 };
+        self.moved |= !quiet;
     }
 
     /// Forget the quiet time (after a gap or an invalid sample).
     pub fn interrupt(&mut self) {
         self.quiet_s = 0.0;
+        self.moved = true;
+    }
+
+    /// Every sample since the first was quiet: the IMU may not have moved
+    /// since the start.
+    #[inline]
+    pub fn never_moved(&self) -> bool {
+        !self.moved
     }
 
     #[inline]

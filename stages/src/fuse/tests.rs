@@ -497,6 +497,52 @@ fn first_estimate_is_zero_and_origin_is_the_first_baro_height() {
     assert!(last.height_m.abs() < 0.4, "{}", last.height_m);
 }
 
+/// A run that begins at rest: its heights are relative to the start, and
+/// while nothing has moved the height is the start's. They were relative
+/// to the first barometer sample, one reading of a 1 m barometer, and
+/// wandered from it to the barometer's mean while the device lay still:
+/// on these seeds up to 1–2 m on a table (simulated MTi-G lift seeds 3, 6,
+/// 8: +0.9 to +1.9 m at 5 s). The ride after the rest then starts from the
+/// rest's average, not from that one reading.
+#[test]
+fn a_run_that_begins_at_rest_is_at_zero_until_it_moves() {
+    let (mut worst_rest, mut after) = (0.0f64, Vec::new());
+    for seed in 1..=8 {
+        let mut fuse = Fuse::new(&FilterConfig::default());
+        let mut end_err = Vec::new();
+        Synth::mtig().run(&mut fuse, seed, 50.0, elevator, |_, t, h, _, e| {
+            if t < 19.9 {
+                worst_rest = worst_rest.max(e.height_m.abs());
+            }
+            if t >= 40.0 {
+                end_err.push(e.height_m - h);
+            }
+        });
+        after.push(end_err.iter().sum::<f64>() / end_err.len() as f64);
+    }
+    assert!(worst_rest < 1e-9, "at rest before the ride: {worst_rest} m");
+    // after the 18 m ride, relative to the start: the rest's average
+    // (≈ 1 m / √140 ≈ 0.1 m) is the origin's error, not a 1 m reading
+    let rms = (after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt();
+    assert!(rms < 0.3, "after the ride, mean errors {after:?}");
+}
+
+/// A lift cruising from the start: the IMU is quiet, but the barometer
+/// says the height changes, so there was no rest to hold the start at;
+/// the heights follow the ride from the first barometer sample.
+#[test]
+fn a_lift_cruising_from_the_start_is_not_held_at_zero() {
+    let cruise = |t: f64| (1.5 * t, 1.5, 0.0);
+    let mut fuse = Fuse::new(&FilterConfig::default());
+    let mut worst = 0.0f64;
+    Synth::phone().run(&mut fuse, 3, 20.0, cruise, |_, t, h, _, e| {
+        if t >= 5.0 {
+            worst = worst.max((e.height_m - h).abs());
+        }
+    });
+    assert!(worst < 0.5, "{worst} m off a ride from the start");
+}
+
 #[test]
 fn gate_rejects_a_pressure_spike_and_counts_it() {
     let mut fuse = Fuse::new(&cfg(FilterMode::Default, SensorProfile::Phone));
