@@ -162,9 +162,22 @@ impl Config {
         match chosen {
             None => Ok((Config::default(), None)),
             Some(p) => {
-                let text = std::fs::read_to_string(&p).map_err(|source| ConfigError::Read {
+                let bytes = std::fs::read(&p).map_err(|source| ConfigError::Read {
                     path: p.clone(),
                     source,
+                })?;
+                let text = String::from_utf8(bytes).map_err(|e| {
+                    // where, so that the one bad byte can be found and fixed
+                    let at = e.utf8_error().valid_up_to();
+                    let before = &e.as_bytes()[..at];
+                    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+                    let col = at - before.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1) + 1;
+                    ConfigError::Parse {
+                        path: p.clone(),
+                        message: format!(
+                            "not UTF-8 at byte offset {at} (line {line}, column {col}): a TOML file is UTF-8 text (saved in another encoding?)"
+                        ),
+                    }
                 })?;
                 Ok((Self::from_toml(&text, Some(&p))?, Some(p)))
             }
@@ -194,6 +207,22 @@ mod tests {
         let text = include_str!("../../../config.toml");
         let cfg = Config::from_toml(text, Some(Path::new("config.toml"))).unwrap();
         assert_eq!(cfg, Config::default());
+    }
+
+    /// A config saved in Latin-1 said only "stream did not contain valid
+    /// UTF-8", without where.
+    #[test]
+    fn a_config_that_is_not_utf8_names_the_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("latin1.toml");
+        // byte 20, line 2, column 12: the é of "café" in Latin-1
+        std::fs::write(&p, b"[source]\nkind = \"caf\xe9\"\n").unwrap();
+        let e = Config::load(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("latin1.toml"), "{e}");
+        assert!(
+            e.contains("byte offset 20") && e.contains("line 2, column 12"),
+            "{e}"
+        );
     }
 
     #[test]
