@@ -270,7 +270,7 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
                 (gap_a, gap_b) = (GapCounter::default(), GapCounter::default());
                 start = None;
             }
-            if start.is_none() && fuse.start_from(e.height_m, e.velocity_mps) {
+            if start.is_none() && fuse.start_from(e.height_m, e.velocity_mps, e.stationary()) {
                 start = Some(e);
             }
         }

@@ -425,6 +425,9 @@ pub struct Fuse {
     /// Subtracted from the filter's height in every estimate: its height
     /// at the end of the rest the run began with (0 without one).
     start_shift_m: f64,
+    /// The height the start's rest is held at: 0, or the other filter's
+    /// height a consumer started from ([`Fuse::start_from`]).
+    start_base_m: f64,
     pending_flags: u32,
     counters: FuseCounters,
     consistency: Consistency,
@@ -538,6 +541,7 @@ impl Fuse {
             start_rest: cfg.mode != FilterMode::Paper,
             baro_judged: false,
             start_shift_m: 0.0,
+            start_base_m: 0.0,
             pending_flags: 0,
             counters: FuseCounters::default(),
             consistency: Consistency::default(),
@@ -579,7 +583,9 @@ impl Fuse {
     /// barometer sample only — the barometer's origin is then put where this
     /// height is, so the heights continue the other filter's, on its origin.
     /// Returns false (and changes nothing) once a barometer sample was fused.
-    pub fn start_from(&mut self, height_m: f64, velocity_mps: f64) -> bool {
+    /// `at_rest`: the other filter said so; then, while nothing moves, the
+    /// estimate is held at `height_m` (as the start's rest holds a run at 0).
+    pub fn start_from(&mut self, height_m: f64, velocity_mps: f64, at_rest: bool) -> bool {
         if self.origin_m.is_some() || !(height_m.is_finite() && velocity_mps.is_finite()) {
             return false;
         }
@@ -587,8 +593,9 @@ impl Fuse {
             k.x[H] = height_m;
             k.x[V] = velocity_mps;
         });
-        // the other filter's origin is the one to keep
-        self.start_rest = false;
+        // held at the other filter's height while nothing moves
+        self.start_base_m = height_m;
+        self.start_rest &= at_rest;
         true
     }
 
@@ -663,6 +670,13 @@ impl Fuse {
             each_core!(&self.core, k => tr.open(
                 k.x.as_slice(), k.p.as_slice(), dt, &up, phi, left, linked));
         }
+    }
+
+    /// The filter's height on its own origin (its first barometer
+    /// sample), before the start's rest is taken off (see
+    /// [`Fuse::follow_start_rest`]), m.
+    pub fn filter_height_m(&self) -> f64 {
+        self.core.height()
     }
 
     pub fn counters(&self) -> FuseCounters {
@@ -872,6 +886,11 @@ impl Fuse {
         if self.start_rest {
             self.follow_start_rest(t);
         }
+        if TRACE && self.start_shift_m != 0.0 {
+            if let Some(tr) = self.trace.as_deref_mut() {
+                tr.set_shift(self.start_shift_m);
+            }
+        }
         let b = self.core.bias(&self.up);
         *out = HeightEstimate {
             header: v.header,
@@ -957,7 +976,7 @@ impl Fuse {
             self.start_shift_m = 0.0;
             self.start_rest = false;
         } else if self.imu_still.never_moved() {
-            self.start_shift_m = self.core.height();
+            self.start_shift_m = self.core.height() - self.start_base_m;
         } else {
             self.start_rest = false;
         }

@@ -57,12 +57,16 @@ impl Smoothed {
 }
 
 /// The transition parameters stored with each prior, and bookkeeping.
-const LINK: usize = 8;
+const LINK: usize = 9;
 const L_DT: usize = 0;
 const L_U: usize = 1; // four values
 const L_PHI: usize = 5;
 const L_LEFT_VAR: usize = 6;
 const L_LINKED: usize = 7;
+/// What the filter subtracted from its height in this sample's estimate
+/// (its origin at the start's rest), so that the smoothed height is on the
+/// same origin, sample by sample.
+const L_SHIFT: usize = 8;
 
 /// The forward filter's states per IMU sample (see the module's text).
 #[derive(Debug, Clone)]
@@ -151,8 +155,17 @@ impl Trace {
             phi,
             left_var,
             if linked { 1.0 } else { 0.0 },
+            0.0,
         ]);
         self.open = true;
+    }
+
+    /// The open sample's estimate had `shift_m` subtracted from its height.
+    pub(super) fn set_shift(&mut self, shift_m: f64) {
+        if self.open {
+            let at = self.data.len() - LINK + L_SHIFT;
+            self.data[at] = shift_m;
+        }
     }
 
     /// Adds `dp` (n × n, symmetric) to the open sample's prior covariance.
@@ -242,7 +255,7 @@ impl Trace {
             0.0
         };
         Smoothed {
-            height_m: x[0],
+            height_m: x[0] - link[L_SHIFT],
             velocity_mps: x[1],
             height_std_m: (p[(0, 0)] + link[L_LEFT_VAR]).sqrt(),
             accel_bias_mps2: bias,

@@ -1104,7 +1104,10 @@ fn weather_left_by_the_reference_is_learned_at_rest() {
             fuse.process(&vertical(t, na.sample(&mut rng), 0.01), &mut out);
         }
         assert!(out.stationary());
-        (out.height_m, fuse.weather_residual_m())
+        // at rest since the start, the estimate is held at 0 (the start's
+        // rest); what the filter makes of the barometer is its own height
+        assert_eq!(out.height_m, 0.0);
+        (fuse.filter_height_m(), fuse.weather_residual_m())
     };
     let (h_off, w_off) = run(false);
     let (h_on, w_on) = run(true);
@@ -1230,7 +1233,7 @@ fn a_filter_started_from_another_continues_its_height_on_its_origin() {
     let mut f = Fuse::new(&c);
     let mut out = HeightEstimate::default();
     // another filter says 2.5 m, rising at 0.1 m/s
-    assert!(f.start_from(2.5, 0.1));
+    assert!(f.start_from(2.5, 0.1, false));
     f.process(&vertical(0.0, 0.0, 0.0), &mut out);
     assert_eq!(out.height_m, 2.5);
     // the barometer's own height here is 40 m: its origin goes where 2.5 m is
@@ -1244,8 +1247,22 @@ fn a_filter_started_from_another_continues_its_height_on_its_origin() {
     }
     assert!((out.height_m - (2.5 + 0.1)).abs() < 0.1, "{}", out.height_m);
     // once a barometer sample is in, the origin is fixed
-    assert!(!f.start_from(0.0, 0.0));
-    assert!(!Fuse::new(&c).start_from(f64::NAN, 0.0));
+    assert!(!f.start_from(0.0, 0.0, false));
+    assert!(!Fuse::new(&c).start_from(f64::NAN, 0.0, false));
+    // started from a filter at rest, and nothing moves: held at its height
+    let mut f = Fuse::new(&c);
+    assert!(f.start_from(2.5, 0.0, true));
+    for i in 0..400 {
+        let t = i as f64 * 0.005;
+        f.process(&vertical(t, 0.0, 0.0), &mut out);
+        if i % 8 == 0 {
+            f.process(
+                &baro(t, 40.0 + if i % 16 == 0 { 0.1 } else { -0.1 }),
+                &mut out,
+            );
+        }
+    }
+    assert_eq!(out.height_m, 2.5);
 }
 
 /// After the IMU stream ends the filter's state stays at its last sample:
