@@ -62,7 +62,9 @@ impl Estimator {
         if trace.len() != estimates.len() {
             return None;
         }
-        for (s, e) in trace.smooth().iter().zip(estimates.iter_mut()) {
+        let mut sm = trace.smooth();
+        self.fuse.shift_smoothed(&mut sm);
+        for (s, e) in sm.iter().zip(estimates.iter_mut()) {
             s.apply_to(e);
         }
         Some(trace.unbridged())

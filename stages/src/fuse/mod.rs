@@ -630,7 +630,20 @@ impl Fuse {
     /// trace then forgets ([`Trace::smooth_prefix`]); `None` when no trace
     /// is recorded.
     pub fn smooth_prefix(&mut self, cut: usize) -> Option<Vec<smooth::Smoothed>> {
-        Some(self.trace.as_deref_mut()?.smooth_prefix(cut))
+        let mut sm = self.trace.as_deref_mut()?.smooth_prefix(cut);
+        self.shift_smoothed(&mut sm);
+        Some(sm)
+    }
+
+    /// Smoothed heights on the estimates' origin: what the filter takes off
+    /// its height for the start's rest (see [`Fuse::follow_start_rest`]) is
+    /// taken off them too, as it stands now (its final value once the rest
+    /// ended). The smoother knows the rest's height from the whole rest, so
+    /// it stays flat there, near 0.
+    pub fn shift_smoothed(&self, sm: &mut [smooth::Smoothed]) {
+        for s in sm {
+            s.height_m -= self.start_shift_m;
+        }
     }
 
     #[cold]
@@ -677,6 +690,12 @@ impl Fuse {
     /// [`Fuse::follow_start_rest`]), m.
     pub fn filter_height_m(&self) -> f64 {
         self.core.height()
+    }
+
+    /// What the estimates' heights have taken off the filter's for the
+    /// start's rest, now (0 when the run did not begin at rest), m.
+    pub fn start_shift_m(&self) -> f64 {
+        self.start_shift_m
     }
 
     pub fn counters(&self) -> FuseCounters {
@@ -886,11 +905,7 @@ impl Fuse {
         if self.start_rest {
             self.follow_start_rest(t);
         }
-        if TRACE && self.start_shift_m != 0.0 {
-            if let Some(tr) = self.trace.as_deref_mut() {
-                tr.set_shift(self.start_shift_m);
-            }
-        }
+
         let b = self.core.bias(&self.up);
         *out = HeightEstimate {
             header: v.header,

@@ -57,16 +57,12 @@ impl Smoothed {
 }
 
 /// The transition parameters stored with each prior, and bookkeeping.
-const LINK: usize = 9;
+const LINK: usize = 8;
 const L_DT: usize = 0;
 const L_U: usize = 1; // four values
 const L_PHI: usize = 5;
 const L_LEFT_VAR: usize = 6;
 const L_LINKED: usize = 7;
-/// What the filter subtracted from its height in this sample's estimate
-/// (its origin at the start's rest), so that the smoothed height is on the
-/// same origin, sample by sample.
-const L_SHIFT: usize = 8;
 
 /// The forward filter's states per IMU sample (see the module's text).
 #[derive(Debug, Clone)]
@@ -155,17 +151,8 @@ impl Trace {
             phi,
             left_var,
             if linked { 1.0 } else { 0.0 },
-            0.0,
         ]);
         self.open = true;
-    }
-
-    /// The open sample's estimate had `shift_m` subtracted from its height.
-    pub(super) fn set_shift(&mut self, shift_m: f64) {
-        if self.open {
-            let at = self.data.len() - LINK + L_SHIFT;
-            self.data[at] = shift_m;
-        }
     }
 
     /// Adds `dp` (n × n, symmetric) to the open sample's prior covariance.
@@ -255,7 +242,7 @@ impl Trace {
             0.0
         };
         Smoothed {
-            height_m: x[0] - link[L_SHIFT],
+            height_m: x[0],
             velocity_mps: x[1],
             height_std_m: (p[(0, 0)] + link[L_LEFT_VAR]).sqrt(),
             accel_bias_mps2: bias,
@@ -652,14 +639,18 @@ mod tests {
             let mut est = Estimator::new(&cfg);
             est.record_trace();
             let mut e = HeightEstimate::default();
-            let mut filtered = Vec::new();
+            let (mut filtered, mut own) = (Vec::new(), Vec::new());
             for r in &rec {
                 if est.push(r, &mut e) {
                     filtered.push(e);
+                    // before the start's rest is taken off (both estimates
+                    // are then on its origin, the smoothed one as it ends)
+                    own.push(est.fuse.filter_height_m());
                 }
             }
             let mut sm = filtered.clone();
             assert_eq!(est.smooth(&mut sm), Some(0), "{from}..{to}");
+            let shift = est.fuse.start_shift_m();
             // the IMU sample the first barometer sample follows: its
             // estimate is from before it, its smoothed state (the posterior)
             // from after the origin widened the height
@@ -670,7 +661,7 @@ mod tests {
                     _ => None,
                 })
                 .unwrap();
-            for (f, s) in filtered.iter().zip(&sm) {
+            for ((f, s), own) in filtered.iter().zip(&sm).zip(&own) {
                 let t = f.header.sensor_time_s;
                 assert!(
                     s.height_std_m > 0.0,
@@ -685,12 +676,12 @@ mod tests {
                 // barometer after it
                 if from < 0.0 && t < first_baro {
                     assert!(
-                        (s.height_m - f.height_m).abs() < 1e-12
+                        (s.height_m + shift - own).abs() < 1e-12
                             && (s.height_std_m - f.height_std_m).abs() < 1e-12,
                         "{from}..{to}: {} ± {} where the filter has {} ± {} at {t}",
-                        s.height_m,
+                        s.height_m + shift,
                         s.height_std_m,
-                        f.height_m,
+                        own,
                         f.height_std_m
                     );
                 }
@@ -702,7 +693,10 @@ mod tests {
                     f.height_std_m
                 );
             }
-            // `replay --smooth` against `replay`
+            // `replay --smooth` against the filter it smooths: the filter's
+            // heights on its own origin. (`replay` itself holds the start's
+            // rest at 0, which the smoother does not know: 10 s late it
+            // scores 0.059 / 0.179 m.)
             let (f, s) = (
                 scored(&rec, &filtered_of(&rec, &cfg)),
                 scored(&rec, &smooth_records(&rec, &cfg)),
@@ -720,14 +714,22 @@ mod tests {
         }
     }
 
+    /// The filter's estimates with its own heights, before the start's
+    /// rest is taken off (on the origin it has at the end, as the smoothed
+    /// heights are).
     fn filtered_of(rec: &[Record], cfg: &Config) -> Vec<HeightEstimate> {
         let mut est = Estimator::new(cfg);
         let mut e = HeightEstimate::default();
         let mut out = Vec::new();
         for r in rec {
             if est.push(r, &mut e) {
+                e.height_m = est.fuse.filter_height_m();
                 out.push(e);
             }
+        }
+        let shift = est.fuse.start_shift_m();
+        for e in &mut out {
+            e.height_m -= shift;
         }
         out
     }
