@@ -361,6 +361,80 @@ fn a_replay_goes_on_after_acquire_is_killed_and_each_run_is_recorded_apart() {
     );
 }
 
+/// `--exit-at-end` with fuse stopped (SIGSTOP) while acquire sends the
+/// whole replay and its end of stream, then killed (`kill -9`): the end was
+/// in the dead fuse's queue and the restarted fuse never sees it, so the
+/// daemon used to wait for it forever. Now it gives up 2 s after the
+/// restart, exits 1 and says that the end was lost and how many estimates
+/// with it (all of them here: fuse stopped before the first sample). Both
+/// with the daemon watching for the end itself and with `--record`.
+#[test]
+fn a_replay_whose_end_a_restarted_fuse_lost_stops_with_an_error() {
+    let runs: Vec<_> = [false, true]
+        .into_iter()
+        .map(|record| {
+            std::thread::spawn(move || {
+                let ns = Namespace::new(if record { "endr" } else { "end" }, "");
+                let rec = ns.path("input.csv");
+                write_recording(&rec, 0.4);
+                let out = ns.path("out");
+                let mut args = vec![
+                    "--replay".to_string(),
+                    rec.to_str().unwrap().to_string(),
+                    "--exit-at-end".to_string(),
+                ];
+                if record {
+                    args.extend(["--record".to_string(), out.to_str().unwrap().to_string()]);
+                }
+                let args: Vec<&str> = args.iter().map(String::as_str).collect();
+                let mut d = ns.daemon(&args);
+                let fuse = d.stage_pid("fuse", 0, Duration::from_secs(30));
+                unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
+                // 80 IMU samples: the flow control lets them through after
+                // a 2 s stall (no progress from the stopped fuse)
+                d.wait_log("end of stream sent", Duration::from_secs(60));
+                unsafe { libc::kill(fuse as i32, libc::SIGKILL) };
+                let ok = d.wait(Duration::from_secs(60));
+                let log = d.log();
+                assert!(!ok, "the daemon exited 0 without the end:\n{log}");
+                assert!(
+                    log.contains(&format!(
+                        "altifuse: error: --exit-at-end: the end of the replay never came out of fuse: acquire sent its end of stream after 80 IMU samples, then fuse (pid {fuse}) died: signal 9 and was restarted"
+                    )),
+                    "{log}"
+                );
+                // fuse may have made a few before it was stopped
+                assert!(
+                    log.contains("no estimate came: all 80 are lost")
+                        || log.contains("are lost; gave up 2 s later"),
+                    "{log}"
+                );
+                if record {
+                    let est = std::fs::read_to_string(out.join("estimates.csv")).unwrap();
+                    let rows = est.lines().count() as u64 - 1;
+                    let lost = 80 - rows;
+                    if rows > 0 {
+                        assert!(
+                            log.contains(&format!(
+                                "the last estimate that came is of IMU sample {rows}: the last {lost} are lost"
+                            )),
+                            "{rows} estimates recorded:\n{log}"
+                        );
+                    }
+                }
+                assert!(
+                    ns.shm_files().is_empty(),
+                    "left in /dev/shm: {:?}",
+                    ns.shm_files()
+                );
+            })
+        })
+        .collect();
+    for r in runs {
+        r.join().unwrap();
+    }
+}
+
 /// A bad line of the recording the daemon is to replay is an error before
 /// anything starts, naming it, as `altifuse replay` makes it (the daemon
 /// used to skip it unasked and exit 0). With `--skip-bad-lines` it skips

@@ -52,5 +52,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     tracing::info!(restarts = ?s.restarts, reached_end = s.reached_end, "daemon stopped");
+    if let Some(why) = s.end_lost {
+        // the replay did not end as asked: not a success
+        anyhow::bail!("{why}");
+    }
     Ok(())
 }

@@ -12,10 +12,10 @@ use std::time::{Duration, Instant};
 
 use altifuse_pipeline::config::Config;
 use altifuse_pipeline::transport::{
-    is_eos, remove_dead_nodes, stop_requested, Held, Inlet, Transport, BARO, ESTIMATE, FILTER,
+    is_eos, remove_dead_nodes, stop_requested, Held, Poller, Transport, BARO, ESTIMATE, FILTER,
     HEIGHT, IMU, PROGRESS, STATUS, VERTICAL,
 };
-use altifuse_pipeline::wire::HeightEstimate;
+use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate, ImuSample};
 use anyhow::Context;
 
 use super::recorder::{record_ipc, RecordSummary};
@@ -36,15 +36,120 @@ pub struct DaemonSummary {
     pub restarts: [u32; 4],
     pub recorded: Option<RecordSummary>,
     pub reached_end: bool,
+    /// `--exit-at-end` gave up on the end of the replay: acquire sent it,
+    /// but it never came out of fuse (what was lost, and why).
+    pub end_lost: Option<String>,
+}
+
+/// After the source's end, with a downstream stage that died (or was
+/// restarting) since: the end of stream it had in flight is gone, and a
+/// restarted stage never sees what was sent before it subscribed. What was
+/// already past it arrives within this.
+const END_LOST_AFTER_RESTART: Duration = Duration::from_secs(2);
+/// After the source's end, with every stage up: the end of stream is at
+/// most `ipc.replay_window` samples behind the source; nothing coming for
+/// this long means a stage stalled (or lost it unseen).
+const END_LOST_AFTER_SILENCE: Duration = Duration::from_secs(10);
+
+/// `--exit-at-end`: watches for the end of the replay to come out of fuse
+/// once acquire has sent it, and says when it will not. Without this the
+/// daemon waited forever when fuse (or project, barocorr) was restarted
+/// after acquire's end of stream: the restarted stage never saw it.
+#[derive(Debug, Default)]
+struct EndWatch {
+    /// Acquire's end of stream: when seen, and after how many IMU samples.
+    source_end: Option<(Instant, u64)>,
+    /// A downstream stage that died since, or was restarting then: what
+    /// happened ("then fuse (pid 12) died: signal 9 and was restarted").
+    broken: Option<String>,
+    /// The IMU sample of the newest estimate, and when the last came.
+    last_estimate: u64,
+    last_activity: Option<Instant>,
+}
+
+impl EndWatch {
+    /// Acquire sent its end of stream after `imu` IMU samples; `down`: a
+    /// downstream stage not running through it (restarting, or restarted
+    /// around it).
+    fn source_ended(&mut self, now: Instant, imu: u64, down: Option<String>) {
+        self.source_end = Some((now, imu));
+        self.broken = down;
+        self.last_activity = Some(now);
+    }
+
+    /// A sample of the source after its end: acquire restarted and replays
+    /// again (a new run), so the end is to come again.
+    fn source_goes_on(&mut self) {
+        self.source_end = None;
+        self.broken = None;
+    }
+
+    fn estimate(&mut self, now: Instant, imu_count: u64) {
+        self.last_estimate = imu_count;
+        self.last_activity = Some(now);
+    }
+
+    /// A downstream stage died (`what`: as [`EndWatch::broken`] says it).
+    fn stage_died(&mut self, now: Instant, what: String) {
+        if self.source_end.is_some() && self.broken.is_none() {
+            self.broken = Some(what);
+            self.last_activity = Some(now);
+        }
+    }
+
+    /// The end will not come: why, and what was lost.
+    fn lost(&self, now: Instant) -> Option<String> {
+        let (_, imu) = self.source_end?;
+        let waited = now.duration_since(self.last_activity?);
+        let patience = if self.broken.is_some() {
+            END_LOST_AFTER_RESTART
+        } else {
+            END_LOST_AFTER_SILENCE
+        };
+        if waited < patience {
+            return None;
+        }
+        let why = match &self.broken {
+            Some(w) => format!(
+                "{w}: the end of stream was in flight there, and a restarted stage never sees what was sent before it subscribed"
+            ),
+            None => format!(
+                "then nothing came out of fuse for {} s (a stage stalled?)",
+                patience.as_secs()
+            ),
+        };
+        let gave_up = match &self.broken {
+            Some(_) => format!("; gave up {} s later", patience.as_secs()),
+            None => String::new(),
+        };
+        let k = self.last_estimate.min(imu);
+        let lost = if k >= imu {
+            "every estimate came, only the end of stream was lost".to_string()
+        } else if k == 0 {
+            format!("no estimate came: all {imu} are lost")
+        } else {
+            format!(
+                "the last estimate that came is of IMU sample {k}: the last {} are lost",
+                imu - k
+            )
+        };
+        Some(format!(
+            "--exit-at-end: the end of the replay never came out of fuse: acquire sent its end of stream after {imu} IMU samples, {why}; {lost}{gave_up}"
+        ))
+    }
 }
 
 struct Supervised {
     kind: StageKind,
     child: Option<Child>,
     started: Instant,
+    /// `started` on the samples' clock (CLOCK_MONOTONIC, `acquired_ns`).
+    started_ns: u64,
     backoff: Duration,
     restart_at: Option<Instant>,
     restarts: u32,
+    /// How it died last ("fuse (pid 12) died: signal 9").
+    last_death: Option<String>,
 }
 
 fn spawn(kind: StageKind, config_file: &Path, gate_on_recorder: bool) -> anyhow::Result<Child> {
@@ -210,12 +315,15 @@ fn supervise(
         }
         None => None,
     };
-    // without a recorder the daemon itself watches for the end of stream
-    let eos_watch: Option<Inlet<HeightEstimate>> = if opts.exit_at_end && recorder.is_none() {
-        Some(t.subscriber(&ESTIMATE)?)
+    // --exit-at-end: the daemon watches for acquire's end of stream and for
+    // estimates (the end itself ends it unless the recorder does), polled:
+    // no wake-up added to the stages' notify
+    let end_watch: Option<(Poller<ImuSample>, Poller<HeightEstimate>)> = if opts.exit_at_end {
+        Some((t.poller(&IMU)?, t.poller(&ESTIMATE)?))
     } else {
         None
     };
+    let mut end = EndWatch::default();
 
     let initial = Duration::from_millis(cfg.daemon.restart_backoff_ms);
     let max_backoff = Duration::from_millis(cfg.daemon.restart_backoff_max_ms);
@@ -237,17 +345,55 @@ fn supervise(
             kind,
             child: Some(child),
             started: Instant::now(),
+            started_ns: monotonic_ns(),
             backoff: initial,
             restart_at: None,
             restarts: 0,
+            last_death: None,
         });
     }
 
     let mut failure: Option<anyhow::Error> = None;
+    let mut eos_seen = false;
     loop {
         if stop_requested() {
             tracing::info!("stop requested");
             break;
+        }
+        // before the stages' deaths: a death seen with the end is after it
+        if let Some((imu, est)) = &end_watch {
+            let now = Instant::now();
+            while let Some(s) = imu.receive() {
+                if is_eos(&s.header) {
+                    let down = stages
+                        .iter()
+                        .filter(|st| st.kind != StageKind::Acquire)
+                        .find(|st| {
+                            // down, or (re)started after it was sent, or
+                            // shortly before (not yet subscribed then)
+                            st.child.is_none()
+                                || (st.restarts > 0
+                                    && st.started_ns + 1_000_000_000 > s.header.acquired_ns)
+                        })
+                        .map(|st| {
+                            format!(
+                                "while {} was restarting ({})",
+                                st.kind.name(),
+                                st.last_death.as_deref().unwrap_or("it had died")
+                            )
+                        });
+                    end.source_ended(now, s.header.imu_count, down);
+                } else {
+                    end.source_goes_on();
+                }
+            }
+            while let Some(e) = est.receive() {
+                if is_eos(&e.header) {
+                    eos_seen = true;
+                } else {
+                    end.estimate(now, e.header.imu_count);
+                }
+            }
         }
         for s in stages.iter_mut() {
             if let Some(child) = s.child.as_mut() {
@@ -269,6 +415,11 @@ fn supervise(
                         restart_in_ms = s.backoff.as_millis() as u64,
                         "stage died; restarting"
                     );
+                    let death = format!("{} (pid {pid}) died: {}", s.kind.name(), describe(status));
+                    if s.kind != StageKind::Acquire {
+                        end.stage_died(Instant::now(), format!("then {death} and was restarted"));
+                    }
+                    s.last_death = Some(death);
                     s.restart_at = Some(Instant::now() + s.backoff);
                     s.backoff = (s.backoff * 2).min(max_backoff);
                 }
@@ -281,6 +432,7 @@ fn supervise(
                             tracing::info!(stage = s.kind.name(), pid = c.id(), "restarted");
                             s.child = Some(c);
                             s.started = Instant::now();
+                            s.started_ns = monotonic_ns();
                             s.restarts += 1;
                         }
                         Err(e) => {
@@ -296,14 +448,15 @@ fn supervise(
                 break;
             }
         }
-        if let Some(w) = &eos_watch {
-            w.clear_events();
-            let mut seen = false;
-            while let Some(e) = w.receive() {
-                seen |= is_eos(&e.header);
-            }
-            if seen {
-                summary.reached_end = true;
+        // without a recorder the daemon itself ends at the end of stream
+        if eos_seen && recorder.is_none() {
+            summary.reached_end = true;
+            break;
+        }
+        if !eos_seen {
+            if let Some(why) = end.lost(Instant::now()) {
+                tracing::error!("{why}");
+                summary.end_lost = Some(why);
                 break;
             }
         }
@@ -339,8 +492,70 @@ fn supervise(
     if let Some(e) = failure {
         return Err(e);
     }
-    if opts.exit_at_end && !summary.reached_end {
+    if opts.exit_at_end && !summary.reached_end && summary.end_lost.is_none() {
         tracing::warn!("stopped before the end of the replay");
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_end_is_given_up_only_after_the_source_ended_and_nothing_came() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut w = EndWatch::default();
+        // estimates, no end yet: never given up, however long
+        w.estimate(at(0), 100);
+        assert!(w.lost(at(60_000)).is_none());
+        w.source_ended(at(60_000), 120, None);
+        w.estimate(at(60_010), 110);
+        assert!(w.lost(at(69_000)).is_none());
+        let why = w.lost(at(70_020)).expect("10 s without anything");
+        assert!(why.contains("after 120 IMU samples"), "{why}");
+        assert!(why.contains("nothing came out of fuse for 10 s"), "{why}");
+        assert!(
+            why.contains("IMU sample 110: the last 10 are lost"),
+            "{why}"
+        );
+        // a restarted acquire replays again: its end is to come
+        w.source_goes_on();
+        assert!(w.lost(at(100_000)).is_none());
+    }
+
+    #[test]
+    fn a_stage_dead_after_the_end_gives_it_up_sooner() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut w = EndWatch::default();
+        // a death before the end is not one after it
+        w.stage_died(
+            at(0),
+            "then fuse (pid 1) died: signal 9 and was restarted".into(),
+        );
+        w.source_ended(at(10), 66, None);
+        assert!(w.lost(at(2_100)).is_none());
+        w.stage_died(
+            at(20),
+            "then fuse (pid 2) died: signal 9 and was restarted".into(),
+        );
+        assert!(w.lost(at(2_000)).is_none());
+        let why = w.lost(at(2_030)).expect("2 s after the restart");
+        assert!(why.contains("fuse (pid 2) died: signal 9"), "{why}");
+        assert!(why.contains("no estimate came: all 66 are lost"), "{why}");
+        assert!(why.contains("gave up 2 s later"), "{why}");
+        // down when the end went by: the same
+        let mut w = EndWatch::default();
+        w.estimate(at(0), 66);
+        w.source_ended(
+            at(0),
+            66,
+            Some("while fuse was restarting (it had died)".into()),
+        );
+        let why = w.lost(at(2_000)).expect("2 s");
+        assert!(why.contains("while fuse was restarting"), "{why}");
+        assert!(why.contains("only the end of stream was lost"), "{why}");
+    }
 }

@@ -251,6 +251,45 @@ impl Daemon {
         wait_bounded(&mut c, timeout)
     }
 
+    /// Waits until the log holds `needle` (bounded); the log then.
+    pub fn wait_log(&self, needle: &str, timeout: Duration) -> String {
+        let start = Instant::now();
+        loop {
+            let log = self.log();
+            if log.contains(needle) {
+                return log;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "no {needle:?} in the daemon's log within {timeout:?}:\n{log}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// The pid of the running `stage` process, from its "<stage> running
+    /// pid=N" log line (the first, or the `nth` after restarts; bounded).
+    pub fn stage_pid(&self, stage: &str, nth: usize, timeout: Duration) -> u32 {
+        let needle = format!("{stage} running pid=");
+        let start = Instant::now();
+        loop {
+            let log = self.log();
+            if let Some(pid) = log
+                .match_indices(&needle)
+                .nth(nth)
+                .and_then(|(i, _)| log[i + needle.len()..].split_whitespace().next())
+                .and_then(|p| p.parse().ok())
+            {
+                return pid;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "{stage} not running within {timeout:?}:\n{log}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Waits for the daemon to exit by itself (bounded).
     pub fn wait(&mut self, timeout: Duration) -> bool {
         let mut c = self.child.take().unwrap();

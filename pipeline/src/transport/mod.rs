@@ -303,6 +303,22 @@ impl Transport {
         })
     }
 
+    /// A subscriber without a listener, for a consumer that polls now and
+    /// then (the daemon watching for a replay's end): it adds no wake-up to
+    /// the publisher's per-sample notify. Like every subscriber it loses its
+    /// own oldest samples when it falls behind, never the newest.
+    pub fn poller<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Poller<T>, TransportError> {
+        let service = self.open_pubsub(topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| TransportError::new(format!("subscriber on {}", topic.suffix), e))?;
+        Ok(Poller { subscriber })
+    }
+
     /// Number of (publishers, subscribers) currently on `topic`'s data service.
     pub fn participants<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
@@ -374,6 +390,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
     /// Subscribers currently connected to this service.
     pub fn subscribers(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// A subscriber that is polled (see [`Transport::poller`]).
+pub struct Poller<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<service::Service, T, ()>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Poller<T> {
+    /// The next queued sample, copied out of shared memory.
+    pub fn receive(&self) -> Option<T> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Some(*s.payload()),
+            _ => None,
+        }
     }
 }
 
