@@ -641,3 +641,121 @@ fn sighup_stops_the_daemon_in_order_and_its_record_replays() {
     assert!(rows > 200, "{rows} rows");
     assert!(ns.shm_files().is_empty(), "left: {:?}", ns.shm_files());
 }
+
+/// The pid of `stage` as `altifuse status` reports it (bounded).
+fn status_pid(ns: &Namespace, stage: &str) -> u32 {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = ns.status().into_iter().find(|s| s.0 == stage) {
+            return s.1;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "{stage} not in status"
+        );
+    }
+}
+
+/// Estimates missing from consecutive (sensor time) rows of the 200 Hz simulator.
+fn missing_between(times: &[f64]) -> u64 {
+    times
+        .windows(2)
+        .map(|w| ((w[1] - w[0]) / 0.005).round() as u64 - 1)
+        .sum()
+}
+
+/// The two counts of a tap's summary: (lost by this tap, lost upstream).
+fn tap_losses(err: &str) -> (u64, u64) {
+    let number_before = |what: &str| -> u64 {
+        let i = err
+            .find(what)
+            .unwrap_or_else(|| panic!("no {what:?} in {err}"));
+        err[..i]
+            .trim_end()
+            .rsplit([' ', ','])
+            .next()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no count before {what:?} in {err}"))
+    };
+    (
+        number_before(" lost by this tap"),
+        number_before(" lost upstream"),
+    )
+}
+
+/// A tap reported the estimates a restarted fuse never made (missing from
+/// the daemon's own stream: `kill -9` of fuse, ~50 of them) as "N lost by
+/// this tap", though its own queue never overflowed. It now says which it
+/// lost itself (its queue overflowed) and which never reached it; a tap
+/// that falls behind still counts its own losses as its own.
+#[test]
+fn a_tap_tells_the_estimates_lost_upstream_from_those_it_lost() {
+    // a queue of 2.56 s: the first tap does not fall that far behind
+    let ns = Namespace::new("tsplit", "subscriber_buffer = 512\n");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let mut tap = ns.tap("estimate");
+    tap.wait_rows(100, Duration::from_secs(10));
+    let fuse = status_pid(&ns, "fuse");
+    unsafe { libc::kill(fuse as i32, libc::SIGKILL) };
+    let n = tap.rows().len();
+    tap.wait_rows(n + 400, Duration::from_secs(20));
+    let (ok, err) = tap.detach();
+    assert!(ok, "{err}");
+    let times: Vec<f64> = tap.rows().iter().map(|r| r.2).collect();
+    let missing = missing_between(&times);
+    assert!(missing > 0, "no estimate missing after a fuse restart");
+    assert!(
+        err.contains("0 lost by this tap (dropped from its queue of 512 when it fell behind)"),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "{missing} lost upstream (missing before they reached this tap"
+        )),
+        "want {missing} lost upstream: {err}"
+    );
+    // a tap whose output is not read for 8 s (the pipe fills, its writes
+    // block): its queue overflows, and those it lost are its own
+    let mut slow = ns
+        .cmd("tap")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(8));
+    let mut stdout = slow.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut stdout, &mut text).unwrap();
+        text
+    });
+    std::thread::sleep(Duration::from_secs(1));
+    unsafe { libc::kill(slow.id() as i32, libc::SIGINT) };
+    let start = Instant::now();
+    while slow.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the slow tap did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let text = reader.join().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut slow.stderr.take().unwrap(), &mut err).unwrap();
+    let times: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(1)?.parse().ok())
+        .collect();
+    let missing = missing_between(&times);
+    let (own, upstream) = tap_losses(&err);
+    assert!(own > 0, "the slow tap lost nothing itself: {err}");
+    assert_eq!(own + upstream, missing, "{err}");
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -13,7 +13,7 @@ use altifuse_pipeline::transport::{
 };
 use altifuse_pipeline::wire::{monotonic_ns, BaroHeight, Header, HeightEstimate, VerticalAccel};
 
-use crate::pipeline::stats::{GapCounter, NewRun};
+use crate::pipeline::stats::{LossSplit, NewRun};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum What {
@@ -241,9 +241,17 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
     let mut m = FuseMerge::new(2 * cfg.ipc.subscriber_buffer);
     let mut est = HeightEstimate::default();
     let mut held: Vec<HeightEstimate> = Vec::new();
-    let (mut gap_a, mut gap_b) = (GapCounter::default(), GapCounter::default());
+    let splits = || {
+        (
+            LossSplit::new(vin.buffer_size()),
+            LossSplit::new(hin.buffer_size()),
+        )
+    };
+    let (mut loss_a, mut loss_b) = splits();
+    // of the runs before a new one
+    let (mut own_before, mut upstream_before) = (0u64, 0u64);
     let mut run = NewRun::default();
-    let (mut printed, mut lost) = (0u64, 0u64);
+    let mut printed = 0u64;
     'outer: while !stop_requested() {
         waiter.wait(200);
         vin.clear_events();
@@ -267,7 +275,12 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
                 fuse.record_trace();
                 m = FuseMerge::new(2 * cfg.ipc.subscriber_buffer);
                 held.clear();
-                (gap_a, gap_b) = (GapCounter::default(), GapCounter::default());
+                for l in [&mut loss_a, &mut loss_b] {
+                    l.drained();
+                    own_before += l.own;
+                    upstream_before += l.upstream;
+                }
+                (loss_a, loss_b) = splits();
                 start = None;
             }
             if start.is_none() && fuse.start_from(e.height_m, e.velocity_mps, e.stationary()) {
@@ -281,19 +294,25 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
         };
         loop {
             let mut got = false;
-            if let Some(v) = vin.receive() {
-                got = true;
-                if !is_eos(&v.header) && after(&v.header) {
-                    lost += gap_a.observe(v.header.imu_count).0;
-                    m.push_a(v);
+            match vin.receive() {
+                Some(v) => {
+                    got = true;
+                    if !is_eos(&v.header) && after(&v.header) {
+                        loss_a.received(v.header.imu_count);
+                        m.push_a(v);
+                    }
                 }
+                None => loss_a.drained(),
             }
-            if let Some(b) = hin.receive() {
-                got = true;
-                if after(&b.header) {
-                    lost += gap_b.observe(b.header.baro_count).0;
-                    m.push_b(b);
+            match hin.receive() {
+                Some(b) => {
+                    got = true;
+                    if after(&b.header) {
+                        loss_b.received(b.header.baro_count);
+                        m.push_b(b);
+                    }
                 }
+                None => loss_b.drained(),
             }
             while let Some(x) = m.pop(false) {
                 match x {
@@ -341,11 +360,40 @@ fn smoothed(t: &Transport, cfg: &altifuse_pipeline::Config, args: &Args) -> anyh
         }
     }
     let _ = out.flush();
+    settle(&vin, &mut loss_a);
+    settle(&hin, &mut loss_b);
     eprintln!(
-        "altifuse tap: {printed} smoothed estimates (lag {} s), {lost} input samples lost by this tap",
-        args.lag
+        "altifuse tap: {printed} smoothed estimates (lag {} s); input samples {}",
+        args.lag,
+        loss_line(
+            own_before + loss_a.own + loss_b.own,
+            upstream_before + loss_a.upstream + loss_b.upstream,
+            vin.buffer_size()
+        )
     );
     Ok(())
+}
+
+/// At the end: the samples still queued decide the last drain's gaps.
+fn settle<T: Row>(input: &Inlet<T>, loss: &mut LossSplit) {
+    // bounded: a live stream refills the queue as it is read
+    for _ in 0..4 * input.buffer_size() {
+        match input.receive() {
+            Some(s) if !is_eos(s.header()) => loss.received(s.count()),
+            Some(_) => {}
+            None => break,
+        }
+    }
+    loss.drained();
+}
+
+/// "N lost by this tap (…), M lost upstream (…)".
+fn loss_line(own: u64, upstream: u64, buffer: usize) -> String {
+    format!(
+        "{own} lost by this tap (dropped from its queue of {buffer} when it fell behind), \
+         {upstream} lost upstream (missing before they reached this tap: a stage of the daemon \
+         restarted or dropped them; `altifuse status` counts the drops)"
+    )
 }
 
 fn tap<T: Row>(input: Inlet<T>, args: &Args, prefix: &str, suffix: &str) -> anyhow::Result<()> {
@@ -354,18 +402,22 @@ fn tap<T: Row>(input: Inlet<T>, args: &Args, prefix: &str, suffix: &str) -> anyh
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     csv_header::<T>(&mut out, args.format)?;
-    let mut gaps = GapCounter::default();
-    let (mut received, mut lost) = (0u64, 0u64);
+    let mut loss = LossSplit::new(input.buffer_size());
+    let mut received = 0u64;
     'outer: while !stop_requested() {
         waiter.wait(200);
         input.clear_events();
-        while let Some(s) = input.receive() {
+        loop {
+            let Some(s) = input.receive() else {
+                loss.drained();
+                break;
+            };
             let h = *s.header();
             if is_eos(&h) {
                 continue;
             }
             received += 1;
-            lost += gaps.observe(s.count()).0;
+            loss.received(s.count());
             if !print_row(&mut out, &s, args.format) {
                 // stdout closed (e.g. `| head`): detach quietly
                 break 'outer;
@@ -379,9 +431,11 @@ fn tap<T: Row>(input: Inlet<T>, args: &Args, prefix: &str, suffix: &str) -> anyh
         }
     }
     let _ = out.flush();
+    settle(&input, &mut loss);
     eprintln!(
-        "altifuse tap: {}, {lost} lost by this tap",
-        crate::counted(received, "sample", "samples")
+        "altifuse tap: {}, {}",
+        crate::counted(received, "sample", "samples"),
+        loss_line(loss.own, loss.upstream, input.buffer_size())
     );
     Ok(())
 }

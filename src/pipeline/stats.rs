@@ -120,6 +120,82 @@ impl GapCounter {
     }
 }
 
+/// Splits the samples missing from a stream a consumer receives (gaps in
+/// its counter, as [`GapCounter`] finds them) into those it lost itself
+/// (its subscriber queue overflowed: the publisher dropped its oldest) and
+/// those that never reached it (lost upstream: a stage restarted, or
+/// dropped them). Both used to be reported as lost by the consumer.
+///
+/// An overflow leaves the queue full, and it stays full until the consumer
+/// receives: the sample after such a gap comes with `buffer − 1` more
+/// behind it, all received before the queue is empty again. So a gap with
+/// fewer behind it in its drain (the receives up to the first that finds
+/// the queue empty) is upstream's; one with as many may be either, and is
+/// counted as the consumer's. Allocates nothing after [`LossSplit::new`].
+#[derive(Debug)]
+pub struct LossSplit {
+    gaps: GapCounter,
+    buffer: u64,
+    /// Samples received in this drain.
+    position: u64,
+    /// This drain's gaps not yet decided: (position of the sample after it, missing).
+    open: std::collections::VecDeque<(u64, u64)>,
+    /// Missing samples this consumer lost itself (or may have).
+    pub own: u64,
+    /// Missing samples that never reached it.
+    pub upstream: u64,
+}
+
+impl LossSplit {
+    /// `buffer`: the subscriber's queue, in samples.
+    pub fn new(buffer: usize) -> Self {
+        let buffer = buffer.max(1);
+        Self {
+            gaps: GapCounter::default(),
+            buffer: buffer as u64,
+            position: 0,
+            // a gap is decided `buffer` samples after it at the latest: at
+            // most one open gap per sample in between
+            open: std::collections::VecDeque::with_capacity(buffer),
+            own: 0,
+            upstream: 0,
+        }
+    }
+
+    /// A sample numbered `count` (1, 2, 3, … per run) was received.
+    #[inline]
+    pub fn received(&mut self, count: u64) {
+        let (missing, _) = self.gaps.observe(count);
+        if missing > 0 {
+            self.open.push_back((self.position, missing));
+        }
+        self.position += 1;
+        while let Some(&(p, m)) = self.open.front() {
+            if self.position - p < self.buffer {
+                break;
+            }
+            // `buffer` samples from the gap on: the queue may have been full
+            self.own += m;
+            self.open.pop_front();
+        }
+    }
+
+    /// A receive found the queue empty: the drain ends, and the gaps still
+    /// open had too few samples behind them to be this consumer's.
+    #[inline]
+    pub fn drained(&mut self) {
+        while let Some((_, m)) = self.open.pop_front() {
+            self.upstream += m;
+        }
+        self.position = 0;
+    }
+
+    /// Every missing sample, decided or not.
+    pub fn lost(&self) -> u64 {
+        self.own + self.upstream + self.open.iter().map(|g| g.1).sum::<u64>()
+    }
+}
+
 /// How far the clock must go back for a new run, s.
 pub const NEW_RUN_BACK_S: f64 = 1.0;
 
@@ -321,6 +397,39 @@ mod tests {
             acquired_ns: acquired_ms * 1_000_000,
             ..Header::default()
         }
+    }
+
+    #[test]
+    fn a_gap_is_the_consumers_only_when_its_queue_may_have_been_full() {
+        let mut s = LossSplit::new(4);
+        // 1 2 | 5 6 | : 2 lost upstream (only 2 samples behind the gap)
+        for c in [1, 2] {
+            s.received(c);
+        }
+        s.drained();
+        for c in [5, 6] {
+            s.received(c);
+        }
+        s.drained();
+        assert_eq!((s.own, s.upstream), (0, 2));
+        // 10 11 12 13 | : 3 missing with a full queue's worth behind the
+        // gap: the publisher may have dropped them for this consumer
+        for c in [10, 11, 12, 13] {
+            s.received(c);
+        }
+        assert_eq!((s.own, s.upstream), (3, 2));
+        s.drained();
+        // two gaps in one drain: the first has 4 behind it, the second 2
+        for c in [15, 16, 18, 19] {
+            s.received(c);
+        }
+        assert_eq!(s.lost(), 3 + 2 + 1 + 1);
+        s.drained();
+        assert_eq!((s.own, s.upstream), (4, 3));
+        // a restarted producer numbers from 1 again: no gap
+        s.received(1);
+        s.drained();
+        assert_eq!(s.lost(), 7);
     }
 
     #[test]

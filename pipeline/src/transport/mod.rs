@@ -445,6 +445,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     pub fn publishers(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
     }
+
+    /// Samples this subscriber queues (per publisher) before it loses its
+    /// own oldest: the service's buffer, as its creator set it.
+    pub fn buffer_size(&self) -> usize {
+        self.subscriber.buffer_size()
+    }
 }
 
 #[cfg(test)]
