@@ -759,3 +759,82 @@ fn a_tap_tells_the_estimates_lost_upstream_from_those_it_lost() {
         ns.shm_files()
     );
 }
+
+/// `altifuse record` on a live daemon whose fuse is killed (a gap in the
+/// estimates), restarted, then stopped (SIGSTOP: the raw stream goes on,
+/// the estimates do not): the summary counted the gap only, not the
+/// estimates of the IMU samples recorded after the last estimate. It now
+/// counts every IMU sample of the recording whose estimate is missing.
+#[test]
+fn record_counts_every_estimate_missing_from_its_files() {
+    use altifuse_pipeline::recording::{Record, RecordingReader};
+    let ns = Namespace::new("rlost", "subscriber_buffer = 2048\n");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let out = ns.path("session");
+    let mut rec = ns
+        .cmd("record")
+        .arg("--out")
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let fuse = d.stage_pid("fuse", 0, Duration::from_secs(5));
+    unsafe { libc::kill(fuse as i32, libc::SIGKILL) };
+    let fuse = d.stage_pid("fuse", 1, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(1000));
+    unsafe { libc::kill(rec.id() as i32, libc::SIGINT) };
+    let start = Instant::now();
+    while rec.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "record did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    unsafe { libc::kill(fuse as i32, libc::SIGCONT) };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut rec.stderr.take().unwrap(), &mut err).unwrap();
+    // what the files say: every IMU sample from the first recorded (raw or
+    // estimated) to the last has one estimate, 5 ms apart
+    let mut r = RecordingReader::open(&out.join("recording.csv")).unwrap();
+    let mut imu = Vec::new();
+    while let Some(x) = r.next_checked() {
+        if let Ok(Record::Imu(s)) = x {
+            imu.push(s.header.sensor_time_s);
+        }
+    }
+    let est: Vec<f64> = altifuse_pipeline::estimate::read_estimates(&out.join("estimates.csv"))
+        .unwrap()
+        .iter()
+        .map(|e| e.t_s)
+        .collect();
+    let first = imu[0].min(est[0]);
+    let last = imu[imu.len() - 1].max(est[est.len() - 1]);
+    let missing = ((last - first) / 0.005).round() as u64 + 1 - est.len() as u64;
+    let at_end = ((imu[imu.len() - 1] - est[est.len() - 1]) / 0.005).round() as u64;
+    eprintln!("{err}");
+    assert!(
+        missing_between(&est) > 0 && at_end > 50,
+        "{missing} {at_end}: {err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "; {missing} estimates lost: 0 by the recorder, the others upstream"
+        )),
+        "want {missing} estimates lost: {err}"
+    );
+    assert!(
+        err.contains(&format!("{at_end} of them after the last one written")),
+        "want {at_end} at the end: {err}"
+    );
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -421,6 +421,11 @@ fn a_replay_whose_end_a_restarted_fuse_lost_stops_with_an_error() {
                             "{rows} estimates recorded:\n{log}"
                         );
                     }
+                    // the recorder counts them too, all at the end
+                    assert!(
+                        log.contains(&format!("estimates={rows} raw_lost=0 estimates_lost={lost} estimates_lost_at_end={lost} ")),
+                        "{rows} estimates recorded:\n{log}"
+                    );
                 }
                 assert!(
                     ns.shm_files().is_empty(),

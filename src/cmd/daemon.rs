@@ -48,6 +48,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             estimates = r.estimates,
             raw_lost = r.raw_lost,
             estimates_lost = r.estimates_lost,
+            estimates_lost_at_end = r.estimates_lost_at_end,
+            estimates_lost_by_recorder = r.estimates_lost_by_recorder,
             "recorded"
         );
     }

@@ -24,12 +24,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (stop, ready) = (AtomicBool::new(false), AtomicBool::new(false));
     let s = record_ipc(&cfg, &args.out, &stop, &ready, false)?;
     eprintln!(
-        "altifuse record: {}, {} into {} ({} raw and {} estimates lost by the recorder{})",
+        "altifuse record: {}, {} into {} ({} raw lost by the recorder; {}{})",
         crate::counted(s.raw_rows, "raw row", "raw rows"),
         crate::counted(s.estimates, "estimate", "estimates"),
         args.out.display(),
         s.raw_lost,
-        s.estimates_lost,
+        crate::pipeline::recorder::estimates_lost_line(&s),
         if s.end_of_stream {
             "; end of stream"
         } else {

@@ -18,7 +18,7 @@ use altifuse_pipeline::transport::{
 use altifuse_pipeline::wire::{monotonic_ns, BaroSample, HeightEstimate, ImuSample};
 use anyhow::Context;
 
-use super::stats::NewRun;
+use super::stats::{LossSplit, NewRun};
 
 /// The two files of a recording session. When acquire restarts with its
 /// source's clock (a new run: see [`NewRun`]), each stream goes on in a new
@@ -329,7 +329,12 @@ impl RawMerge {
 }
 
 /// A raw record into `sink`, in a new run's files if it begins one.
-fn raw(sink: &mut RecordSink, run: &mut NewRun, r: &Record) -> anyhow::Result<()> {
+fn raw(
+    sink: &mut RecordSink,
+    run: &mut NewRun,
+    tally: &mut EstimateTally,
+    r: &Record,
+) -> anyhow::Result<()> {
     let h = match r {
         Record::Imu(s) => &s.header,
         Record::Baro(s) => &s.header,
@@ -338,7 +343,127 @@ fn raw(sink: &mut RecordSink, run: &mut NewRun, r: &Record) -> anyhow::Result<()
     if run.observe(h) {
         sink.new_raw_run()?;
     }
+    if let Record::Imu(s) = r {
+        tally.imu(sink.rec_run, s.header.imu_count);
+    }
     sink.raw(r)
+}
+
+/// One run's IMU samples as far as the recorder knows them, and its estimates.
+#[derive(Debug, Default, Clone, Copy)]
+struct RunTally {
+    /// The IMU sample of the first raw IMU sample recorded (0: none).
+    first_imu: u64,
+    /// The highest IMU sample known: recorded raw, estimated, or counted
+    /// by the end of stream (IMU samples are numbered 1, 2, 3, … per run).
+    last_imu: u64,
+    /// The IMU samples of the first and last estimate (0: none).
+    first_estimate: u64,
+    last_estimate: u64,
+    estimates: u64,
+}
+
+/// The estimates missing from what the recorder writes: per run, every IMU
+/// sample it knows of (each gets one estimate) whose estimate is not in the
+/// run's estimates.csv. It used to count only the gaps between two
+/// estimates of a run, so the estimates lost at a run's start or end (a
+/// stage restarted there: the tail a killed fuse held, the first ones of a
+/// new run) were missing from estimates.csv but not from the count.
+#[derive(Debug)]
+pub struct EstimateTally {
+    runs: Vec<RunTally>,
+    /// The recorder attached to a running source: the first run's
+    /// estimates before the first it could see are not missing.
+    attached: bool,
+    /// The gaps between estimates, lost by the recorder or upstream.
+    split: LossSplit,
+}
+
+impl EstimateTally {
+    /// `attached`: the source was running when the recorder subscribed;
+    /// `buffer`: its estimate subscriber's queue.
+    pub fn new(attached: bool, buffer: usize) -> Self {
+        Self {
+            runs: Vec::with_capacity(4),
+            attached,
+            split: LossSplit::new(buffer),
+        }
+    }
+
+    fn run(&mut self, run: u32) -> &mut RunTally {
+        let i = run.max(1) as usize - 1;
+        if self.runs.len() <= i {
+            // rare (a new run): allocates
+            self.runs.resize(i + 1, RunTally::default());
+        }
+        &mut self.runs[i]
+    }
+
+    /// A raw IMU sample of run `run` (1: the first) recorded.
+    pub fn imu(&mut self, run: u32, imu_count: u64) {
+        let r = self.run(run);
+        if r.first_imu == 0 {
+            r.first_imu = imu_count;
+        }
+        r.last_imu = r.last_imu.max(imu_count);
+    }
+
+    /// The end of stream, after `imu_count` IMU samples of run `run`.
+    pub fn end_of_stream(&mut self, run: u32, imu_count: u64) {
+        let r = self.run(run);
+        r.last_imu = r.last_imu.max(imu_count);
+    }
+
+    /// An estimate of run `run` written, of IMU sample `imu_count`.
+    pub fn estimate(&mut self, run: u32, imu_count: u64) {
+        let r = self.run(run);
+        if r.first_estimate == 0 {
+            r.first_estimate = imu_count;
+        }
+        r.last_estimate = imu_count;
+        r.last_imu = r.last_imu.max(imu_count);
+        r.estimates += 1;
+        self.split.received(imu_count);
+    }
+
+    /// The estimate subscriber's queue was found empty.
+    pub fn drained(&mut self) {
+        self.split.drained();
+    }
+
+    /// Whether the newest estimate lags the newest IMU sample recorded
+    /// (estimates still in flight, or lost).
+    pub fn behind(&self) -> bool {
+        self.runs
+            .last()
+            .is_some_and(|r| r.last_estimate < r.last_imu)
+    }
+
+    /// (estimates missing in all, of them after the last run's last
+    /// estimate, of them lost by the recorder itself: its queue overflowed).
+    pub fn missing(&self) -> (u64, u64, u64) {
+        let mut total = 0;
+        for (i, r) in self.runs.iter().enumerate() {
+            let first = if i == 0 && self.attached {
+                // what came before the recorder is not missing
+                match (r.first_imu, r.first_estimate) {
+                    (0, e) => e,
+                    (m, 0) => m,
+                    (m, e) => m.min(e),
+                }
+            } else {
+                1
+            };
+            if r.last_imu >= first && first > 0 {
+                total += (r.last_imu - first + 1).saturating_sub(r.estimates);
+            }
+        }
+        let at_end = self
+            .runs
+            .last()
+            .map_or(0, |r| r.last_imu.saturating_sub(r.last_estimate));
+        (total, at_end.min(total), self.split.own.min(total))
+    }
 }
 
 /// What a recording session wrote.
@@ -347,11 +472,36 @@ pub struct RecordSummary {
     pub raw_rows: u64,
     pub estimates: u64,
     pub raw_lost: u64,
+    /// Estimates missing from the estimates files: IMU samples the recorder
+    /// knows of (each gets one estimate) whose estimate it did not write.
     pub estimates_lost: u64,
+    /// Of them, after the last estimate written: the end, lost by a stage
+    /// (or not yet made when the recording stopped).
+    pub estimates_lost_at_end: u64,
+    /// Of them, lost by the recorder itself (its queue overflowed); the
+    /// others were lost upstream (a stage restarted or dropped them).
+    pub estimates_lost_by_recorder: u64,
     pub end_of_stream: bool,
     /// Runs of the source recorded (more than 1: acquire restarted with its
     /// clock; each further run is in `DIR/runN/`).
     pub runs: u32,
+}
+
+/// What `summary` says of the estimates missing: "N estimates lost (M of
+/// them by the recorder, K after the last one written)".
+pub fn estimates_lost_line(s: &RecordSummary) -> String {
+    let mut line = format!(
+        "{} lost: {} by the recorder, the others upstream (a stage restarted or dropped them)",
+        crate::counted(s.estimates_lost, "estimate", "estimates"),
+        s.estimates_lost_by_recorder
+    );
+    if s.estimates_lost_at_end > 0 {
+        line += &format!(
+            ", {} of them after the last one written (the IMU samples recorded last)",
+            s.estimates_lost_at_end
+        );
+    }
+    line
 }
 
 /// Records from the running daemon until the end-of-stream estimate, a
@@ -381,9 +531,14 @@ pub fn record_ipc(
         daemon_replays.as_deref().or(super::replayed(cfg)),
     )?;
     let t = Transport::new("altifuse.recorder", &cfg.ipc)?;
+    // the estimates first: an estimate comes after its IMU sample, so every
+    // IMU sample recorded then has its estimate come (or lost)
+    let est: Inlet<HeightEstimate> = t.subscriber(&ESTIMATE)?;
     let imu: Inlet<ImuSample> = t.subscriber(&IMU)?;
     let baro: Inlet<BaroSample> = t.subscriber(&BARO)?;
-    let est: Inlet<HeightEstimate> = t.subscriber(&ESTIMATE)?;
+    // the daemon's own recorder starts before the source; `altifuse
+    // record` may attach to a running one
+    let attached = !progress && imu.publishers() > 0;
     if !progress {
         // `altifuse record`, not the daemon's own recorder
         super::note_if_waiting(
@@ -393,6 +548,7 @@ pub fn record_ipc(
             imu.publishers(),
         );
     }
+    let mut tally = EstimateTally::new(attached, est.buffer_size());
     let mut prog: Option<Outlet<Progress>> = if progress {
         Some(t.publisher(&PROGRESS)?)
     } else {
@@ -402,51 +558,24 @@ pub fn record_ipc(
     ready.store(true, Ordering::SeqCst);
     let mut merge = RawMerge::default();
     let mut sum = RecordSummary::default();
-    let mut last_imu_count = 0u64;
     let (mut raw_run, mut est_run) = (NewRun::default(), NewRun::default());
     let mut acked = 0u64;
     let mut last_flush = monotonic_ns();
+    let mut eos = false;
+    let mut streams = Streams {
+        imu: &imu,
+        baro: &baro,
+        est: &est,
+    };
     while !stop.load(Ordering::Relaxed) && !stop_requested() {
         waiter.wait(100);
-        imu.clear_events();
-        baro.clear_events();
-        est.clear_events();
-        let mut eos = false;
-        loop {
-            let mut got = false;
-            while let Some(s) = imu.receive() {
-                got = true;
-                if !is_eos(&s.header) {
-                    merge.push_imu(s);
-                }
-            }
-            while let Some(s) = baro.receive() {
-                got = true;
-                merge.push_baro(s);
-            }
-            while let Some(e) = est.receive() {
-                got = true;
-                if is_eos(&e.header) {
-                    eos = true;
-                    continue;
-                }
-                if est_run.observe(&e.header) {
-                    sink.new_estimate_run()?;
-                }
-                let c = e.header.imu_count;
-                if last_imu_count != 0 && c > last_imu_count + 1 {
-                    sum.estimates_lost += c - last_imu_count - 1;
-                }
-                last_imu_count = c;
-                sink.estimate(&e)?;
-            }
-            while let Some(r) = merge.pop(eos) {
-                raw(&mut sink, &mut raw_run, &r)?;
-            }
-            if !got {
-                break;
-            }
-        }
+        eos = streams.receive(
+            &mut sink,
+            &mut merge,
+            &mut tally,
+            &mut raw_run,
+            &mut est_run,
+        )?;
         if let Some(p) = prog.as_mut() {
             if merge.released() != acked {
                 acked = merge.released();
@@ -467,15 +596,105 @@ pub fn record_ipc(
             last_flush = now;
         }
     }
+    if !eos {
+        // stopped: what is queued still belongs to the recording, and
+        // `altifuse record`'s last estimates are still on their way (the
+        // daemon's own recorder is stopped after the stages: nothing is)
+        let until = monotonic_ns() + if progress { 0 } else { END_DRAIN_NS };
+        loop {
+            if streams.receive(
+                &mut sink,
+                &mut merge,
+                &mut tally,
+                &mut raw_run,
+                &mut est_run,
+            )? {
+                sum.end_of_stream = true;
+                break;
+            }
+            if !tally.behind() || monotonic_ns() >= until {
+                break;
+            }
+            waiter.wait(10);
+        }
+    }
     while let Some(r) = merge.pop(true) {
-        raw(&mut sink, &mut raw_run, &r)?;
+        raw(&mut sink, &mut raw_run, &mut tally, &r)?;
     }
     sink.flush()?;
     sum.runs = sink.runs();
     sum.raw_rows = sink.raw_rows;
     sum.estimates = sink.estimates();
     sum.raw_lost = merge.lost;
+    (
+        sum.estimates_lost,
+        sum.estimates_lost_at_end,
+        sum.estimates_lost_by_recorder,
+    ) = tally.missing();
     Ok(sum)
+}
+
+/// How long a stopped `altifuse record` waits for the estimates of the IMU
+/// samples it recorded last (in flight: a few ms behind).
+const END_DRAIN_NS: u64 = 500_000_000;
+
+/// The recorder's three subscriptions.
+struct Streams<'a> {
+    imu: &'a Inlet<ImuSample>,
+    baro: &'a Inlet<BaroSample>,
+    est: &'a Inlet<HeightEstimate>,
+}
+
+impl Streams<'_> {
+    /// Receives everything queued into the files; true at the end of stream.
+    fn receive(
+        &mut self,
+        sink: &mut RecordSink,
+        merge: &mut RawMerge,
+        tally: &mut EstimateTally,
+        raw_run: &mut NewRun,
+        est_run: &mut NewRun,
+    ) -> anyhow::Result<bool> {
+        self.imu.clear_events();
+        self.baro.clear_events();
+        self.est.clear_events();
+        let mut eos = false;
+        loop {
+            let mut got = false;
+            while let Some(s) = self.imu.receive() {
+                got = true;
+                if is_eos(&s.header) {
+                    // the raw stream's run: the marker follows its last sample
+                    tally.end_of_stream(sink.rec_run.max(sink.est_run), s.header.imu_count);
+                } else {
+                    merge.push_imu(s);
+                }
+            }
+            while let Some(s) = self.baro.receive() {
+                got = true;
+                merge.push_baro(s);
+            }
+            while let Some(e) = self.est.receive() {
+                got = true;
+                if is_eos(&e.header) {
+                    eos = true;
+                    continue;
+                }
+                if est_run.observe(&e.header) {
+                    sink.new_estimate_run()?;
+                }
+                tally.estimate(sink.est_run, e.header.imu_count);
+                sink.estimate(&e)?;
+            }
+            tally.drained();
+            while let Some(r) = merge.pop(eos) {
+                raw(sink, raw_run, tally, &r)?;
+            }
+            if !got {
+                return Ok(eos);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -551,6 +770,55 @@ mod tests {
         std::fs::write(empty.join("notes.txt"), "mine").unwrap();
         drop(RecordSink::create(&empty, "x", None).unwrap());
         assert_eq!(std::fs::read(empty.join("notes.txt")).unwrap(), b"mine");
+    }
+
+    #[test]
+    fn every_estimate_missing_is_counted_at_a_runs_start_and_end_too() {
+        let mut t = EstimateTally::new(false, 256);
+        // run 1: IMU 1..=20 recorded, estimates of 1..=15 but 4 and 5: two
+        // in a gap, five at the end (a fuse killed with them)
+        for c in 1..=20 {
+            t.imu(1, c);
+        }
+        for c in (1..=15).filter(|c| ![4, 5].contains(c)) {
+            t.estimate(1, c);
+        }
+        t.drained();
+        assert_eq!(t.missing(), (7, 5, 0));
+        // run 2 (acquire restarted): its first 3 estimates never came; it
+        // ended (the end of stream after 30 IMU samples) with all the rest
+        for c in 1..=30 {
+            t.imu(2, c);
+        }
+        for c in 4..=30 {
+            t.estimate(2, c);
+        }
+        t.end_of_stream(2, 30);
+        t.drained();
+        // the old count: the gap of run 1 only (2)
+        assert_eq!(t.missing(), (10, 0, 0));
+        assert!(!t.behind());
+        // the end of stream counts IMU samples the recorder did not see
+        t.end_of_stream(2, 32);
+        assert_eq!(t.missing(), (12, 2, 0));
+    }
+
+    #[test]
+    fn an_attached_recorder_misses_nothing_before_it_came() {
+        let mut t = EstimateTally::new(true, 256);
+        // estimates of IMU samples recorded before the raw stream's first
+        t.estimate(1, 98);
+        t.estimate(1, 99);
+        for c in 100..=110 {
+            t.imu(1, c);
+            t.estimate(1, c);
+        }
+        t.drained();
+        assert_eq!(t.missing(), (0, 0, 0));
+        // raw ahead of the estimates: in flight, then lost if they never come
+        t.imu(1, 111);
+        assert!(t.behind());
+        assert_eq!(t.missing(), (1, 1, 0));
     }
 
     #[test]
