@@ -838,3 +838,63 @@ fn record_counts_every_estimate_missing_from_its_files() {
         ns.shm_files()
     );
 }
+
+/// `altifuse monitor` said "waiting for the daemon" when the daemon ran but
+/// its fuse was stopped (SIGSTOP) when the monitor attached, and "though
+/// the stages report" when fuse stopped later. It now says the daemon is up
+/// and names fuse as stalled or restarting.
+#[test]
+fn the_monitor_names_a_stalled_fuse_of_a_running_daemon() {
+    let ns = Namespace::new("mstall", "");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(20));
+    let fuse = status_pid(&ns, "fuse");
+    let daemon_up = format!("the daemon is up (pid {})", d.pid());
+    unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
+    let mut monitor = ns.cmd("monitor");
+    monitor.args(["--count", "4"]);
+    let o = output_within(monitor, Duration::from_secs(30));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(!text.contains("waiting for the daemon"), "{text}");
+    assert!(
+        text.contains(&format!("since the monitor attached: {daemon_up}, but the fuse stage is stalled or restarting (no report from it since the monitor attached")),
+        "{text}"
+    );
+    // live first, then fuse stops: named in the NOT LIVE line
+    unsafe { libc::kill(fuse as i32, libc::SIGCONT) };
+    let mut monitor = ns
+        .cmd("monitor")
+        .args(["--count", "8"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
+    let start = Instant::now();
+    while monitor.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(30) {
+            let _ = monitor.kill();
+            unsafe { libc::kill(fuse as i32, libc::SIGCONT) };
+            panic!("monitor --count 8 still running after 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    unsafe { libc::kill(fuse as i32, libc::SIGCONT) };
+    let mut text = String::new();
+    std::io::Read::read_to_string(&mut monitor.stdout.take().unwrap(), &mut text).unwrap();
+    assert!(text.contains("height    "), "never live: {text}");
+    let last = text.trim_end().rsplit("\n\n").next().unwrap_or("");
+    assert!(
+        last.contains("NOT LIVE  no estimate for ")
+            && last.contains(&format!(
+                "{daemon_up}, but the fuse stage is stalled or restarting (no report from it for "
+            )),
+        "{last}"
+    );
+    assert!(d.stop(Duration::from_secs(10)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+}

@@ -14,11 +14,11 @@ use std::path::PathBuf;
 use altifuse_pipeline::events::{EventKind, StepEvent};
 use altifuse_pipeline::transport::{
     install_stop_handlers, is_eos, stop_requested, FilterHealth, StageStats, Transport, Waiter,
-    ESTIMATE, EVENTS, FILTER, STAGE_NAMES, STATUS,
+    ESTIMATE, EVENTS, FILTER, STAGE_ACQUIRE, STAGE_FUSE, STAGE_NAMES, STAGE_PROJECT, STATUS,
 };
 use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate, EST_STATIONARY};
 
-use crate::pipeline::stats::GapCounter;
+use crate::pipeline::stats::LossSplit;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -57,8 +57,8 @@ pub struct Screen {
     /// (sensor time, height), one per [`COURSE_STEP_S`], the last window.
     course: VecDeque<(f64, f64)>,
     estimates: u64,
-    lost: u64,
-    gaps: GapCounter,
+    /// Estimates missing: lost by this monitor, or before they reached it.
+    lost: LossSplit,
     stages: [Option<StageStats>; STAGE_NAMES.len()],
     health: Option<FilterHealth>,
     classifier_seen: bool,
@@ -70,7 +70,17 @@ pub struct Screen {
     silent_s: (f64, f64),
     /// The end-of-stream marker came (a replay ended).
     ended: bool,
+    /// The pid of the daemon holding the namespace's lock, if one runs
+    /// (set by the caller before each frame).
+    daemon: Option<u32>,
+    /// CLOCK_MONOTONIC now (the stages stamp their reports on it), and how
+    /// long the monitor has been attached, s (set before each frame).
+    now_ns: u64,
+    attached_s: f64,
 }
+
+/// The subscriber queue assumed until [`Screen::buffer`] says (`[ipc]`'s default).
+const DEFAULT_BUFFER: usize = 256;
 
 /// Silence longer than this is shown: the values are no longer live.
 const STALE_S: f64 = 2.0;
@@ -85,11 +95,13 @@ impl Screen {
             latest: None,
             course: VecDeque::with_capacity(points),
             estimates: 0,
-            lost: 0,
-            gaps: GapCounter::default(),
+            lost: LossSplit::new(DEFAULT_BUFFER),
             stages: [None; STAGE_NAMES.len()],
             silent_s: (0.0, 0.0),
             ended: false,
+            daemon: None,
+            now_ns: 0,
+            attached_s: 0.0,
             health: None,
             classifier_seen: false,
             transits: VecDeque::with_capacity(TRANSITS_SHOWN + 1),
@@ -97,10 +109,15 @@ impl Screen {
         }
     }
 
+    /// The subscriber's queue, in samples (before the first estimate).
+    pub fn buffer(&mut self, samples: usize) {
+        self.lost = LossSplit::new(samples);
+    }
+
     /// One estimate of the daemon (allocates nothing once the course is full).
     pub fn estimate(&mut self, e: &HeightEstimate) {
         self.estimates += 1;
-        self.lost += self.gaps.observe(e.header.imu_count).0;
+        self.lost.received(e.header.imu_count);
         let t = e.header.sensor_time_s;
         if self.latest.is_some_and(|l| t < l.header.sensor_time_s) {
             // a looping replay or a restarted source starts its clock again
@@ -168,6 +185,72 @@ impl Screen {
         self.silent_s = (estimates_s, reports_s);
     }
 
+    /// Whether a daemon runs in the namespace (its pid), before each frame.
+    pub fn daemon(&mut self, pid: Option<u32>) {
+        self.daemon = pid;
+    }
+
+    /// The time now (CLOCK_MONOTONIC) and how long the monitor has been
+    /// attached, before each frame.
+    pub fn clock(&mut self, now_ns: u64, attached_s: f64) {
+        self.now_ns = now_ns;
+        self.attached_s = attached_s;
+    }
+
+    /// Seconds since `stage`'s last report; `None`: it has not reported
+    /// since the monitor attached.
+    fn report_age_s(&self, stage: u32) -> Option<f64> {
+        self.stages[stage as usize].map(|st| self.now_ns.saturating_sub(st.at_ns) as f64 * 1e-9)
+    }
+
+    /// Why no estimates come though the daemon is up: the stages of the
+    /// IMU's path to the estimates (fuse, project, acquire) that have not
+    /// reported for longer than [`STALE_S`] (a stage reports once a
+    /// second: one stopped, hung, or dead and waiting for its restart).
+    fn stalled(&self) -> Option<String> {
+        let stale: Vec<(&str, String)> = [STAGE_FUSE, STAGE_PROJECT, STAGE_ACQUIRE]
+            .into_iter()
+            .filter_map(|id| {
+                let name = STAGE_NAMES[id as usize];
+                match self.report_age_s(id) {
+                    Some(age) if age > STALE_S => {
+                        Some((name, format!("no report from it for {age:.0} s")))
+                    }
+                    None if self.attached_s > STALE_S => {
+                        Some((name, "no report from it since the monitor attached".into()))
+                    }
+                    _ => None,
+                }
+            })
+            .collect();
+        match stale.as_slice() {
+            [] => None,
+            [(name, why)] => Some(format!(
+                "the {name} stage is stalled or restarting ({why}; `altifuse status`)"
+            )),
+            more => Some(format!(
+                "these stages are stalled or restarting: {} (`altifuse status`)",
+                more.iter()
+                    .map(|(n, w)| format!("{n}, {w}"))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )),
+        }
+    }
+
+    /// "the daemon is up (pid N)" when one runs, else what the reports say.
+    fn daemon_up(&self) -> String {
+        match self.daemon {
+            Some(pid) => format!("the daemon is up (pid {pid})"),
+            None => "stages report".into(),
+        }
+    }
+
+    /// The estimates' queue was found empty (what was missing since is decided).
+    pub fn estimates_drained(&mut self) {
+        self.lost.drained();
+    }
+
     /// The end-of-stream marker arrived.
     pub fn end_of_stream(&mut self) {
         self.ended = true;
@@ -181,21 +264,54 @@ impl Screen {
             self.prefix
         );
         let (quiet, unreported) = self.silent_s;
+        let reported = self.stages.iter().any(Option::is_some);
         if self.latest.is_some() && (self.ended || quiet > STALE_S) {
             let why = if self.ended {
                 "the replay ended".to_string()
             } else if unreported > STALE_S {
-                format!("no estimate and no stage report for {quiet:.0} s: the daemon stopped? (`altifuse status`)")
+                match self.daemon {
+                    Some(pid) => format!("no estimate and no stage report for {quiet:.0} s, though the daemon is up (pid {pid}): its stages are stalled? (`altifuse status`)"),
+                    None => format!("no estimate and no stage report for {quiet:.0} s: the daemon stopped? (`altifuse status`)"),
+                }
+            } else if let Some(stalled) = self.stalled() {
+                format!(
+                    "no estimate for {quiet:.0} s: {}, but {stalled}",
+                    self.daemon_up()
+                )
             } else {
                 format!("no estimate for {quiet:.0} s, though the stages report")
             };
             let _ = writeln!(s, "NOT LIVE  {why}; below are the last values received");
         }
         let Some(e) = self.latest else {
-            let _ = writeln!(
-                s,
+            // "waiting for the daemon" only when there is none: a daemon
+            // whose fuse is stopped or restarting used to be waited for too
+            let line = if self.daemon.is_none() && !reported {
                 "no estimate yet: waiting for the daemon (`altifuse daemon`, same ipc.prefix)"
-            );
+                    .to_string()
+            } else if let Some(stalled) = self.stalled() {
+                format!(
+                    "no estimate in the {:.0} s since the monitor attached: {}, but {stalled}",
+                    self.attached_s,
+                    self.daemon_up()
+                )
+            } else if !reported {
+                format!(
+                    "no estimate yet: {}, its stages not reporting yet",
+                    self.daemon_up()
+                )
+            } else if self.stages[STAGE_FUSE as usize].is_none() {
+                format!(
+                    "no estimate yet: {}, fuse not reporting yet",
+                    self.daemon_up()
+                )
+            } else {
+                format!(
+                    "no estimate yet: {} and its stages report, but fuse publishes none (a replay that ended before the monitor attached? `altifuse status`)",
+                    self.daemon_up()
+                )
+            };
+            let _ = writeln!(s, "{line}");
             self.render_stages(&mut s);
             return s;
         };
@@ -259,9 +375,10 @@ impl Screen {
         }
         let _ = writeln!(
             s,
-            "received  {}, {} lost by this monitor",
+            "received  {}, {} lost upstream, {} lost by this monitor",
             crate::counted(self.estimates, "estimate", "estimates"),
-            self.lost
+            self.lost.upstream,
+            self.lost.own
         );
         self.render_stages(&mut s);
         s
@@ -274,7 +391,10 @@ impl Screen {
             .zip(STAGE_NAMES)
             .filter_map(|(st, name)| {
                 st.map(|st| {
-                    if st.latency_mean_us > 0.0 {
+                    let age = self.now_ns.saturating_sub(st.at_ns) as f64 * 1e-9;
+                    if self.now_ns > 0 && age > STALE_S {
+                        format!("{name} silent for {age:.0} s")
+                    } else if st.latency_mean_us > 0.0 {
                         format!(
                             "{name} {:.0} Hz {:.0} µs (max {:.0})",
                             st.rate_hz, st.latency_mean_us, st.latency_max_us
@@ -370,12 +490,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let waiter = Waiter::new(&[est.fd(), status.fd(), filter.fd(), events.fd()])?;
     let floor = args.floor_height_m.or(cfg.steps.floor_height_m);
     let mut screen = Screen::new(&cfg.ipc.prefix, args.window, floor);
+    screen.buffer(est.buffer_size());
     let tty = std::io::stdout().is_terminal();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let mut frames = 0u64;
     let mut next_ns = monotonic_ns() + 1_000_000_000;
     let (mut last_est_ns, mut last_report_ns) = (monotonic_ns(), monotonic_ns());
+    let attached_ns = monotonic_ns();
     while !stop_requested() {
         waiter.wait(100);
         est.clear_events();
@@ -390,6 +512,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 screen.estimate(&e);
             }
         }
+        screen.estimates_drained();
         while let Some(s) = status.receive() {
             last_report_ns = monotonic_ns();
             screen.stage(&s);
@@ -412,6 +535,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             now.saturating_sub(last_report_ns) as f64 * 1e-9,
         );
         screen.classifier_present(events.publishers() > 0);
+        screen.daemon(crate::pipeline::lock::running(&cfg.ipc).and_then(|r| r.pid));
+        screen.clock(now, now.saturating_sub(attached_ns) as f64 * 1e-9);
         let frame = screen.render();
         let r = if tty {
             // home, clear to the end: the frame replaces the last
@@ -508,8 +633,13 @@ mod tests {
         tr.floor = 1;
         s.event(&tr);
         s.estimate(&est(30.0, 3.4, 12));
+        s.estimates_drained();
         let f = s.render();
-        assert!(f.contains("received  4 estimates, 8 lost"), "{f}");
+        // 2 behind the gap, in a queue of 256: not the monitor's
+        assert!(
+            f.contains("received  4 estimates, 8 lost upstream, 0 lost by this monitor"),
+            "{f}"
+        );
         assert!(f.contains("steps     up 1 · down 1 · level 0"), "{f}");
         assert!(
             f.contains("transits  stairs +3.41 m, 20 steps, floor +1, ended 10 s ago"),
@@ -548,6 +678,65 @@ mod tests {
         s.silence(0.1, 0.1);
         s.end_of_stream();
         assert!(s.render().contains("NOT LIVE  the replay ended"));
+    }
+
+    fn report(stage: u32, pid: u32, at_s: f64) -> StageStats {
+        StageStats {
+            stage,
+            pid,
+            at_ns: (at_s * 1e9) as u64,
+            rate_hz: 200.0,
+            ..StageStats::default()
+        }
+    }
+
+    /// A daemon whose fuse was stopped (SIGSTOP) or restarting was shown as
+    /// no daemon at all ("waiting for the daemon") before the first
+    /// estimate, and as "though the stages report" after it.
+    #[test]
+    fn a_stalled_fuse_is_named_and_the_daemon_not_waited_for() {
+        let mut s = Screen::new("p", 60.0, None);
+        s.daemon(Some(77));
+        for st in [STAGE_ACQUIRE, STAGE_PROJECT, 2] {
+            s.stage(&report(st, 10 + st, 100.0));
+        }
+        // attached a moment ago: nothing is known yet
+        s.clock(100_500_000_000, 1.0);
+        s.silence(1.0, 0.5);
+        let f = s.render();
+        assert!(
+            f.contains("no estimate yet: the daemon is up (pid 77), fuse not reporting yet"),
+            "{f}"
+        );
+        s.clock(100_500_000_000, 4.0);
+        s.silence(4.0, 0.5);
+        let f = s.render();
+        assert!(!f.contains("waiting for the daemon"), "{f}");
+        assert!(
+            f.contains("no estimate in the 4 s since the monitor attached: the daemon is up (pid 77), but the fuse stage is stalled or restarting (no report from it since the monitor attached"),
+            "{f}"
+        );
+        // live, then fuse stops reporting: named, and its report marked
+        s.stage(&report(STAGE_FUSE, 13, 100.0));
+        s.estimate(&est(1.0, 0.5, 1));
+        s.clock(100_500_000_000, 4.0);
+        s.silence(0.3, 0.3);
+        assert!(!s.render().contains("NOT LIVE"));
+        for st in [STAGE_ACQUIRE, STAGE_PROJECT, 2] {
+            s.stage(&report(st, 10 + st, 105.0));
+        }
+        s.clock(105_500_000_000, 9.0);
+        s.silence(5.0, 0.5);
+        let f = s.render();
+        assert!(
+            f.contains("NOT LIVE  no estimate for 5 s: the daemon is up (pid 77), but the fuse stage is stalled or restarting (no report from it for 6 s"),
+            "{f}"
+        );
+        assert!(f.contains("fuse silent for 6 s"), "{f}");
+        // no daemon and no report: waited for, as before
+        let mut s = Screen::new("p", 60.0, None);
+        s.clock(1_000_000_000, 9.0);
+        assert!(s.render().contains("waiting for the daemon"));
     }
 
     #[test]
