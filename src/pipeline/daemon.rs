@@ -11,9 +11,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use altifuse_pipeline::config::Config;
+use altifuse_pipeline::config::IpcConfig;
 use altifuse_pipeline::transport::{
-    is_eos, remove_dead_nodes, stop_requested, Held, Poller, Transport, BARO, ESTIMATE, FILTER,
-    HEIGHT, IMU, PROGRESS, STATUS, VERTICAL,
+    is_eos, node_pid_of, remove_dead_nodes, remove_nodes_of_dead_process, stop_requested, Held,
+    Poller, Transport, BARO, ESTIMATE, FILTER, HEIGHT, IMU, PROGRESS, STATUS, VERTICAL,
 };
 use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate, ImuSample};
 use anyhow::Context;
@@ -142,6 +143,10 @@ impl EndWatch {
 struct Supervised {
     kind: StageKind,
     child: Option<Child>,
+    /// The child's pid as its iceoryx2 node ids hold it, and CLOCK_MONOTONIC
+    /// before it was started.
+    node_pid: u32,
+    spawned_ns: u64,
     started: Instant,
     /// `started` on the samples' clock (CLOCK_MONOTONIC, `acquired_ns`).
     started_ns: u64,
@@ -150,6 +155,63 @@ struct Supervised {
     restarts: u32,
     /// How it died last ("fuse (pid 12) died: signal 9").
     last_death: Option<String>,
+}
+
+/// A stage process that died, whose nodes may still have left something.
+struct Reaped {
+    kind: StageKind,
+    pid: u32,
+    node_pid: u32,
+    alive_ns: std::ops::RangeInclusive<u64>,
+    since: Instant,
+    warned: bool,
+}
+
+/// Removes what the nodes of dead stages left (see
+/// `transport::remove_nodes_of_dead_process`: iceoryx2 cleans a node killed
+/// in its first milliseconds never); keeps those with something left, to be
+/// tried again.
+fn clean_reaped(ipc: &IpcConfig, reaped: &mut Vec<Reaped>) {
+    reaped.retain_mut(|r| {
+        match remove_nodes_of_dead_process(ipc, r.node_pid, r.alive_ns.clone()) {
+            Ok(l) if l.remaining == 0 => {
+                if l.removed > 0 {
+                    tracing::info!(
+                        stage = r.kind.name(),
+                        pid = r.pid,
+                        nodes = l.removed,
+                        "removed what the dead stage's iceoryx2 nodes left"
+                    );
+                }
+                false
+            }
+            res => {
+                if !r.warned && r.since.elapsed() > Duration::from_secs(10) {
+                    r.warned = true;
+                    tracing::warn!(
+                        stage = r.kind.name(),
+                        pid = r.pid,
+                        result = ?res,
+                        "what the dead stage's iceoryx2 nodes left is still there; trying on"
+                    );
+                }
+                true
+            }
+        }
+    });
+}
+
+/// Starts `kind`: the child, its pid as node ids hold it, and the time before.
+fn start(
+    kind: StageKind,
+    config_file: &Path,
+    gate_on_recorder: bool,
+) -> anyhow::Result<(Child, u32, u64)> {
+    let spawned_ns = monotonic_ns();
+    let child = spawn(kind, config_file, gate_on_recorder)?;
+    // the child (or its zombie) exists until it is reaped
+    let node_pid = node_pid_of(child.id());
+    Ok((child, node_pid, spawned_ns))
 }
 
 fn spawn(kind: StageKind, config_file: &Path, gate_on_recorder: bool) -> anyhow::Result<Child> {
@@ -339,11 +401,13 @@ fn supervise(
     ];
     let mut stages: Vec<Supervised> = Vec::new();
     for kind in order {
-        let child = spawn(kind, config_file, gate_on_recorder)?;
+        let (child, node_pid, spawned_ns) = start(kind, config_file, gate_on_recorder)?;
         tracing::info!(stage = kind.name(), pid = child.id(), "started");
         stages.push(Supervised {
             kind,
             child: Some(child),
+            node_pid,
+            spawned_ns,
             started: Instant::now(),
             started_ns: monotonic_ns(),
             backoff: initial,
@@ -355,6 +419,7 @@ fn supervise(
 
     let mut failure: Option<anyhow::Error> = None;
     let mut eos_seen = false;
+    let mut reaped: Vec<Reaped> = Vec::new();
     loop {
         if stop_requested() {
             tracing::info!("stop requested");
@@ -400,10 +465,19 @@ fn supervise(
                 if let Ok(Some(status)) = child.try_wait() {
                     let pid = child.id();
                     s.child = None;
+                    reaped.push(Reaped {
+                        kind: s.kind,
+                        pid,
+                        node_pid: s.node_pid,
+                        alive_ns: s.spawned_ns..=monotonic_ns(),
+                        since: Instant::now(),
+                        warned: false,
+                    });
                     if stop_requested() {
                         continue;
                     }
                     let cleaned = t.remove_dead_nodes();
+                    clean_reaped(&cfg.ipc, &mut reaped);
                     if s.started.elapsed() >= reset_after {
                         s.backoff = initial;
                     }
@@ -427,10 +501,12 @@ fn supervise(
             if let Some(at) = s.restart_at {
                 if Instant::now() >= at {
                     s.restart_at = None;
-                    match spawn(s.kind, config_file, gate_on_recorder) {
-                        Ok(c) => {
+                    match start(s.kind, config_file, gate_on_recorder) {
+                        Ok((c, node_pid, spawned_ns)) => {
                             tracing::info!(stage = s.kind.name(), pid = c.id(), "restarted");
                             s.child = Some(c);
+                            s.node_pid = node_pid;
+                            s.spawned_ns = spawned_ns;
                             s.started = Instant::now();
                             s.started_ns = monotonic_ns();
                             s.restarts += 1;
@@ -442,6 +518,9 @@ fn supervise(
                     }
                 }
             }
+        }
+        if !reaped.is_empty() {
+            clean_reaped(&cfg.ipc, &mut reaped);
         }
         if let Some(h) = &recorder {
             if h.is_finished() {
@@ -473,6 +552,14 @@ fn supervise(
         if let Some(s) = stages.iter_mut().find(|s| s.kind == kind) {
             if let Some(mut c) = s.child.take() {
                 stop_child(kind, &mut c, stop_timeout);
+                reaped.push(Reaped {
+                    kind,
+                    pid: c.id(),
+                    node_pid: s.node_pid,
+                    alive_ns: s.spawned_ns..=monotonic_ns(),
+                    since: Instant::now(),
+                    warned: false,
+                });
             }
             summary.restarts[kind.id() as usize] = s.restarts;
         }
@@ -489,6 +576,21 @@ fn supervise(
         }
     }
     t.remove_dead_nodes();
+    // what stages killed early (or at the stop timeout) left; bounded: a
+    // cleaner still at work elsewhere gets a little time, then it is said
+    let start = Instant::now();
+    clean_reaped(&cfg.ipc, &mut reaped);
+    while !reaped.is_empty() && start.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(20));
+        clean_reaped(&cfg.ipc, &mut reaped);
+    }
+    for r in &reaped {
+        tracing::warn!(
+            stage = r.kind.name(),
+            pid = r.pid,
+            "what the dead stage's iceoryx2 nodes left could not be removed"
+        );
+    }
     if let Some(e) = failure {
         return Err(e);
     }

@@ -101,6 +101,27 @@ impl Namespace {
         dead
     }
 
+    /// Nodes in this namespace's iceoryx2 nodes folder (a node's folder or
+    /// monitor files) whose creating process is gone: what a killed process
+    /// left, whether iceoryx2 lists it or not.
+    pub fn nodes_of_gone_processes(&self) -> Vec<(u128, u32)> {
+        let mut ids = std::collections::BTreeSet::new();
+        if let Ok(d) = std::fs::read_dir(self.dir.path().join("iox2").join("nodes")) {
+            for e in d.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let name = name.strip_prefix(&self.iox_prefix).unwrap_or(&name);
+                let digits: String = name.chars().take_while(|c| c.is_ascii_digit()).collect();
+                if let Ok(id) = digits.parse::<u128>() {
+                    ids.insert(id);
+                }
+            }
+        }
+        ids.into_iter()
+            .map(|id| (id, altifuse_pipeline::transport::node_id_origin(id).0))
+            .filter(|(_, pid)| !Path::new(&format!("/proc/{pid}")).exists())
+            .collect()
+    }
+
     /// Publisher data segments of this namespace in /dev/shm.
     pub fn shm_data_segments(&self) -> usize {
         self.shm_files()
@@ -233,6 +254,39 @@ pub struct Daemon {
 impl Daemon {
     pub fn pid(&self) -> u32 {
         self.child.as_ref().unwrap().id()
+    }
+
+    /// The pid of the daemon's child running `altifuse stage <stage>`, if any.
+    pub fn stage_pid(&self, stage: &str) -> Option<u32> {
+        let pid = self.pid();
+        let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
+        for t in tasks.flatten() {
+            let children = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
+            for c in children.split_whitespace() {
+                let cmd = std::fs::read(format!("/proc/{c}/cmdline")).unwrap_or_default();
+                let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+                if args.len() > 2 && args[1] == b"stage" && args[2] == stage.as_bytes() {
+                    return c.parse().ok();
+                }
+            }
+        }
+        None
+    }
+
+    /// Waits (bounded) for a stage process other than `not`; its pid.
+    pub fn wait_stage_pid(&self, stage: &str, not: Option<u32>, timeout: Duration) -> u32 {
+        let start = Instant::now();
+        loop {
+            match self.stage_pid(stage) {
+                Some(p) if Some(p) != not => return p,
+                _ => assert!(
+                    start.elapsed() < timeout,
+                    "no new {stage} process within {timeout:?}\n{}",
+                    self.log()
+                ),
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
     }
 
     pub fn log(&self) -> String {

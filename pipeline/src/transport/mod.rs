@@ -18,12 +18,14 @@
 //! on the wire (plain `ipc::Service` processes interoperate), with its
 //! per-loan state recycled by [`pool`] so the per-sample path allocates nothing.
 
+mod leftovers;
 pub mod pool;
 pub mod service;
 mod signals;
 mod topics;
 mod wait;
 
+pub use leftovers::{node_id_origin, node_pid_of, remove_nodes_of_dead_process, Leftovers};
 pub use signals::{install_stop_handlers, request_stop, stop_requested};
 pub use topics::*;
 pub use wait::{ms_until, WaitOutcome, Waiter};
