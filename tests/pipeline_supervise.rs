@@ -69,3 +69,99 @@ fn a_stage_killed_while_it_creates_its_node_leaves_nothing() {
     );
     assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
 }
+
+/// Attaches a tap on `what`: Ok once it prints rows, Err(its stderr) when
+/// it exits first (bounded).
+fn attach(ns: &Namespace, what: &str) -> Result<Tap, String> {
+    let mut tap = ns.tap(what);
+    let start = Instant::now();
+    loop {
+        if !tap.rows().is_empty() {
+            return Ok(tap);
+        }
+        let exited = tap.child.as_mut().unwrap().try_wait().unwrap().is_some();
+        if exited {
+            use std::io::Read;
+            let mut err = String::new();
+            let mut c = tap.child.take().unwrap();
+            c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+            let _ = c.wait();
+            return Err(err);
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "a tap on {what} neither printed nor failed in 20 s"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// With every consumer slot of `vertical` taken, `kill -9` of fuse (its
+/// subscriber): the stage's slot was the one a consumer attaching during the
+/// restart's backoff took, so the restarted fuse failed on `ExceedsMax`
+/// again and again while the consumer stayed, and no estimate came. The
+/// stages now have slots of their own: the consumer is refused, naming the
+/// limit, and fuse runs again.
+#[test]
+fn a_restarting_stage_gets_its_slot_while_consumers_fill_the_service() {
+    let ns = Namespace::with_ipc(
+        "slots",
+        "max_subscribers = 3",
+        "[daemon]\nrestart_backoff_ms = 1000\nrestart_backoff_max_ms = 1000\n",
+    );
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(30));
+    // taps on vertical until one is refused
+    let mut taps = Vec::new();
+    let refused = loop {
+        match attach(&ns, "vertical") {
+            Ok(t) => taps.push(t),
+            Err(e) => break e,
+        }
+        assert!(
+            taps.len() <= 3,
+            "more than ipc.max_subscribers taps attached"
+        );
+    };
+    assert!(
+        refused.contains("ipc.max_subscribers, 3 in this configuration"),
+        "{refused}"
+    );
+    let fuse = d.wait_stage_pid("fuse", None, Duration::from_secs(10));
+    unsafe { libc::kill(fuse as i32, libc::SIGKILL) };
+    let killed = Instant::now();
+    // consumers try to attach while fuse waits for its restart
+    while killed.elapsed() < Duration::from_millis(700) {
+        match attach(&ns, "vertical") {
+            Ok(t) => {
+                taps.push(t);
+                break;
+            }
+            Err(e) => assert!(e.contains("ipc.max_subscribers"), "{e}"),
+        }
+    }
+    // fuse runs again and the estimates flow
+    let start = Instant::now();
+    loop {
+        let st = ns.status();
+        if st.iter().any(|s| s.0 == "fuse" && s.1 != fuse && s.2 > 0.0) {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "fuse not running again 20 s after kill -9 with the consumer slots full: {st:?}\n{}",
+            d.log()
+        );
+    }
+    let est = ns.tap("estimate");
+    est.wait_rows(50, Duration::from_secs(20));
+    drop(est);
+    drop(taps);
+    assert!(d.stop(Duration::from_secs(20)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+    assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
+}

@@ -143,7 +143,7 @@ fn log_wait(name: &str, w: &StageWait) {
 }
 
 fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
-    let input: Inlet<ImuSample> = t.subscriber(&IMU)?;
+    let input: Inlet<ImuSample> = t.stage_subscriber(&IMU)?;
     let mut out: Outlet<VerticalAccel> = t.publisher(&VERTICAL)?;
     let mut rep = Reporter::new(t, STAGE_PROJECT)?;
     let fds = [input.fd()];
@@ -197,7 +197,7 @@ fn project(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
 }
 
 fn barocorr(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
-    let input: Inlet<BaroSample> = t.subscriber(&BARO)?;
+    let input: Inlet<BaroSample> = t.stage_subscriber(&BARO)?;
     let mut out: Outlet<BaroHeight> = t.publisher(&HEIGHT)?;
     let mut rep = Reporter::new(t, STAGE_BAROCORR)?;
     let fds = [input.fd()];
@@ -343,8 +343,8 @@ impl FuseMerge {
 }
 
 fn fuse(t: &Transport, cfg: &Config) -> anyhow::Result<()> {
-    let vin: Inlet<VerticalAccel> = t.subscriber(&VERTICAL)?;
-    let hin: Inlet<BaroHeight> = t.subscriber(&HEIGHT)?;
+    let vin: Inlet<VerticalAccel> = t.stage_subscriber(&VERTICAL)?;
+    let hin: Inlet<BaroHeight> = t.stage_subscriber(&HEIGHT)?;
     let mut out: Outlet<HeightEstimate> = t.publisher(&ESTIMATE)?;
     let replay = super::source::is_replay(&cfg.source);
     // flow control of a replay: tell acquire how far the chain got
@@ -626,7 +626,7 @@ fn acquire(t: &Transport, cfg: &Config, opts: StageOptions) -> anyhow::Result<()
     let mut baro_out: Outlet<BaroSample> = t.publisher(&BARO)?;
     let mut rep = Reporter::new(t, STAGE_ACQUIRE)?;
     let mut flow = if replay {
-        let input = t.subscriber(&PROGRESS)?;
+        let input = t.stage_subscriber(&PROGRESS)?;
         let waiter = Waiter::new(&[input.fd()])?;
         Some(FlowControl {
             input,

@@ -27,6 +27,11 @@ pub struct Namespace {
 impl Namespace {
     /// `extra` is appended to the generated config (other sections).
     pub fn new(tag: &str, extra: &str) -> Self {
+        Self::with_ipc(tag, "", extra)
+    }
+
+    /// As [`Namespace::new`], with `ipc` (lines) added to its `[ipc]` section.
+    pub fn with_ipc(tag: &str, ipc: &str, extra: &str) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let n = COUNTER.fetch_add(1, Ordering::SeqCst);
         let id = format!("aft{}{}{}", tag, std::process::id(), n);
@@ -36,7 +41,7 @@ impl Namespace {
         std::fs::write(
             &config,
             format!(
-                "[ipc]\nprefix = \"{id}\"\niceoryx2_prefix = \"{iox_prefix}\"\niceoryx2_root = \"{}\"\n{extra}",
+                "[ipc]\nprefix = \"{id}\"\niceoryx2_prefix = \"{iox_prefix}\"\niceoryx2_root = \"{}\"\n{ipc}\n{extra}",
                 root.display()
             ),
         )

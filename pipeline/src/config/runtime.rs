@@ -8,7 +8,9 @@ use super::Invalid;
 pub struct IpcConfig {
     /// Prefix of every service name (`<prefix>/imu`, …).
     pub prefix: String,
-    /// Subscribers each service admits (the chain's own plus extra consumers).
+    /// Consumers (taps, monitors, recorders, `status`, your code) each
+    /// service admits; the stages' subscribers have slots of their own on
+    /// top (`transport::STAGE_SUBSCRIBER_SLOTS`), which no consumer takes.
     pub max_subscribers: usize,
     /// Samples buffered per subscriber before the oldest is overwritten.
     pub subscriber_buffer: usize,

@@ -234,16 +234,54 @@ impl Transport {
             })
     }
 
-    /// Creates (or opens) the data and event services of `topic` and keeps
-    /// them open for as long as the returned value lives (the daemon holds all).
+    /// The event service whose listeners are `topic`'s consumer slots
+    /// ([`consumer_slots_name`]): `ipc.max_subscribers` listeners, one per consumer.
+    fn open_consumer_slots<T>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<service::Service>, TransportError>
+    {
+        let s = consumer_slots_name(&self.ipc.prefix, topic.suffix);
+        let name: ServiceName = s
+            .as_str()
+            .try_into()
+            .map_err(|e| TransportError::new(format!("service name {s:?}"), e))?;
+        let c = topic.capacities(&self.ipc);
+        self.node()
+            .service_builder(&name)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(c.consumers)
+            .max_nodes(c.consumers + 4)
+            .open_or_create()
+            .map_err(|e| self.consumers_full(topic.suffix, &e))
+    }
+
+    /// A consumer slot of `topic` could not be taken (the error says why).
+    fn consumers_full(&self, suffix: &str, e: &dyn Debug) -> TransportError {
+        let mut err = TransportError::new(format!("consumer slot on {suffix}"), e);
+        if err.detail.contains("ExceedsMax") {
+            err.detail += &format!(
+                " (every consumer slot of {} is taken: the daemon's ipc.max_subscribers, {} in this configuration, sets how many consumers (taps, monitors, recorders, status, steps, your code) each service admits, apart from the stages' own slots; stop a consumer, or raise it in the daemon's configuration and restart the daemon)",
+                service_name(&self.ipc.prefix, suffix),
+                self.ipc.max_subscribers
+            );
+        }
+        err
+    }
+
+    /// Creates (or opens) the data and event services of `topic` and its
+    /// consumer slots, and keeps them open for as long as the returned value
+    /// lives (the daemon holds all).
     pub fn hold<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         topic: &Topic<T>,
     ) -> Result<Held, TransportError> {
         let ps = self.open_pubsub(topic)?;
         let ev = self.open_event(topic)?;
+        let slots = self.open_consumer_slots(topic)?;
         Ok(Held {
-            _keep: Box::new((ps, ev)),
+            _keep: Box::new((ps, ev, slots)),
         })
     }
 
@@ -270,26 +308,56 @@ impl Transport {
         })
     }
 
+    /// A consumer's subscriber (taps, monitors, recorders, `status`, your
+    /// code): it first takes one of `topic`'s `ipc.max_subscribers` consumer
+    /// slots, and fails at once, naming the limit, when none is free. It
+    /// never takes a slot the stages keep ([`STAGE_SUBSCRIBER_SLOTS`]).
     pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         topic: &Topic<T>,
     ) -> Result<Inlet<T>, TransportError> {
+        let slots = self.open_consumer_slots(topic)?;
+        let slot = slots
+            .listener_builder()
+            .create()
+            .map_err(|e| self.consumers_full(topic.suffix, &e))?;
+        let mut inlet = self.inlet(topic, "consumer")?;
+        inlet._slot = Some(Box::new((slot, slots)));
+        Ok(inlet)
+    }
+
+    /// A stage's subscriber: on the slots kept for the stages
+    /// ([`STAGE_SUBSCRIBER_SLOTS`]), which consumers cannot take.
+    pub fn stage_subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Inlet<T>, TransportError> {
+        self.inlet(topic, "stage")
+    }
+
+    fn inlet<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+        who: &str,
+    ) -> Result<Inlet<T>, TransportError> {
         let service = self.open_pubsub(topic)?;
         let events = self.open_event(topic)?;
-        // the listener first: a sample sent after the subscriber exists
-        // then always has a pending notification
-        // a service full of consumers: say which setting sets the limit
+        // the service itself is full: only a process attached without a
+        // consumer slot (plain iceoryx2) or more stages than it keeps slots
+        // for can do that
         let full = |what: &str, e: &dyn Debug| {
             let mut err = TransportError::new(format!("{what} on {}", topic.suffix), e);
             if err.detail.contains("ExceedsMax") {
                 err.detail += &format!(
-                    " (every consumer slot of {} is taken: the daemon's ipc.max_subscribers, {} in this configuration, sets how many; stop a consumer, or raise it in the daemon's configuration and restart the daemon)",
+                    " (every subscriber slot of {} is taken ({} for consumers, {STAGE_SUBSCRIBER_SLOTS} for the stages; this is a {who}): a process attached to it without an altifuse consumer slot, a plain iceoryx2 subscriber, holds one)",
                     service_name(&self.ipc.prefix, topic.suffix),
                     self.ipc.max_subscribers
                 );
             }
             err
         };
+        // the listener first: a sample sent after the subscriber exists
+        // then always has a pending notification
         let listener = events
             .listener_builder()
             .create()
@@ -302,6 +370,7 @@ impl Transport {
             subscriber,
             listener,
             service,
+            _slot: None,
         })
     }
 
@@ -313,12 +382,21 @@ impl Transport {
         &self,
         topic: &Topic<T>,
     ) -> Result<Poller<T>, TransportError> {
+        // a consumer like any other: on a consumer slot, never a stage's
+        let slots = self.open_consumer_slots(topic)?;
+        let slot = slots
+            .listener_builder()
+            .create()
+            .map_err(|e| self.consumers_full(topic.suffix, &e))?;
         let service = self.open_pubsub(topic)?;
         let subscriber = service
             .subscriber_builder()
             .create()
             .map_err(|e| TransportError::new(format!("subscriber on {}", topic.suffix), e))?;
-        Ok(Poller { subscriber })
+        Ok(Poller {
+            subscriber,
+            _slot: Box::new((slot, slots)),
+        })
     }
 
     /// Number of (publishers, subscribers) currently on `topic`'s data service.
@@ -398,6 +476,8 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
 /// A subscriber that is polled (see [`Transport::poller`]).
 pub struct Poller<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<service::Service, T, ()>,
+    /// Its consumer slot, held for as long as it is attached (after the port).
+    _slot: Box<dyn core::any::Any>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Poller<T> {
@@ -415,6 +495,8 @@ pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<service::Service, T, ()>,
     listener: Listener<service::Service>,
     service: PubSubFactory<service::Service, T, ()>,
+    /// A consumer's slot, held for as long as it is attached (after the ports).
+    _slot: Option<Box<dyn core::any::Any>>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {

@@ -45,20 +45,35 @@ impl<T> Topic<T> {
             Kind::Status => (8, 16, 0),
             Kind::Progress => (4, ipc.subscriber_buffer, 0),
         };
+        let max_subscribers = ipc.max_subscribers + STAGE_SUBSCRIBER_SLOTS;
         Capacities {
             max_publishers,
-            max_subscribers: ipc.max_subscribers,
-            max_nodes: ipc.max_subscribers + max_publishers + 4,
+            consumers: ipc.max_subscribers,
+            max_subscribers,
+            max_nodes: max_subscribers + max_publishers + 4,
             buffer,
             history,
         }
     }
 }
 
+/// Subscriber (and listener) slots every service keeps for the stages on top
+/// of the consumers' `ipc.max_subscribers`: the stage's port and, while the
+/// port of a killed predecessor is not yet reclaimed, its restart's. No
+/// consumer can take them (see [`Transport::subscriber`]), so a stage
+/// restarted while its service is full of consumers still gets its slot.
+///
+/// [`Transport::subscriber`]: super::Transport::subscriber
+pub const STAGE_SUBSCRIBER_SLOTS: usize = 2;
+
 /// What a service is created with (see [`Topic::capacities`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Capacities {
     pub max_publishers: usize,
+    /// Consumers (taps, monitors, recorders, `status`, your code) the service
+    /// admits: `ipc.max_subscribers`, counted by its consumer-slot service.
+    pub consumers: usize,
+    /// `consumers` + [`STAGE_SUBSCRIBER_SLOTS`].
     pub max_subscribers: usize,
     pub max_nodes: usize,
     /// Samples queued per subscriber before the oldest is overwritten.
@@ -70,6 +85,13 @@ pub struct Capacities {
 /// `<prefix>/<suffix>`.
 pub fn service_name(prefix: &str, suffix: &str) -> String {
     format!("{prefix}/{suffix}")
+}
+
+/// `<prefix>/<suffix>/consumers`: the event service whose listeners are the
+/// consumer slots of `<prefix>/<suffix>` (one per consumer, at most
+/// `ipc.max_subscribers`).
+pub fn consumer_slots_name(prefix: &str, suffix: &str) -> String {
+    format!("{prefix}/{suffix}/consumers")
 }
 
 /// Raw IMU samples from acquire.
