@@ -165,3 +165,35 @@ fn a_restarting_stage_gets_its_slot_while_consumers_fill_the_service() {
     );
     assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
 }
+
+/// A stage stopped (SIGSTOP) when the daemon is asked to stop: the SIGTERM
+/// stayed pending in the stopped process, so the daemon waited out
+/// `daemon.stop_timeout_ms` and killed it (its final report lost, its node
+/// left for the dead-node cleanup). It is now continued after the SIGTERM
+/// and stops in order.
+#[test]
+fn a_stopped_stage_stops_in_order_with_the_daemon() {
+    let ns = Namespace::new("sigstop", "[daemon]\nstop_timeout_ms = 10000\n");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(30));
+    let fuse = d.wait_stage_pid("fuse", None, Duration::from_secs(10));
+    unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
+    assert!(d.stop(Duration::from_secs(60)), "{}", d.log());
+    let log = d.log();
+    assert!(
+        !log.contains("did not stop after SIGTERM"),
+        "the stopped fuse was killed:\n{log}"
+    );
+    // fuse's last words: its filter report (only fuse writes one)
+    assert!(
+        log.lines()
+            .any(|l| l.contains("filter: ") && l.contains("fused")),
+        "no final filter report of fuse:\n{log}"
+    );
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}",
+        ns.shm_files()
+    );
+    assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
+}

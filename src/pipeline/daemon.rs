@@ -247,11 +247,16 @@ fn describe(status: std::process::ExitStatus) -> String {
     }
 }
 
-/// Stops one child: SIGTERM, then SIGKILL after `timeout`.
+/// Stops one child: SIGTERM, then SIGKILL after `timeout`. A child stopped
+/// (SIGSTOP, SIGTSTP, a debugger's halt) is continued after the SIGTERM, so
+/// it handles it and stops in order instead of being killed at the timeout.
 fn stop_child(kind: StageKind, child: &mut Child, timeout: Duration) {
     let pid = child.id() as libc::pid_t;
-    // SAFETY: signalling our own child.
-    unsafe { libc::kill(pid, libc::SIGTERM) };
+    // SAFETY: signalling our own child (not yet reaped, so the pid is its).
+    unsafe {
+        libc::kill(pid, libc::SIGTERM);
+        libc::kill(pid, libc::SIGCONT);
+    }
     let start = Instant::now();
     loop {
         match child.try_wait() {
