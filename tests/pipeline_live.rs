@@ -780,9 +780,9 @@ fn record_counts_every_estimate_missing_from_its_files() {
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(1500));
-    let fuse = d.stage_pid("fuse", 0, Duration::from_secs(5));
+    let fuse = d.stage_pid_from_log("fuse", 0, Duration::from_secs(5));
     unsafe { libc::kill(fuse as i32, libc::SIGKILL) };
-    let fuse = d.stage_pid("fuse", 1, Duration::from_secs(20));
+    let fuse = d.stage_pid_from_log("fuse", 1, Duration::from_secs(20));
     std::thread::sleep(Duration::from_millis(1500));
     unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
     std::thread::sleep(Duration::from_millis(1000));

@@ -388,7 +388,7 @@ fn a_replay_whose_end_a_restarted_fuse_lost_stops_with_an_error() {
                 }
                 let args: Vec<&str> = args.iter().map(String::as_str).collect();
                 let mut d = ns.daemon(&args);
-                let fuse = d.stage_pid("fuse", 0, Duration::from_secs(30));
+                let fuse = d.stage_pid_from_log("fuse", 0, Duration::from_secs(30));
                 unsafe { libc::kill(fuse as i32, libc::SIGSTOP) };
                 // 80 IMU samples: the flow control lets them through after
                 // a 2 s stall (no progress from the stopped fuse)

@@ -328,7 +328,7 @@ impl Daemon {
 
     /// The pid of the running `stage` process, from its "<stage> running
     /// pid=N" log line (the first, or the `nth` after restarts; bounded).
-    pub fn stage_pid(&self, stage: &str, nth: usize, timeout: Duration) -> u32 {
+    pub fn stage_pid_from_log(&self, stage: &str, nth: usize, timeout: Duration) -> u32 {
         let needle = format!("{stage} running pid=");
         let start = Instant::now();
         loop {

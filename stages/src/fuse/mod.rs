@@ -986,7 +986,9 @@ impl Fuse {
     /// the motion began: the first barometer sample is the origin again.
     #[inline]
     fn follow_start_rest(&mut self, t: f64) {
-        let baro_moving = self.baro_judged && !(t - self.baro_still_t <= self.baro_still_max_age_s);
+        // a NaN age (a NaN time) is no verdict of rest either
+        let still_recently = t - self.baro_still_t <= self.baro_still_max_age_s;
+        let baro_moving = self.baro_judged && !still_recently;
         if baro_moving {
             self.start_shift_m = 0.0;
             self.start_rest = false;
