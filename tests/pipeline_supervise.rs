@@ -197,3 +197,37 @@ fn a_stopped_stage_stops_in_order_with_the_daemon() {
     );
     assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
 }
+
+/// Taps killed (kill -9) 0–60 ms after they started, while they create
+/// their node and attach: what they leave (nodes iceoryx2 never cleans, as
+/// for a stage killed early, and now and then a listener's event, which it
+/// removes only for a listener its service lists) is no child of the daemon
+/// to clean when it is reaped, so it stayed, and the namespace's node
+/// counter with it in /dev/shm, after the daemon stopped. The daemon now
+/// removes what processes that are gone left when it starts and stops.
+#[test]
+fn consumers_killed_while_they_attach_leave_nothing_once_the_daemon_stops() {
+    let ns = Namespace::new("tapkill", "");
+    let mut d = ns.daemon(&[]);
+    ns.wait_for_stages(Duration::from_secs(30));
+    for delay in [0u64, 3, 6, 9, 12, 15, 18, 21, 25, 30, 35, 40, 50, 60] {
+        let mut tap = ns
+            .cmd("tap")
+            .args(["--what", "vertical"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay));
+        let _ = tap.kill();
+        let _ = tap.wait();
+    }
+    assert!(d.stop(Duration::from_secs(20)), "{}", d.log());
+    assert!(
+        ns.shm_files().is_empty(),
+        "left in /dev/shm: {:?}\n{}",
+        ns.shm_files(),
+        d.log()
+    );
+    assert!(ns.root_files().is_empty(), "left: {:?}", ns.root_files());
+}

@@ -13,8 +13,9 @@ use std::time::{Duration, Instant};
 use altifuse_pipeline::config::Config;
 use altifuse_pipeline::config::IpcConfig;
 use altifuse_pipeline::transport::{
-    is_eos, node_pid_of, remove_dead_nodes, remove_nodes_of_dead_process, stop_requested, Held,
-    Poller, Transport, BARO, ESTIMATE, FILTER, HEIGHT, IMU, PROGRESS, STATUS, VERTICAL,
+    is_eos, node_pid_of, remove_dead_nodes, remove_events_of_gone_processes,
+    remove_nodes_of_dead_process, remove_nodes_of_gone_processes, stop_requested, Held, Poller,
+    Transport, BARO, ESTIMATE, FILTER, HEIGHT, IMU, PROGRESS, STATUS, VERTICAL,
 };
 use altifuse_pipeline::wire::{monotonic_ns, HeightEstimate, ImuSample};
 use anyhow::Context;
@@ -201,6 +202,29 @@ fn clean_reaped(ipc: &IpcConfig, reaped: &mut Vec<Reaped>) {
     });
 }
 
+/// What processes that no longer exist (consumers killed while attaching,
+/// stages of a daemon killed hard) left in the namespace: see
+/// `transport::remove_nodes_of_gone_processes`.
+fn sweep_gone_processes(ipc: &IpcConfig) {
+    match remove_nodes_of_gone_processes(ipc) {
+        Ok(l) if l.removed > 0 || l.remaining > 0 => tracing::info!(
+            removed = l.removed,
+            remaining = l.remaining,
+            "what iceoryx2 nodes of processes that are gone left"
+        ),
+        Ok(_) => {}
+        Err(e) => tracing::warn!(error = %e, "cannot look for what processes that are gone left"),
+    }
+    match remove_events_of_gone_processes(ipc) {
+        Ok(0) => {}
+        Ok(n) => tracing::info!(
+            events = n,
+            "removed the events of listeners whose processes are gone"
+        ),
+        Err(e) => tracing::warn!(error = %e, "cannot look for the events of gone listeners"),
+    }
+}
+
 /// Starts `kind`: the child, its pid as node ids hold it, and the time before.
 fn start(
     kind: StageKind,
@@ -327,6 +351,7 @@ pub fn run_daemon(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<DaemonSu
     if stale > 0 {
         tracing::info!(stale, "removed the resources of dead nodes");
     }
+    sweep_gone_processes(&cfg.ipc);
     let t = Transport::new("altifuse.daemon", &cfg.ipc)?;
     let held: Vec<Held> = vec![
         t.hold(&IMU)?,
@@ -345,6 +370,7 @@ pub fn run_daemon(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<DaemonSu
     t.remove_dead_nodes();
     drop(t);
     let _ = remove_dead_nodes(&cfg.ipc);
+    sweep_gone_processes(&cfg.ipc);
     let _ = altifuse_pipeline::transport::remove_namespace_if_unused(&cfg.ipc);
     result
 }

@@ -305,6 +305,103 @@ pub fn remove_nodes_of_dead_process(
     })
 }
 
+/// Whether `pid` is no process at all (a zombie, a live process or another
+/// process that now holds the pid is one). Only meaningful outside a pid
+/// namespace of our own (see [`host_pids_are_ours`]).
+fn is_gone(pid: u32) -> bool {
+    let Ok(p) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: signal 0 only asks whether the process exists.
+    p > 0
+        && unsafe { libc::kill(p, 0) } != 0
+        && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
+}
+
+/// Whether the host pids iceoryx2 puts into its ids are this process's
+/// pids (not so inside a container's pid namespace).
+fn host_pids_are_ours() -> bool {
+    let me = std::process::id();
+    node_pid_of(me) == me
+}
+
+type Event = <service::Service as iceoryx2::service::Service>::Event;
+
+/// iceoryx2's configuration of the listeners' event resources (its
+/// `config_scheme::event_config`, 0.10.0): a trigger (a Unix datagram socket
+/// in the root folder) and a management segment in /dev/shm, both named by
+/// the listener's id.
+fn event_config(
+    cfg: &iceoryx2::config::Config,
+) -> <Event as iceoryx2_cal::named_concept::NamedConceptMgmt>::Configuration {
+    use iceoryx2_cal::named_concept::{NamedConceptConfiguration, NamedConceptMgmt};
+    <<Event as NamedConceptMgmt>::Configuration>::default()
+        .prefix(&cfg.global.prefix)
+        .suffix(&cfg.global.service.event_connection_suffix)
+        .path_hint(cfg.global.root_path())
+}
+
+/// Removes the event resources of listeners whose creating process no
+/// longer exists (a listener id holds its creator's pid as a node id does):
+/// a process killed while it created a listener, before the listener was
+/// registered with its service, leaves them (its port tag is cleaned, its
+/// event is not: iceoryx2 0.10.0 removes a listener's event only when the
+/// service lists the listener). Returns how many. Does nothing in a pid
+/// namespace other than the host's.
+pub fn remove_events_of_gone_processes(ipc: &IpcConfig) -> Result<usize, TransportError> {
+    use iceoryx2_cal::named_concept::NamedConceptMgmt;
+    if !host_pids_are_ours() {
+        return Ok(0);
+    }
+    let cfg = iceoryx2_config(ipc)?;
+    let ecfg = event_config(&cfg);
+    let names = Event::list_cfg(&ecfg).map_err(|e| TransportError::new("list events", e))?;
+    let mut removed = 0;
+    for name in names {
+        let Ok(id) = name.to_string().parse::<u128>() else {
+            continue;
+        };
+        if is_gone(node_id_origin(id).0) {
+            // SAFETY: the listener's process is gone, so is the listener
+            // (Err when one of its two halves was gone already)
+            let _ = unsafe { Event::remove_cfg(&name, &ecfg) };
+            if Event::does_exist_cfg(&name, &ecfg) == Ok(false) {
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}
+
+/// [`remove_nodes_of_dead_process`] for every process that created a node
+/// in `ipc`'s namespace and no longer exists (a consumer killed early, a
+/// stage of a daemon killed hard): the daemon calls it when it starts and
+/// when it stops. A pid that exists (a live process, a zombie, or another
+/// process now holding that pid) is left alone. Does nothing in a pid
+/// namespace other than the host's (node ids hold host pids, which cannot
+/// be looked up from inside).
+pub fn remove_nodes_of_gone_processes(ipc: &IpcConfig) -> Result<Leftovers, TransportError> {
+    if !host_pids_are_ours() {
+        return Ok(Leftovers::default());
+    }
+    let cfg = iceoryx2_config(ipc)?;
+    let pids: std::collections::BTreeSet<u32> = Layout::new(&cfg)
+        .scan(|_| true)
+        .keys()
+        .map(|id| node_id_origin(*id).0)
+        .collect();
+    let mut sum = Leftovers::default();
+    let now = crate::wire::monotonic_ns();
+    for pid in pids {
+        if is_gone(pid) {
+            let l = remove_nodes_of_dead_process(ipc, pid, 0..=now)?;
+            sum.removed += l.removed;
+            sum.remaining += l.remaining;
+        }
+    }
+    Ok(sum)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -343,6 +440,28 @@ mod tests {
         assert!(f.context.is_some());
         drop(t);
         assert!(layout.scan(|_| true).is_empty());
+    }
+
+    #[test]
+    fn a_listener_event_is_named_by_an_id_holding_its_creator() {
+        use iceoryx2_cal::named_concept::NamedConceptMgmt;
+        let dir = tempfile::tempdir().unwrap();
+        let ipc = ipc(dir.path(), "event");
+        let t = super::super::Transport::new("leftovers.test", &ipc).unwrap();
+        let inlet = t.subscriber(&super::super::ESTIMATE).unwrap();
+        let cfg = super::super::iceoryx2_config(&ipc).unwrap();
+        let names = Event::list_cfg(&event_config(&cfg)).unwrap();
+        // the consumer slot's listener and the data service's
+        assert_eq!(names.len(), 2, "{names:?}");
+        for n in &names {
+            let id: u128 = n.to_string().parse().unwrap();
+            assert_eq!(node_id_origin(id).0, node_pid_of(std::process::id()));
+        }
+        // ours is alive: left alone
+        assert_eq!(remove_events_of_gone_processes(&ipc).unwrap(), 0);
+        assert_eq!(Event::list_cfg(&event_config(&cfg)).unwrap().len(), 2);
+        drop(inlet);
+        drop(t);
     }
 
     #[test]

@@ -25,7 +25,10 @@ mod signals;
 mod topics;
 mod wait;
 
-pub use leftovers::{node_id_origin, node_pid_of, remove_nodes_of_dead_process, Leftovers};
+pub use leftovers::{
+    node_id_origin, node_pid_of, remove_events_of_gone_processes, remove_nodes_of_dead_process,
+    remove_nodes_of_gone_processes, Leftovers,
+};
 pub use signals::{install_stop_handlers, request_stop, stop_requested};
 pub use topics::*;
 pub use wait::{ms_until, WaitOutcome, Waiter};
