@@ -319,14 +319,24 @@ impl Transport {
         &self,
         topic: &Topic<T>,
     ) -> Result<Inlet<T>, TransportError> {
+        let slot = self.consumer_slot(topic)?;
+        let mut inlet = self.inlet(topic, "consumer")?;
+        inlet._slot = Some(slot);
+        Ok(inlet)
+    }
+
+    /// One of `topic`'s consumer slots, held for as long as the returned
+    /// value lives (a listener of its consumer-slot service).
+    fn consumer_slot<T>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Box<dyn core::any::Any>, TransportError> {
         let slots = self.open_consumer_slots(topic)?;
         let slot = slots
             .listener_builder()
             .create()
             .map_err(|e| self.consumers_full(topic.suffix, &e))?;
-        let mut inlet = self.inlet(topic, "consumer")?;
-        inlet._slot = Some(Box::new((slot, slots)));
-        Ok(inlet)
+        Ok(Box::new((slot, slots)))
     }
 
     /// A stage's subscriber: on the slots kept for the stages
@@ -386,11 +396,7 @@ impl Transport {
         topic: &Topic<T>,
     ) -> Result<Poller<T>, TransportError> {
         // a consumer like any other: on a consumer slot, never a stage's
-        let slots = self.open_consumer_slots(topic)?;
-        let slot = slots
-            .listener_builder()
-            .create()
-            .map_err(|e| self.consumers_full(topic.suffix, &e))?;
+        let slot = self.consumer_slot(topic)?;
         let service = self.open_pubsub(topic)?;
         let subscriber = service
             .subscriber_builder()
@@ -398,7 +404,7 @@ impl Transport {
             .map_err(|e| TransportError::new(format!("subscriber on {}", topic.suffix), e))?;
         Ok(Poller {
             subscriber,
-            _slot: Box::new((slot, slots)),
+            _slot: slot,
         })
     }
 
